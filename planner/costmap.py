@@ -1,0 +1,381 @@
+"""Gaussian-process cost maps (Suh & Oh, eq. 2-4).
+
+A cost map is a continuous function C_map(x, y) over the workspace. It is the posterior mean of a
+Gaussian process with the squared-exponential kernel
+
+    k(p, p') = sigma_f^2 exp(-|p - p'|^2 / (2 sigma_l^2)),   observations y_i = f(p_i) + w_i,
+    w_i ~ N(0, sigma_w^2),
+
+so it has "infinite resolution". Planners query it millions of times, so :class:`CostMap` evaluates the
+posterior mean once on a fine node grid and interpolates bilinearly; the exact posterior stays available
+through :meth:`CostMap.exact`, and :meth:`CostMap.interpolation_error` measures the difference.
+
+Two posterior solvers give the same numbers (a test checks both against a dense computation):
+
+* :class:`GaussianProcess` for scattered sites: Cholesky factorisation of K + sigma_w^2 I.
+* :class:`LatticeGaussianProcess` for sites on a regular lattice: the SE kernel is separable,
+  K = sigma_f^2 (K_y kron K_x), so K + sigma_w^2 I is diagonalised by the eigenvectors of the two 1-D
+  kernels. The solve costs O(n_x^3 + n_y^3) instead of O((n_x n_y)^3); nothing is inverted explicitly.
+
+Grid evaluation uses separability for both solvers: mean[j, i] = sum_s a_s k_y(y_j, y_s) k_x(x_i, x_s),
+one matrix product.
+
+This module knows points and values, nothing of robots or planners.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg, optimize
+
+__all__ = [
+    "CostMap",
+    "GaussianProcess",
+    "Hyperparameters",
+    "LatticeGaussianProcess",
+    "fit_hyperparameters",
+    "sample_prior_lattice",
+    "sample_prior_sites",
+    "se_kernel",
+]
+
+
+@dataclass(frozen=True)
+class Hyperparameters:
+    """Squared-exponential kernel and noise parameters.
+
+    sigma_f2: signal variance sigma_f^2 (cost units^2).
+    length_scale2: squared length scale sigma_l^2 (m^2); the paper uses 5.0.
+    noise_var: observation noise variance sigma_w^2 (cost units^2).
+    """
+
+    sigma_f2: float
+    length_scale2: float
+    noise_var: float
+
+    def as_log_vector(self) -> np.ndarray:
+        return np.log([self.sigma_f2, self.length_scale2, self.noise_var])
+
+    @classmethod
+    def from_log_vector(cls, log_theta: np.ndarray) -> Hyperparameters:
+        sf2, l2, sn2 = np.exp(np.asarray(log_theta, dtype=float))
+        return cls(float(sf2), float(l2), float(sn2))
+
+
+def _sq_dist_1d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[:, None] - b[None, :]) ** 2
+
+
+def se_kernel_1d(a: np.ndarray, b: np.ndarray, length_scale2: float) -> np.ndarray:
+    """Unit-variance 1-D SE kernel matrix exp(-(a_i - b_j)^2 / (2 l^2)), shape (len(a), len(b))."""
+    return np.exp(-_sq_dist_1d(np.asarray(a, float), np.asarray(b, float)) / (2.0 * length_scale2))
+
+
+def se_kernel(a: np.ndarray, b: np.ndarray, sigma_f2: float, length_scale2: float) -> np.ndarray:
+    """SE kernel matrix of eq. (4) between point sets a (n, 2) and b (m, 2), shape (n, m)."""
+    a = _as_points(a, "a")
+    b = _as_points(b, "b")
+    d2 = _sq_dist_1d(a[:, 0], b[:, 0]) + _sq_dist_1d(a[:, 1], b[:, 1])
+    return sigma_f2 * np.exp(-d2 / (2.0 * length_scale2))
+
+
+def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
+    arr = np.asarray(points, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name}: expected an array of shape (N, 2) of (x, y) in m, got shape {arr.shape}")
+    return arr
+
+
+class GaussianProcess:
+    """GP posterior on scattered sites, eq. (2) and (3), by Cholesky solves.
+
+    The prior mean is the constant ``prior_mean`` (for measurements, their sample mean, so the map reverts
+    to the data's level away from the data instead of to zero; the paper's eq. 2 is the special case 0).
+    """
+
+    def __init__(self, sites: np.ndarray, values: np.ndarray, hyper: Hyperparameters,
+                 prior_mean: float = 0.0) -> None:
+        self.sites = _as_points(sites, "sites")
+        self.values = np.asarray(values, dtype=float).ravel()
+        if self.values.shape[0] != self.sites.shape[0]:
+            raise ValueError(f"values: expected {self.sites.shape[0]} values, got {self.values.shape[0]}")
+        self.hyper = hyper
+        self.prior_mean = float(prior_mean)
+        gram = se_kernel(self.sites, self.sites, hyper.sigma_f2, hyper.length_scale2)
+        gram[np.diag_indices_from(gram)] += hyper.noise_var
+        self._chol = linalg.cho_factor(gram, lower=True)
+        self.weights = linalg.cho_solve(self._chol, self.values - self.prior_mean)
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        k_star = se_kernel(_as_points(points), self.sites, self.hyper.sigma_f2, self.hyper.length_scale2)
+        return self.prior_mean + k_star @ self.weights
+
+    def variance(self, points: np.ndarray) -> np.ndarray:
+        k_star = se_kernel(_as_points(points), self.sites, self.hyper.sigma_f2, self.hyper.length_scale2)
+        v = linalg.solve_triangular(self._chol[0], k_star.T, lower=True)
+        return self.hyper.sigma_f2 - np.sum(v * v, axis=0)
+
+    def mean_on_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Posterior mean on the node grid ys x xs, shape (len(ys), len(xs)), by separability."""
+        l2 = self.hyper.length_scale2
+        ky = se_kernel_1d(ys, self.sites[:, 1], l2)
+        kx = se_kernel_1d(xs, self.sites[:, 0], l2)
+        return self.prior_mean + self.hyper.sigma_f2 * (ky * self.weights[None, :]) @ kx.T
+
+    def log_marginal_likelihood(self) -> float:
+        return _dense_lml(self.sites, self.values - self.prior_mean, self.hyper)
+
+
+def _dense_lml(sites: np.ndarray, centred: np.ndarray, hyper: Hyperparameters) -> float:
+    gram = se_kernel(sites, sites, hyper.sigma_f2, hyper.length_scale2)
+    gram[np.diag_indices_from(gram)] += hyper.noise_var
+    try:
+        chol = linalg.cholesky(gram, lower=True)
+    except linalg.LinAlgError:
+        return -np.inf
+    alpha = linalg.cho_solve((chol, True), centred)
+    n = centred.size
+    return float(-0.5 * centred @ alpha - np.sum(np.log(np.diag(chol))) - 0.5 * n * np.log(2 * np.pi))
+
+
+class LatticeGaussianProcess:
+    """GP posterior for observations on the regular lattice ys x xs (values[j, i] at (xs[i], ys[j])).
+
+    Same posterior as :class:`GaussianProcess` on the flattened lattice, solved in the Kronecker
+    eigenbasis: K + s I = (Q_y kron Q_x)(sigma_f^2 L_y kron L_x + s I)(Q_y kron Q_x)^T.
+    """
+
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, values: np.ndarray, hyper: Hyperparameters,
+                 prior_mean: float = 0.0) -> None:
+        self.xs = np.asarray(xs, dtype=float)
+        self.ys = np.asarray(ys, dtype=float)
+        self.values = np.asarray(values, dtype=float)
+        if self.values.shape != (self.ys.size, self.xs.size):
+            raise ValueError(f"values: expected shape (len(ys), len(xs)) = ({self.ys.size}, {self.xs.size}), "
+                             f"got {self.values.shape}")
+        self.hyper = hyper
+        self.prior_mean = float(prior_mean)
+        self._lx, self._qx = _sym_eig(se_kernel_1d(self.xs, self.xs, hyper.length_scale2))
+        self._ly, self._qy = _sym_eig(se_kernel_1d(self.ys, self.ys, hyper.length_scale2))
+        self._spectrum = hyper.sigma_f2 * np.outer(self._ly, self._lx) + hyper.noise_var
+        centred = self.values - self.prior_mean
+        rotated = self._qy.T @ centred @ self._qx
+        self._rotated = rotated
+        self.weights = self._qy @ (rotated / self._spectrum) @ self._qx.T  # (ny, nx)
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        p = _as_points(points)
+        l2 = self.hyper.length_scale2
+        ky = se_kernel_1d(p[:, 1], self.ys, l2)
+        kx = se_kernel_1d(p[:, 0], self.xs, l2)
+        return self.prior_mean + self.hyper.sigma_f2 * np.einsum("nj,ji,ni->n", ky, self.weights, kx)
+
+    def variance(self, points: np.ndarray) -> np.ndarray:
+        p = _as_points(points)
+        l2 = self.hyper.length_scale2
+        a = se_kernel_1d(p[:, 1], self.ys, l2) @ self._qy  # (N, ny)
+        b = se_kernel_1d(p[:, 0], self.xs, l2) @ self._qx  # (N, nx)
+        sf2 = self.hyper.sigma_f2
+        quad = np.einsum("nj,ji,ni->n", a * a, 1.0 / self._spectrum, b * b)
+        return sf2 - sf2 * sf2 * quad
+
+    def mean_on_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        l2 = self.hyper.length_scale2
+        ky = se_kernel_1d(ys, self.ys, l2)
+        kx = se_kernel_1d(xs, self.xs, l2)
+        return self.prior_mean + self.hyper.sigma_f2 * ky @ self.weights @ kx.T
+
+    def log_marginal_likelihood(self) -> float:
+        return _lattice_lml(self._rotated, self._lx, self._ly, self.hyper)
+
+
+def _sym_eig(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    vals, vecs = linalg.eigh(matrix)
+    return np.clip(vals, 0.0, None), vecs
+
+
+def _lattice_lml(rotated: np.ndarray, lx: np.ndarray, ly: np.ndarray, hyper: Hyperparameters) -> float:
+    spectrum = hyper.sigma_f2 * np.outer(ly, lx) + hyper.noise_var
+    n = spectrum.size
+    return float(-0.5 * np.sum(rotated**2 / spectrum) - 0.5 * np.sum(np.log(spectrum))
+                 - 0.5 * n * np.log(2 * np.pi))
+
+
+def fit_hyperparameters(sites: np.ndarray | tuple[np.ndarray, np.ndarray], values: np.ndarray,
+                        rng: np.random.Generator, restarts: int = 5,
+                        bounds: dict[str, tuple[float, float]] | None = None) -> Hyperparameters:
+    """Maximise the log marginal likelihood over (sigma_f^2, sigma_l^2, sigma_w^2) with L-BFGS-B.
+
+    ``sites`` is either scattered points (n, 2) with ``values`` (n,), or a lattice ``(xs, ys)`` with
+    ``values`` (len(ys), len(xs)). The optimisation runs in log-parameters from one data-driven start
+    (the data variance, a tenth of the extent, one percent noise) and ``restarts`` starts drawn uniformly
+    in the log-bounds from ``rng``; the best optimum wins. Default bounds, relative to the data:
+    sigma_f^2 in [1e-3, 1e2] var(y); sigma_l^2 in [(spacing / 2)^2, extent^2]; sigma_w^2 in
+    [1e-8, 1] var(y), where spacing is the smallest site spacing and extent the largest side.
+    """
+    values = np.asarray(values, dtype=float)
+    var_y = float(np.var(values)) or 1.0
+    prior_mean = float(np.mean(values))
+    if isinstance(sites, tuple):
+        xs, ys = (np.asarray(s, dtype=float) for s in sites)
+        spacing = min(np.min(np.diff(xs)), np.min(np.diff(ys)))
+        extent = max(np.ptp(xs), np.ptp(ys))
+        qx_cache: dict[float, tuple] = {}
+
+        def neg_lml(log_theta: np.ndarray) -> float:
+            hyper = Hyperparameters.from_log_vector(log_theta)
+            key = round(float(log_theta[1]), 12)
+            if key not in qx_cache:
+                lx, qx = _sym_eig(se_kernel_1d(xs, xs, hyper.length_scale2))
+                ly, qy = _sym_eig(se_kernel_1d(ys, ys, hyper.length_scale2))
+                qx_cache.clear()
+                qx_cache[key] = (lx, ly, qy.T @ (values - prior_mean) @ qx)
+            lx, ly, rotated = qx_cache[key]
+            return -_lattice_lml(rotated, lx, ly, hyper)
+    else:
+        pts = _as_points(sites, "sites")
+        d = np.sqrt(_sq_dist_1d(pts[:, 0], pts[:, 0]) + _sq_dist_1d(pts[:, 1], pts[:, 1]))
+        d[np.diag_indices_from(d)] = np.inf
+        spacing = float(np.min(d))
+        extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1])))
+        centred = values.ravel() - prior_mean
+
+        def neg_lml(log_theta: np.ndarray) -> float:
+            return -_dense_lml(pts, centred, Hyperparameters.from_log_vector(log_theta))
+
+    spacing = max(spacing, 1e-6)
+    b = {
+        "sigma_f2": (1e-3 * var_y, 1e2 * var_y),
+        "length_scale2": ((spacing / 2) ** 2, max(extent, spacing) ** 2),
+        "noise_var": (1e-8 * var_y, var_y),
+    }
+    if bounds:
+        b.update(bounds)
+    log_bounds = [tuple(np.log(b[k])) for k in ("sigma_f2", "length_scale2", "noise_var")]
+    starts = [np.clip(np.log([var_y, (extent / 10) ** 2, 0.01 * var_y]),
+                      [lo for lo, _ in log_bounds], [hi for _, hi in log_bounds])]
+    for _ in range(restarts):
+        starts.append(np.array([rng.uniform(lo, hi) for lo, hi in log_bounds]))
+    best: optimize.OptimizeResult | None = None
+    for x0 in starts:
+        res = optimize.minimize(neg_lml, x0, method="L-BFGS-B", bounds=log_bounds)
+        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+            best = res
+    if best is None:
+        raise ValueError("hyperparameter fit failed: the log marginal likelihood is not finite anywhere")
+    return Hyperparameters.from_log_vector(best.x)
+
+
+def sample_prior_lattice(xs: np.ndarray, ys: np.ndarray, sigma_f2: float, length_scale2: float,
+                         rng: np.random.Generator) -> np.ndarray:
+    """One exact draw of the zero-mean SE-kernel GP prior on the lattice ys x xs, shape (ny, nx).
+
+    cov(vec F) = sigma_f^2 (K_y kron K_x) is factored as (A_y kron A_x)(A_y kron A_x)^T with
+    A = Q sqrt(L) from each 1-D kernel's eigendecomposition, so F = sqrt(sigma_f^2) A_y Z A_x^T.
+    """
+    ly, qy = _sym_eig(se_kernel_1d(ys, ys, length_scale2))
+    lx, qx = _sym_eig(se_kernel_1d(xs, xs, length_scale2))
+    z = rng.standard_normal((len(ys), len(xs)))
+    return np.sqrt(sigma_f2) * (qy * np.sqrt(ly)) @ z @ (qx * np.sqrt(lx)).T
+
+
+def sample_prior_sites(sites: np.ndarray, sigma_f2: float, length_scale2: float,
+                       rng: np.random.Generator) -> np.ndarray:
+    """One exact draw of the zero-mean SE-kernel GP prior at scattered sites (n, 2), shape (n,)."""
+    vals, vecs = _sym_eig(se_kernel(sites, sites, sigma_f2, length_scale2))
+    return (vecs * np.sqrt(vals)) @ rng.standard_normal(len(vals))
+
+
+class CostMap:
+    """A continuous cost map C_map: (N, 2) points in m -> (N,) cost values.
+
+    ``grid[iy, ix]`` holds the map at the nodes x = xmin + ix h_x, y = ymin + iy h_y (nodes on both
+    borders of ``extent = (xmin, xmax, ymin, ymax)``). Calling the map interpolates bilinearly (points
+    outside the extent are clamped to it); :meth:`exact` evaluates the underlying model (the GP posterior
+    mean, scaled like the grid), or the raw raster's bilinear surface when a raster is used as-is.
+    Stored values are ``scale * raw + offset``: the affine normalisation to [0, 1] over the workspace.
+    """
+
+    def __init__(self, grid: np.ndarray, extent: tuple[float, float, float, float],
+                 model: GaussianProcess | LatticeGaussianProcess | CostMap | None = None,
+                 offset: float = 0.0, scale: float = 1.0) -> None:
+        self.grid = np.ascontiguousarray(grid, dtype=float)
+        if self.grid.ndim != 2 or min(self.grid.shape) < 2:
+            raise ValueError(f"grid: expected a 2-D array with at least 2 x 2 nodes, got {self.grid.shape}")
+        self.extent = tuple(float(e) for e in extent)
+        xmin, xmax, ymin, ymax = self.extent
+        if not (xmax > xmin and ymax > ymin):
+            raise ValueError(f"extent: expected xmin < xmax and ymin < ymax, got {self.extent}")
+        self.ny, self.nx = self.grid.shape
+        self.hx = (xmax - xmin) / (self.nx - 1)
+        self.hy = (ymax - ymin) / (self.ny - 1)
+        self.model = model
+        self.offset = float(offset)
+        self.scale = float(scale)
+        self._flat = self.grid.ravel()
+
+    @property
+    def xs(self) -> np.ndarray:
+        return np.linspace(self.extent[0], self.extent[1], self.nx)
+
+    @property
+    def ys(self) -> np.ndarray:
+        return np.linspace(self.extent[2], self.extent[3], self.ny)
+
+    @property
+    def value_range(self) -> tuple[float, float]:
+        return float(self.grid.min()), float(self.grid.max())
+
+    def _cells(self, x: np.ndarray, y: np.ndarray):
+        fx = (np.clip(x, self.extent[0], self.extent[1]) - self.extent[0]) / self.hx
+        fy = (np.clip(y, self.extent[2], self.extent[3]) - self.extent[2]) / self.hy
+        ix = np.minimum(fx.astype(np.intp), self.nx - 2)
+        iy = np.minimum(fy.astype(np.intp), self.ny - 2)
+        return ix, iy, fx - ix, fy - iy
+
+    def values_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation at coordinate arrays x, y of any (equal) shape; the hot path."""
+        ix, iy, tx, ty = self._cells(x, y)
+        k = iy * self.nx + ix
+        g = self._flat
+        g00, g01 = g[k], g[k + 1]
+        g10, g11 = g[k + self.nx], g[k + self.nx + 1]
+        bottom = g00 + tx * (g01 - g00)
+        top = g10 + tx * (g11 - g10)
+        return bottom + ty * (top - bottom)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, dtype=float)
+        if p.shape[-1] != 2:
+            raise ValueError(f"points: expected shape (..., 2) of (x, y) in m, got {p.shape}")
+        return self.values_xy(p[..., 0], p[..., 1])
+
+    def gradient(self, points: np.ndarray) -> np.ndarray:
+        """Gradient (dC/dx, dC/dy) of the bilinear surface (per m), shape (..., 2)."""
+        p = np.asarray(points, dtype=float)
+        ix, iy, tx, ty = self._cells(p[..., 0], p[..., 1])
+        k = iy * self.nx + ix
+        g = self._flat
+        g00, g01, g10, g11 = g[k], g[k + 1], g[k + self.nx], g[k + self.nx + 1]
+        dx = ((1 - ty) * (g01 - g00) + ty * (g11 - g10)) / self.hx
+        dy = ((1 - tx) * (g10 - g00) + tx * (g11 - g01)) / self.hy
+        return np.stack([dx, dy], axis=-1)
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        """Alias of calling the map, so a raw raster map can serve as another map's model."""
+        return self(points)
+
+    def exact(self, points: np.ndarray) -> np.ndarray:
+        """The map's defining model at arbitrary points (GP posterior mean, normalised like the grid)."""
+        p = _as_points(np.asarray(points, dtype=float).reshape(-1, 2))
+        if self.model is None:
+            return self(p)
+        return self.scale * self.model.mean(p) + self.offset
+
+    def interpolation_error(self, rng: np.random.Generator, n_points: int = 20000) -> float:
+        """Max |bilinear - exact| over ``n_points`` uniform random points of the extent."""
+        xmin, xmax, ymin, ymax = self.extent
+        pts = np.column_stack([rng.uniform(xmin, xmax, n_points), rng.uniform(ymin, ymax, n_points)])
+        return float(np.max(np.abs(self(pts) - self.exact(pts))))

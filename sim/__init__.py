@@ -1,0 +1,1 @@
+"""MuJoCo execution of costaware plans: arena building, wheel control, closed/open-loop runs."""

@@ -1,0 +1,1 @@
+"""Benchmarks: `costaware bench perf` (throughput and timings)."""

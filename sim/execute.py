@@ -1,0 +1,455 @@
+"""Execute a kinematic Dubins-car plan on the MuJoCo differential-drive robot.
+
+The plan is a sequence of angular velocities ``controls[k]`` (rad/s), each held for
+``ts`` seconds, at constant forward speed ``speed`` (m/s), from ``start`` = (x m, y m,
+theta rad).  Its continuous reference is the exact arc rollout
+theta(t) = theta_k + u_k (t - t_k), position by the exact circular arc (straight
+segment for u_k = 0).  After the plan ends the reference keeps driving straight
+(u = 0) at ``speed`` for the ``settle_s`` settling time: a Dubins car cannot stop,
+and the goal disk is normally entered within a few centimetres of the plan's end.
+
+How a run starts: the robot is placed on the plan's start pose (plus any
+``Perturbation`` offset) ALREADY MOVING: chassis linear velocity ``speed`` along its
+heading, yaw rate ``controls[0]`` and both wheels spinning at the matching rolling
+speeds (v -+ u L/2) / r_true.  A robot started from rest lags ~0.36 m behind the
+kinematic plan after 1 s.
+
+Physics runs at 2 ms (implicitfast).  The controller runs at ``control_rate_hz``
+(default 100 Hz); between control ticks MuJoCo advances ``mj_step(..., nstep)``
+without returning to Python.  At every tick the run records time, chassis pose,
+reference pose, position / heading / cross-track errors, commanded and measured
+wheel speeds and an actuator-saturation flag.
+
+Modes:
+  ``"closed"``: Kanayama tracking law (sim.control) on the measured chassis pose,
+      converted to wheel speed commands with the NOMINAL wheel radius / track width.
+  ``"open"``: wheel speed commands from the plan's (speed, u_k) only.
+
+Cost: J_sim = integral of running_cost(chassis xy) dt (trapezoid over control
+ticks) from t = 0 until the chassis centre enters the goal disk (entry time linearly
+interpolated between ticks), or until plan duration + ``settle_s`` (then
+``reached_goal=False``), or until a collision.
+
+Collision: any contact between a robot geom and an obstacle / wall geom, checked
+after every control tick (i.e. on the contacts of the last physics step of each
+tick), ends the run as a failure; time, chassis position and geom names are reported.
+
+Clearance: ``min_clearance_m`` = min over ticks of world.signed_distance(chassis
+centre) - robot footprint radius (so it is a lower bound on the true geometric
+clearance of the robot's collision geoms to obstacles); ``min_wall_clearance_m`` is
+the same w.r.t. the workspace boundary.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from sim.arena import ROBOT_PREFIX, arena_spec, nominal_robot_params, obstacle_geom_names, robot_params
+from sim.control import (
+    DEFAULT_GAINS,
+    KanayamaGains,
+    cross_track_error,
+    kanayama_control_scalar,
+    wheel_speeds_from_twist,
+    wrap_angle,
+)
+
+RunningCost = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Deviations of the simulated robot from the nominal model.
+
+    Attributes:
+        offset_x_m, offset_y_m: initial chassis position offset from the plan start (m).
+        offset_theta_rad: initial heading offset (rad).
+        wheel_radius_mismatch: true wheel radius = nominal * (1 + this) (fraction);
+            the controller keeps using the nominal radius.
+        floor_friction_scale: multiplies the floor's sliding friction (nominal 1.0).
+        actuator_noise_rad_s: std of zero-mean Gaussian noise added independently to
+            each wheel speed command at every control tick (rad/s).
+        rng: generator for the actuator noise; None -> np.random.default_rng(0).
+        payload_kg: rigid payload added on top of the chassis (kg).
+    """
+
+    offset_x_m: float = 0.0
+    offset_y_m: float = 0.0
+    offset_theta_rad: float = 0.0
+    wheel_radius_mismatch: float = 0.0
+    floor_friction_scale: float = 1.0
+    actuator_noise_rad_s: float = 0.0
+    rng: np.random.Generator | None = None
+    payload_kg: float = 0.0
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """First robot-obstacle/wall contact: time (s), chassis position (m), geom names."""
+
+    time_s: float
+    position_m: tuple[float, float]
+    geom_name: str
+    robot_geom_name: str
+
+
+@dataclass
+class SimResult:
+    """Outcome and per-tick log of one execution (arrays have one row per tick)."""
+
+    mode: str
+    reached_goal: bool
+    collided: bool
+    collision: CollisionEvent | None
+    goal_time_s: float | None
+    cost: float  # J_sim (cost units = integral of cost/s over s)
+    sim_time_s: float
+    wall_time_s: float  # model build + simulation loop
+    real_time_factor: float  # sim_time_s / wall_time_s
+    plan_duration_s: float
+    control_rate_hz: float
+    time_s: np.ndarray = field(repr=False)  # (N,)
+    pose: np.ndarray = field(repr=False)  # (N, 3) chassis x m, y m, theta rad
+    ref_pose: np.ndarray = field(repr=False)  # (N, 3)
+    position_error_m: np.ndarray = field(repr=False)  # (N,)
+    heading_error_rad: np.ndarray = field(repr=False)  # (N,) wrap(theta - theta_ref)
+    cross_track_error_m: np.ndarray = field(repr=False)  # (N,) + = left of the reference
+    wheel_cmd_rad_s: np.ndarray = field(repr=False)  # (N, 2) left, right (0 on last tick)
+    wheel_meas_rad_s: np.ndarray = field(repr=False)  # (N, 2) left, right
+    saturated: np.ndarray = field(repr=False)  # (N,) bool, during the interval after the tick
+    max_position_error_m: float = 0.0
+    rms_position_error_m: float = 0.0
+    final_position_error_m: float = 0.0
+    max_heading_error_rad: float = 0.0
+    max_cross_track_error_m: float = 0.0
+    min_clearance_m: float = math.inf
+    min_wall_clearance_m: float = math.inf
+    saturation_fraction: float = 0.0
+
+    def summary(self) -> str:
+        """One-line human-readable summary."""
+        col = (
+            f" COLLISION t={self.collision.time_s:.2f}s with {self.collision.geom_name}"
+            if self.collision
+            else ""
+        )
+        return (
+            f"{self.mode}: goal={self.reached_goal} err max/rms/final="
+            f"{self.max_position_error_m:.4f}/{self.rms_position_error_m:.4f}/"
+            f"{self.final_position_error_m:.4f} m heading max={self.max_heading_error_rad:.4f} rad "
+            f"clear={self.min_clearance_m:.3f} m J={self.cost:.3f} sim={self.sim_time_s:.2f}s "
+            f"wall={self.wall_time_s:.3f}s RTF={self.real_time_factor:.0f}x "
+            f"sat={self.saturation_fraction:.3f}{col}"
+        )
+
+
+def reference_rollout(
+    start: Sequence[float],
+    controls: Sequence[float] | np.ndarray,
+    ts: float,
+    speed: float,
+    times_s: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact arc rollout of a Dubins plan at arbitrary times (vectorised).
+
+    Args:
+        start: (x m, y m, theta rad) at t = 0.
+        controls: angular velocities u_k (rad/s), u_k held on [k ts, (k+1) ts).
+        ts: control period (s).
+        speed: forward speed (m/s).
+        times_s: query times (s), >= 0; beyond the plan end u = 0 (straight).
+
+    Returns:
+        x (m), y (m), theta (rad, unwrapped), v (m/s), omega (rad/s) at ``times_s``.
+    """
+    u = np.asarray(controls, dtype=float).ravel()
+    n = u.size
+    # Knot poses at t_k = k ts, k = 0..n (exact arcs).
+    dth = u * ts
+    th_k = start[2] + np.concatenate(([0.0], np.cumsum(dth)))
+    chord = speed * ts * np.sinc(dth / (2.0 * np.pi))  # sinc(x) = sin(pi x)/(pi x)
+    mid = th_k[:-1] + 0.5 * dth
+    x_k = start[0] + np.concatenate(([0.0], np.cumsum(chord * np.cos(mid))))
+    y_k = start[1] + np.concatenate(([0.0], np.cumsum(chord * np.sin(mid))))
+
+    t = np.asarray(times_s, dtype=float)
+    k = np.clip(np.floor(t / ts).astype(int), 0, n)
+    u_t = np.where(k < n, u[np.minimum(k, n - 1)] if n else 0.0, 0.0)
+    tau = t - k * ts
+    d = u_t * tau
+    c = speed * tau * np.sinc(d / (2.0 * np.pi))
+    m = th_k[k] + 0.5 * d
+    x = x_k[k] + c * np.cos(m)
+    y = y_k[k] + c * np.sin(m)
+    theta = th_k[k] + d
+    return x, y, theta, np.full_like(t, float(speed)), u_t
+
+
+def plan_cost(
+    running_cost: RunningCost,
+    start: Sequence[float],
+    controls: Sequence[float] | np.ndarray,
+    ts: float,
+    speed: float,
+    *,
+    goal: Sequence[float] | None = None,
+    goal_radius: float = 0.0,
+    dt_s: float = 1e-3,
+) -> tuple[float, float]:
+    """Integral of running_cost along the kinematic reference (trapezoid, step dt_s).
+
+    Integrates from t = 0 to the first entry of the goal disk (linear interpolation)
+    or to the plan end if ``goal`` is None / not reached.  Returns (cost, end time s).
+    """
+    duration = len(controls) * ts
+    n = int(math.ceil(duration / dt_s))
+    t = np.linspace(0.0, n * dt_s, n + 1)
+    x, y, _, _, _ = reference_rollout(start, controls, ts, speed, t)
+    pts = np.column_stack([x, y])
+    t_end_idx = n
+    if goal is not None:
+        dist = np.hypot(x - goal[0], y - goal[1])
+        inside = np.nonzero(dist <= goal_radius)[0]
+        if inside.size:
+            t_end_idx = int(inside[0])
+    return _integrate_until(running_cost, t, pts, t_end_idx, goal, goal_radius)
+
+
+def _integrate_until(
+    running_cost: RunningCost,
+    t: np.ndarray,
+    pts: np.ndarray,
+    end_idx: int,
+    goal: Sequence[float] | None,
+    goal_radius: float,
+) -> tuple[float, float]:
+    """Trapezoid of running_cost over pts[:end_idx+1]; if pts[end_idx] is inside the
+    goal disk, the last interval is cut at the interpolated entry time."""
+    t = t[: end_idx + 1]
+    pts = pts[: end_idx + 1]
+    if goal is not None and end_idx > 0:
+        d1 = math.hypot(pts[-1, 0] - goal[0], pts[-1, 1] - goal[1])
+        if d1 <= goal_radius:
+            d0 = math.hypot(pts[-2, 0] - goal[0], pts[-2, 1] - goal[1])
+            frac = (d0 - goal_radius) / (d0 - d1) if d0 > d1 else 1.0
+            frac = min(max(frac, 0.0), 1.0)
+            t = t.copy()
+            pts = pts.copy()
+            t[-1] = t[-2] + frac * (t[-1] - t[-2])
+            pts[-1] = pts[-2] + frac * (pts[-1] - pts[-2])
+    if t.size < 2:
+        return 0.0, float(t[-1]) if t.size else 0.0
+    c = np.asarray(running_cost(pts), dtype=float)
+    return float(np.sum(0.5 * (c[1:] + c[:-1]) * np.diff(t))), float(t[-1])
+
+
+def _yaw(qw: float, qx: float, qy: float, qz: float) -> float:
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def execute(
+    world: Any,
+    running_cost: RunningCost,
+    start: Sequence[float],
+    controls: Sequence[float] | np.ndarray,
+    ts: float,
+    speed: float,
+    *,
+    goal: Sequence[float],
+    goal_radius: float,
+    mode: str = "closed",
+    control_rate_hz: float = 100.0,
+    settle_s: float = 2.0,
+    perturbation: Perturbation | None = None,
+    gains: KanayamaGains = DEFAULT_GAINS,
+) -> SimResult:
+    """Run a plan on the MuJoCo robot and accumulate its cost (see module docstring).
+
+    Args:
+        world: planning world (workspace, obstacles, zone_radius, signed_distance).
+        running_cost: cost per second at points (N, 2) -> (N,).
+        start: plan start pose (x m, y m, theta rad).
+        controls: angular velocities u_k (rad/s), each held for ``ts`` s.
+        ts: control period of the plan (s).
+        speed: constant forward speed of the plan (m/s).
+        goal: goal centre (x m, y m); goal_radius: goal disk radius (m).
+        mode: "closed" (Kanayama tracking) or "open" (feed-forward wheel speeds).
+        control_rate_hz: controller rate (Hz); 1 / rate must be a multiple of 2 ms.
+        settle_s: simulated time allowed after the plan's end (s).
+        perturbation: optional model / initial-state deviations.
+        gains: Kanayama gains (closed loop only).
+    """
+    wall0 = time.perf_counter()
+    if mode not in ("closed", "open"):
+        raise ValueError(f"mode must be 'closed' or 'open', got {mode!r}")
+    pert = perturbation or Perturbation()
+    u_plan = np.asarray(controls, dtype=float).ravel()
+
+    spec = arena_spec(
+        world,
+        floor_friction_scale=pert.floor_friction_scale,
+        wheel_radius_scale=1.0 + pert.wheel_radius_mismatch,
+        payload_kg=pert.payload_kg,
+    )
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    true_params = robot_params(model, ROBOT_PREFIX)
+
+    nominal = nominal_robot_params()
+    r_nom, track_nom = nominal.wheel_radius_m, nominal.track_width_m
+    footprint = true_params.footprint_radius_m
+
+    dt = float(model.opt.timestep)
+    n_sub = int(round(1.0 / (control_rate_hz * dt)))
+    if n_sub < 1 or abs(n_sub * dt * control_rate_hz - 1.0) > 1e-9:
+        raise ValueError(f"1/control_rate_hz = {1.0 / control_rate_hz} s is not a multiple of {dt} s")
+    dt_c = n_sub * dt
+    plan_duration = u_plan.size * ts
+    n_ticks = int(math.ceil((plan_duration + settle_s) / dt_c - 1e-9))
+    times = np.arange(n_ticks + 1) * dt_c
+    rx, ry, rth, rv, rw = reference_rollout(start, u_plan, ts, speed, times)
+    rx_l, ry_l, rth_l, rv_l, rw_l = rx.tolist(), ry.tolist(), rth.tolist(), rv.tolist(), rw.tolist()
+    ff_left, ff_right = wheel_speeds_from_twist(rv, rw, r_nom, track_nom)
+    ff_left_l, ff_right_l = ff_left.tolist(), ff_right.tolist()
+
+    # Indices into the compiled model.
+    root = model.joint(ROBOT_PREFIX + "root")
+    qa, va = int(root.qposadr[0]), int(root.dofadr[0])
+    jl, jr = model.joint(ROBOT_PREFIX + "wheel_left"), model.joint(ROBOT_PREFIX + "wheel_right")
+    vl, vr = int(jl.dofadr[0]), int(jr.dofadr[0])
+    act_l = model.actuator(ROBOT_PREFIX + "wheel_left").id
+    act_r = model.actuator(ROBOT_PREFIX + "wheel_right").id
+    ctrl_lim = true_params.wheel_speed_limit_rad_s
+    force_lim = 0.999 * true_params.torque_limit_nm
+    obstacle_mask = np.zeros(model.ngeom, dtype=bool)
+    for name in obstacle_geom_names(world):
+        obstacle_mask[model.geom(name).id] = True
+
+    # Initial state: on the (perturbed) start pose, already moving with the plan's v, u_0.
+    x0 = float(start[0]) + pert.offset_x_m
+    y0 = float(start[1]) + pert.offset_y_m
+    th0 = float(start[2]) + pert.offset_theta_rad
+    u0 = float(u_plan[0]) if u_plan.size else 0.0
+    r_true = true_params.wheel_radius_m
+    data.qpos[qa : qa + 7] = [x0, y0, r_nom, math.cos(th0 / 2), 0.0, 0.0, math.sin(th0 / 2)]
+    data.qvel[va : va + 6] = [speed * math.cos(th0), speed * math.sin(th0), 0.0, 0.0, 0.0, u0]
+    wl0, wr0 = wheel_speeds_from_twist(speed, u0, r_true, true_params.track_width_m)
+    data.qvel[vl], data.qvel[vr] = wl0, wr0
+    data.ctrl[act_l], data.ctrl[act_r] = wl0, wr0
+    mujoco.mj_forward(model, data)
+
+    noise_std = pert.actuator_noise_rad_s
+    noise = None
+    if noise_std > 0.0:
+        rng = pert.rng if pert.rng is not None else np.random.default_rng(0)
+        noise = (rng.standard_normal((n_ticks + 1, 2)) * noise_std).tolist()
+
+    pose = np.zeros((n_ticks + 1, 3))
+    cmd = np.zeros((n_ticks + 1, 2))
+    meas = np.zeros((n_ticks + 1, 2))
+    sat = np.zeros(n_ticks + 1, dtype=bool)
+    qpos, qvel, ctrl, afrc = data.qpos, data.qvel, data.ctrl, data.actuator_force
+    gx, gy, gr2 = float(goal[0]), float(goal[1]), float(goal_radius) ** 2
+    closed = mode == "closed"
+    reached = False
+    collision: CollisionEvent | None = None
+    last = n_ticks
+    step = mujoco.mj_step
+
+    for i in range(n_ticks + 1):
+        x, y, _z, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
+        th = _yaw(qw, qx, qy, qz)
+        pose[i, 0], pose[i, 1], pose[i, 2] = x, y, th
+        meas[i, 0], meas[i, 1] = qvel[vl], qvel[vr]
+        if i > 0 and data.ncon:
+            geoms = data.contact.geom[: data.ncon]
+            hit = obstacle_mask[geoms]
+            if hit.any():
+                row = int(np.nonzero(hit.any(axis=1))[0][0])
+                g_obs, g_rob = geoms[row] if hit[row, 0] else geoms[row, ::-1]
+                collision = CollisionEvent(
+                    time_s=i * dt_c,
+                    position_m=(x, y),
+                    geom_name=model.geom(int(g_obs)).name,
+                    robot_geom_name=model.geom(int(g_rob)).name,
+                )
+                last = i
+                break
+        if (x - gx) ** 2 + (y - gy) ** 2 <= gr2:
+            reached = True
+            last = i
+            break
+        if i == n_ticks:
+            break
+        if closed:
+            v_c, w_c = kanayama_control_scalar(
+                rx_l[i], ry_l[i], rth_l[i], rv_l[i], rw_l[i], x, y, th, gains
+            )
+            c_l = (v_c - 0.5 * track_nom * w_c) / r_nom
+            c_r = (v_c + 0.5 * track_nom * w_c) / r_nom
+        else:
+            c_l, c_r = ff_left_l[i], ff_right_l[i]
+        if noise is not None:
+            c_l += noise[i][0]
+            c_r += noise[i][1]
+        clipped = abs(c_l) > ctrl_lim or abs(c_r) > ctrl_lim
+        cmd[i, 0], cmd[i, 1] = c_l, c_r
+        ctrl[act_l], ctrl[act_r] = c_l, c_r
+        step(model, data, n_sub)
+        sat[i] = clipped or abs(afrc[act_l]) >= force_lim or abs(afrc[act_r]) >= force_lim
+
+    n = last + 1
+    t = times[:n]
+    pose, cmd, meas, sat = pose[:n], cmd[:n], meas[:n], sat[:n]
+    ref = np.column_stack([rx[:n], ry[:n], rth[:n]])
+    pos_err = np.hypot(pose[:, 0] - ref[:, 0], pose[:, 1] - ref[:, 1])
+    head_err = wrap_angle(pose[:, 2] - ref[:, 2])
+    xte = cross_track_error(ref[:, 0], ref[:, 1], ref[:, 2], pose[:, 0], pose[:, 1])
+
+    cost, t_end = _integrate_until(
+        running_cost, t, pose[:, :2], n - 1, goal if reached else None, goal_radius
+    )
+    sd = np.asarray(world.signed_distance(pose[:, :2]), dtype=float)
+    ws = world.workspace
+    wall_d = np.minimum.reduce(
+        [pose[:, 0] - ws.xmin, ws.xmax - pose[:, 0], pose[:, 1] - ws.ymin, ws.ymax - pose[:, 1]]
+    )
+    wall_time = time.perf_counter() - wall0
+    sim_time = float(t_end) if reached else float(t[-1])
+    return SimResult(
+        mode=mode,
+        reached_goal=reached,
+        collided=collision is not None,
+        collision=collision,
+        goal_time_s=float(t_end) if reached else None,
+        cost=cost,
+        sim_time_s=sim_time,
+        wall_time_s=wall_time,
+        real_time_factor=sim_time / wall_time if wall_time > 0 else math.inf,
+        plan_duration_s=plan_duration,
+        control_rate_hz=control_rate_hz,
+        time_s=t,
+        pose=pose,
+        ref_pose=ref,
+        position_error_m=pos_err,
+        heading_error_rad=head_err,
+        cross_track_error_m=xte,
+        wheel_cmd_rad_s=cmd,
+        wheel_meas_rad_s=meas,
+        saturated=sat,
+        max_position_error_m=float(pos_err.max()),
+        rms_position_error_m=float(np.sqrt(np.mean(pos_err**2))),
+        final_position_error_m=float(pos_err[-1]),
+        max_heading_error_rad=float(np.abs(head_err).max()),
+        max_cross_track_error_m=float(np.abs(xte).max()),
+        min_clearance_m=float(sd.min() - footprint) if sd.size else math.inf,
+        min_wall_clearance_m=float(wall_d.min() - footprint),
+        saturation_fraction=float(sat[:-1].mean()) if n > 1 else 0.0,
+    )

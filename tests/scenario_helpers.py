@@ -1,0 +1,21 @@
+"""Small scenario builders shared by the tests."""
+
+from __future__ import annotations
+
+
+def scenario_dict(**overrides) -> dict:
+    """A valid scenario dictionary (as TOML would give) on a GP-prior map; tables can be overridden."""
+    data = {
+        "name": "test",
+        "workspace": {"xmin": -10.0, "xmax": 10.0, "ymin": -10.0, "ymax": 10.0},
+        "start": {"x": -8.0, "y": -8.0, "theta": 0.0},
+        "goal": {"x": 8.0, "y": 8.0, "radius": 1.0},
+        "costmap": {"source": "gp-prior", "seed": 3, "length_scale2": 5.0},
+        "obstacles": [{"type": "circle", "x": 0.0, "y": 0.0, "radius": 2.0}],
+    }
+    for key, value in overrides.items():
+        if value is None:
+            data.pop(key, None)
+        else:
+            data[key] = value
+    return data
