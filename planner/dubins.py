@@ -30,8 +30,12 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
 
 
 def _chord(v_dt: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    # np.sinc(x) = sin(pi x) / (pi x); the chord of an arc of angle phi is L sin(phi/2) / (phi/2).
-    return v_dt * np.sinc(phi / (2 * np.pi))
+    """Chord length of an arc of length v_dt (m) and angle phi (rad): v_dt sin(phi/2) / (phi/2)."""
+    half = 0.5 * np.asarray(phi, dtype=float)
+    ratio = np.ones_like(half)
+    # sin(h)/h is accurate to round-off down to the smallest h; only h = 0 needs the limit 1
+    np.divide(np.sin(half), half, out=ratio, where=half != 0.0)
+    return v_dt * ratio
 
 
 def arc_poses(states: np.ndarray, controls: np.ndarray, speed: float, ts: float,

@@ -14,12 +14,9 @@ from typing import TypeVar
 
 import numpy as np
 
+from planner.dubins import wrap_angle
+
 ArrayLike = TypeVar("ArrayLike", float, np.ndarray)
-
-
-def wrap_angle(angle_rad: ArrayLike) -> ArrayLike:
-    """Wrap an angle (rad) to [-pi, pi)."""
-    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def wheel_speeds_from_twist(

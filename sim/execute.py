@@ -51,6 +51,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from planner.dubins import DubinsCar
 from sim.arena import ROBOT_PREFIX, arena_spec, nominal_robot_params, obstacle_geom_names, robot_params
 from sim.control import (
     DEFAULT_GAINS,
@@ -170,25 +171,13 @@ def reference_rollout(
         x (m), y (m), theta (rad, unwrapped), v (m/s), omega (rad/s) at ``times_s``.
     """
     u = np.asarray(controls, dtype=float).ravel()
-    n = u.size
-    # Knot poses at t_k = k ts, k = 0..n (exact arcs).
-    dth = u * ts
-    th_k = start[2] + np.concatenate(([0.0], np.cumsum(dth)))
-    chord = speed * ts * np.sinc(dth / (2.0 * np.pi))  # sinc(x) = sin(pi x)/(pi x)
-    mid = th_k[:-1] + 0.5 * dth
-    x_k = start[0] + np.concatenate(([0.0], np.cumsum(chord * np.cos(mid))))
-    y_k = start[1] + np.concatenate(([0.0], np.cumsum(chord * np.sin(mid))))
-
     t = np.asarray(times_s, dtype=float)
-    k = np.clip(np.floor(t / ts).astype(int), 0, n)
-    u_t = np.where(k < n, u[np.minimum(k, n - 1)] if n else 0.0, 0.0)
-    tau = t - k * ts
-    d = u_t * tau
-    c = speed * tau * np.sinc(d / (2.0 * np.pi))
-    m = th_k[k] + 0.5 * d
-    x = x_k[k] + c * np.cos(m)
-    y = y_k[k] + c * np.sin(m)
-    theta = th_k[k] + d
+    # The reference is the planning model's own exact rollout; its bound is checked by the caller.
+    car = DubinsCar(speed=float(speed), max_turn_rate=math.inf, ts=float(ts))
+    poses = car.pose_at(start, u, t)
+    k = np.floor(t / ts).astype(int)
+    u_t = np.where((k >= 0) & (k < u.size), u[np.clip(k, 0, max(u.size - 1, 0))] if u.size else 0.0, 0.0)
+    x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
     return x, y, theta, np.full_like(t, float(speed)), u_t
 
 

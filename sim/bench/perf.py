@@ -79,8 +79,41 @@ def map_build_times() -> list[dict[str, Any]]:
     return rows
 
 
+def simulation_speed(scenario_name: str = "smooth-1") -> dict[str, Any]:
+    """Real-time factor of the MuJoCo execution of a CE-RRT plan, closed and open loop."""
+    from planner.planners import make_planner
+    from sim.run import simulate
+
+    sc = load_scenario(scenario_name)
+    plan = make_planner("ce-rrt").plan(sc, np.random.default_rng(0))
+    out: dict[str, Any] = {"scenario": scenario_name, "plan_duration_s": plan.duration}
+    for mode in ("closed", "open"):
+        res = simulate(sc, plan.controls, mode=mode)
+        out[mode] = {"sim_time_s": res.sim_time_s, "wall_time_s": res.wall_time_s,
+                     "real_time_factor": res.real_time_factor, "max_position_error_m": res.max_position_error_m,
+                     "rms_position_error_m": res.rms_position_error_m, "reached_goal": res.reached_goal}
+    return out
+
+
+def reference_figures(names: list[str]) -> list[dict[str, Any]]:
+    """Lower bound, lattice reference J, gap and wall times per scenario."""
+    from planner.reference import reference_report
+
+    rows = []
+    for name in names:
+        rep = reference_report(load_scenario(name), diagnose_heading=False)
+        rows.append({"scenario": name, "lower_bound": rep["lower_bound"]["values"],
+                     "lower_bound_chosen": rep["lower_bound"]["chosen"], "rule": rep["lower_bound"]["rule"],
+                     "lower_bound_s": rep["lower_bound"]["wall_time_s"], "reference_J": rep["reference"]["cost"],
+                     "reference_s": rep["reference"]["wall_time_s"], "gap_percent": rep["gap_percent"]})
+    return rows
+
+
 def run_perf(quick: bool = False) -> dict[str, Any]:
+    from sim.bench.planners_perf import planner_perf
+
     repeats = 5 if quick else 50
+    names = list(builtin_scenarios())
     return {
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "processor": platform.machine(), "cpus": os.cpu_count()},
@@ -88,4 +121,7 @@ def run_perf(quick: bool = False) -> dict[str, Any]:
                                      for n in ("paper-1", "paper-2-obstacles", "smooth-1")],
         "costmap_query": costmap_throughput("paper-1", repeats),
         "costmap_build": map_build_times(),
+        "planners": planner_perf(quick),
+        "simulation": simulation_speed(),
+        "reference": reference_figures(["smooth-1"] if quick else names),
     }

@@ -1,0 +1,174 @@
+"""Plan files: the JSON a planner run writes and the simulator executes.
+
+A plan file holds the scenario name, planner and parameters, seed, ``ts`` (s), ``v`` (m/s), ``start``
+(x m, y m, theta rad), the workspace, the control list ``u`` (rad/s, one per t_s), the states, J, the
+mean cost J / T, length (m), duration (s), success and run statistics. :func:`load_plan` validates the
+file's structure; :func:`check_plan_matches` checks that a plan belongs to a scenario (same start,
+workspace, t_s and v) and that its controls respect the scenario's bound. Problems raise
+:class:`PlanFileError`, whose message is one line naming the file, the field and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json"]
+
+FORMAT = "costaware-plan/1"
+
+
+class PlanFileError(ValueError):
+    def __init__(self, source: str, key: str, problem: str) -> None:
+        super().__init__(f"{source}: {key}: {problem}")
+
+
+@dataclass
+class Plan:
+    """A plan as stored in a plan file."""
+
+    scenario: str
+    planner: str
+    seed: int | None
+    ts: float
+    v: float
+    start: tuple[float, float, float]
+    workspace: tuple[float, float, float, float]
+    u: np.ndarray
+    cost: float
+    mean_cost: float
+    length: float
+    duration: float
+    success: bool
+    params: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+    states: np.ndarray | None = None
+    source: str = "<memory>"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The plan-file dictionary for a planner result on a scenario."""
+    stats = dict(result.stats)
+    if protocol:
+        stats["protocol"] = protocol
+    return _jsonable({
+        "format": FORMAT,
+        "scenario": scenario.name,
+        "planner": result.planner,
+        "params": result.params,
+        "seed": seed,
+        "ts": scenario.car.ts,
+        "v": scenario.car.speed,
+        "start": list(scenario.start),
+        "workspace": list(scenario.workspace.extent),
+        "u": result.controls,
+        "states": result.states,
+        "J": result.cost,
+        "mean_cost": result.mean_cost,
+        "length": result.length,
+        "duration": result.duration,
+        "success": result.success,
+        "stats": stats,
+    })
+
+
+def _number(src: str, data: dict, key: str) -> float:
+    value = data.get(key)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise PlanFileError(src, key, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _vector(src: str, data: dict, key: str, length: int | None) -> np.ndarray:
+    value = data.get(key)
+    ok = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if not ok or (length is not None and len(value) != length):
+        want = f"a list of {length} numbers" if length else "a list of numbers"
+        raise PlanFileError(src, key, f"expected {want}")
+    arr = np.array(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise PlanFileError(src, key, "contains NaN or infinite values")
+    return arr
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read and structurally validate a plan file."""
+    src = str(path)
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise PlanFileError(src, "file", "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PlanFileError(src, "file", f"cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise PlanFileError(src, "json", f"malformed JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict):
+        raise PlanFileError(src, "json", "expected a JSON object")
+    if data.get("format") != FORMAT:
+        raise PlanFileError(src, "format", f"expected {FORMAT!r}, got {data.get('format')!r}")
+    for key in ("scenario", "planner"):
+        if not isinstance(data.get(key), str):
+            raise PlanFileError(src, key, "expected a string")
+    ts, v = _number(src, data, "ts"), _number(src, data, "v")
+    if ts <= 0 or v <= 0:
+        raise PlanFileError(src, "ts" if ts <= 0 else "v", "must be > 0")
+    u = _vector(src, data, "u", None)
+    if u.size == 0:
+        raise PlanFileError(src, "u", "the plan has no controls")
+    states = data.get("states")
+    states_arr = None
+    if states is not None:
+        try:
+            states_arr = np.array(states, dtype=float).reshape(len(u) + 1, 3)
+        except (ValueError, TypeError):
+            raise PlanFileError(src, "states", f"expected {len(u) + 1} states of (x, y, theta)") from None
+    seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise PlanFileError(src, "seed", "expected an integer or null")
+    return Plan(
+        scenario=data["scenario"], planner=data["planner"], seed=seed, ts=ts, v=v,
+        start=tuple(_vector(src, data, "start", 3)), workspace=tuple(_vector(src, data, "workspace", 4)),
+        u=u, cost=_number(src, data, "J"), mean_cost=_number(src, data, "mean_cost"),
+        length=_number(src, data, "length"), duration=_number(src, data, "duration"),
+        success=bool(data.get("success")), params=data.get("params") or {}, stats=data.get("stats") or {},
+        states=states_arr, source=src,
+    )
+
+
+def check_plan_matches(plan: Plan, scenario, tol: float = 1e-9) -> None:
+    """Raise PlanFileError unless the plan belongs to the scenario and its controls are in bounds."""
+    src = plan.source
+    if not np.allclose(plan.start, scenario.start, atol=1e-9, rtol=0):
+        raise PlanFileError(src, "start", f"{list(plan.start)} differs from the scenario's start "
+                            f"{list(scenario.start)} ({scenario.name})")
+    if not np.allclose(plan.workspace, scenario.workspace.extent, atol=1e-9, rtol=0):
+        raise PlanFileError(src, "workspace", f"{list(plan.workspace)} differs from the scenario's workspace "
+                            f"{list(scenario.workspace.extent)} ({scenario.name})")
+    if abs(plan.ts - scenario.car.ts) > tol:
+        raise PlanFileError(src, "ts", f"{plan.ts} s differs from the scenario's t_s = {scenario.car.ts} s")
+    if abs(plan.v - scenario.car.speed) > tol:
+        raise PlanFileError(src, "v", f"{plan.v} m/s differs from the scenario's speed {scenario.car.speed} m/s")
+    worst = float(np.max(np.abs(plan.u)))
+    if worst > scenario.car.max_turn_rate + tol:
+        k = int(np.argmax(np.abs(plan.u)))
+        raise PlanFileError(src, f"u[{k}]", f"|u| = {worst:.6g} rad/s exceeds the bound "
+                            f"{scenario.car.max_turn_rate:.6g} rad/s")

@@ -1,0 +1,218 @@
+"""CEPP: Kobilarov's cross-entropy path planning (Suh & Oh, Sec. II-C, Algorithm 1) over the whole
+trajectory from start to goal, plus the CE machinery CE-RRT reuses.
+
+Parametrisation (the paper leaves it open): a trajectory is M segments of (angular velocity u_j rad/s,
+duration d_j s), the vector X = (u_1..u_M, d_1..d_M); controls at t_s are u_j over the periods whose
+midpoints fall in segment j. p(X; v) is a Gaussian N(mu, Sigma) (full covariance); iteration 0 draws
+from a uniform distribution (Algorithm 1, step 2): u_j ~ U(-u_max, u_max), d_j ~ U(0.5, 2) T_0 / M with
+T_0 the straight-line time |p_start - p_goal| / v. Samples are clipped to |u| <= u_max and
+d_min <= d_j <= d_max before use, and the update uses the clipped (effective) samples so the mean stays
+admissible. Update: mu <- a mu_elite + (1 - a) mu, Sigma <- a Sigma_elite + (1 - a) Sigma + reg I with
+smoothing a = 0.7 (Kroese et al.'s usual range 0.5-0.9). Stop when every standard deviation is below
+``collapse_std`` (the distribution is a delta, step 6) or at ``max_iterations``.
+
+Every sample is cut at its first infeasible period (so it is feasible by construction: a sample that
+runs into an obstacle "stops" there) and at its first state inside the goal disk. The goal is handled
+as in (8): samples that reach the goal rank first, by their mean running cost J / T; the others follow by
+terminal cost C_T. M = 8 segments (Kobilarov used a handful of primitives; 8 gives ~7 s per segment on a
+60 s trajectory, enough to bend around one or two obstacles), N = 100 samples, rho = 0.1.
+
+With obstacles CEPP gets stuck (Fig. 4): its best sample then stops short of the goal and the result is
+a feasible, unsuccessful plan. Failures are returned as such, never hidden.
+
+Ranking inside CE uses a coarser Simpson rule (``ce_resolution_m`` = 0.1 m between cost nodes instead of
+0.05 m) to halve the cost of a CE iteration; the returned controls are re-scored by the exact objective
+(result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.dubins import PAPER_MAX_TURN_RATE
+from planner.planners.base import Budget, PlanResult, register, result_from_controls
+
+__all__ = ["CEBatch", "CEPPParams", "CrossEntropyPlanner", "GaussianCE", "coarse_objective", "evaluate_segments",
+           "segments_to_controls"]
+
+
+def coarse_objective(objective, resolution_m: float):
+    """The same objective with a coarser quadrature / feasibility spacing (m), for ranking CE samples."""
+    if resolution_m <= objective.resolution_m:
+        return objective
+    return dataclasses.replace(objective, resolution_m=resolution_m)
+
+
+def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Segment vectors (N, 2M) = (u_1..u_M, d_1..d_M) -> controls (N, K_max) rad/s and lengths K (N,).
+
+    Period k carries the control of the segment containing its midpoint (k + 1/2) t_s; periods beyond a
+    sample's own length K_i = round(sum d / t_s) (at least 1) repeat its last control and are masked by
+    the caller.
+    """
+    u = x[:, :n_segments]
+    ends = np.cumsum(x[:, n_segments:], axis=1)
+    k = np.maximum(1, np.rint(ends[:, -1] / ts).astype(np.intp))
+    kmax = int(k.max())
+    t = (np.arange(kmax) + 0.5) * ts
+    seg = (t[None, :, None] >= ends[:, None, :]).sum(axis=2)
+    np.minimum(seg, n_segments - 1, out=seg)
+    return np.take_along_axis(u, seg, axis=1), k
+
+
+@dataclass
+class CEBatch:
+    """One evaluated CE batch. length (N,) periods kept (feasible, cut at goal entry); cost (N,) J of the
+    kept part (cost x s); mean_cost J / T (inf for empty); end (N, 3) final state; end_dist (N,) distance
+    (m) of the end to the target; reached (N,) True where the kept part entered the goal disk."""
+
+    controls: np.ndarray
+    states: np.ndarray
+    step_cost: np.ndarray
+    length: np.ndarray
+    cost: np.ndarray
+    mean_cost: np.ndarray
+    end: np.ndarray
+    end_dist: np.ndarray
+    reached: np.ndarray
+    collided: np.ndarray
+
+
+def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: int,
+                      target: np.ndarray) -> CEBatch:
+    """Roll out and score segment vectors (N, 2M) from ``start``, vectorised over samples and periods."""
+    ts = objective.car.ts
+    u, k = segments_to_controls(x, n_segments, ts)
+    ev = objective.evaluate(start, u)
+    n, kmax = u.shape
+    prefix = ev.feasible_prefix()
+    length = np.minimum(prefix, k)
+    # cut at the first state inside the goal disk (a sample that passes through the goal is a solution)
+    inside = ev.goal_distance[:, 1:] < objective.goal_radius
+    idx = np.arange(kmax)[None, :]
+    inside &= idx < length[:, None]
+    reached = inside.any(axis=1)
+    length = np.where(reached, inside.argmax(axis=1) + 1, length)
+    csum = np.concatenate([np.zeros((n, 1)), np.cumsum(ev.step_cost, axis=1)], axis=1)
+    rows = np.arange(n)
+    cost = csum[rows, length]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_cost = np.where(length > 0, cost / (length * ts), np.inf)
+    end = ev.states[rows, length]
+    end_dist = np.hypot(end[:, 0] - target[0], end[:, 1] - target[1])
+    collided = (prefix < k) & ~reached
+    return CEBatch(u, ev.states, ev.step_cost, length, cost, mean_cost, end, end_dist, reached, collided)
+
+
+class GaussianCE:
+    """The sampling distribution p(X; v) over segment vectors, with clipping to the admissible box."""
+
+    def __init__(self, n_segments: int, u_max: float, d_min: float, d_max: float, d_init: tuple[float, float],
+                 smoothing: float, reg: float = 1e-6) -> None:
+        self.m = n_segments
+        self.lo = np.concatenate([np.full(n_segments, -u_max), np.full(n_segments, d_min)])
+        self.hi = np.concatenate([np.full(n_segments, u_max), np.full(n_segments, d_max)])
+        self.d_init = d_init
+        self.smoothing = smoothing
+        self.reg = reg
+        self.mu: np.ndarray | None = None
+        self.cov: np.ndarray | None = None
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        if self.mu is None:  # iteration 0: uniform (Algorithm 1, step 2)
+            u = rng.uniform(self.lo[0], self.hi[0], (n, self.m))
+            d = rng.uniform(self.d_init[0], self.d_init[1], (n, self.m))
+            x = np.concatenate([u, d], axis=1)
+        else:
+            chol = np.linalg.cholesky(self.cov)
+            x = self.mu + rng.standard_normal((n, 2 * self.m)) @ chol.T
+        return np.clip(x, self.lo, self.hi)
+
+    def update(self, elites: np.ndarray) -> None:
+        mu = elites.mean(axis=0)
+        diff = elites - mu
+        cov = diff.T @ diff / max(len(elites) - 1, 1)
+        a = self.smoothing
+        if self.mu is None:
+            self.mu, self.cov = mu, cov
+        else:
+            self.mu = a * mu + (1 - a) * self.mu
+            self.cov = a * cov + (1 - a) * self.cov
+        self.cov = 0.5 * (self.cov + self.cov.T) + self.reg * np.eye(len(mu))
+
+    def max_std(self) -> float:
+        return float(np.sqrt(np.max(np.diag(self.cov)))) if self.cov is not None else np.inf
+
+
+@dataclass(frozen=True)
+class CEPPParams:
+    """CEPP parameters (module docstring): N samples, elite fraction rho, M segments, iteration cap,
+    smoothing a, collapse threshold (rad/s and s), segment duration bounds (s), coarse ranking spacing (m)."""
+
+    n_samples: int = 100
+    rho: float = 0.1
+    n_segments: int = 8
+    max_iterations: int = 100
+    smoothing: float = 0.7
+    collapse_std: float = 0.01
+    u_max: float = PAPER_MAX_TURN_RATE
+    d_min: float = 0.1
+    d_init: tuple[float, float] = (0.5, 2.0)
+    d_max_factor: float = 3.0
+    ce_resolution_m: float = 0.1
+
+
+def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
+    """Order (best first) by (8): goal-reaching samples by mean running cost, then the rest by C_T."""
+    key = np.where(batch.reached, batch.mean_cost, np.inf)
+    return np.lexsort((beta * batch.end_dist**2, key, ~batch.reached))
+
+
+@register("cepp", CEPPParams)
+class CrossEntropyPlanner:
+    """Algorithm 1 from the start to the goal over the whole trajectory."""
+
+    def __init__(self, params: CEPPParams) -> None:
+        self.params = params
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        p = self.params
+        budget = budget if budget is not None else Budget()
+        obj = scenario.objective
+        coarse = coarse_objective(obj, p.ce_resolution_m)
+        start = np.array(scenario.start, dtype=float)
+        goal = np.array(scenario.goal, dtype=float)
+        t0 = max(np.hypot(*(goal - start[:2])) / scenario.car.speed, scenario.car.ts)
+        seg = t0 / p.n_segments
+        dist = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min,
+                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
+        n_elite = max(2, int(round(p.rho * p.n_samples)))
+        best_u = np.empty(0)
+        best_key: tuple | None = None
+        stats = {"extensions": 0, "rollouts": 0, "iterations": 0, "collapsed": False, "unfinished": False}
+        for _ in range(p.max_iterations):
+            if budget.expired():
+                stats["unfinished"] = True
+                break
+            x = dist.sample(rng, p.n_samples)
+            batch = evaluate_segments(coarse, start, x, p.n_segments, goal)
+            stats["rollouts"] += p.n_samples
+            stats["iterations"] += 1
+            order = rank_to_goal(batch, obj.beta)
+            i = int(order[0])
+            key = (not batch.reached[i], batch.mean_cost[i] if batch.reached[i] else batch.end_dist[i])
+            if best_key is None or key < best_key:
+                best_key = key
+                best_u = batch.controls[i, : batch.length[i]].copy()
+            dist.update(x[order[:n_elite]])
+            if dist.max_std() < p.collapse_std:
+                stats["collapsed"] = True
+                break
+        if len(best_u):  # the exact feasibility test (finer than the ranking's) has the last word
+            k = int(obj.evaluate(start, best_u[None, :]).feasible_prefix()[0])
+            best_u = best_u[:k]
+        stats["wall_time_s"] = budget.elapsed()
+        return result_from_controls(self.name, p, scenario, best_u, stats=stats)

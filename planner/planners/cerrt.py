@@ -1,0 +1,174 @@
+"""CE-RRT: the cost-aware navigation strategy of Suh & Oh (Algorithm 2, Sec. III-C).
+
+The RRT loop of :mod:`planner.planners.rrt` with three changes:
+
+1. x_rand by rejection sampling on the cost map: a candidate uniform over the free space (never in a
+   soft-obstacle zone) is accepted with probability max(floor, (C_max - C(p)) / (C_max - C_min)), so
+   low-cost regions get more samples. ``accept_floor`` = 0.1 keeps the most expensive regions reachable
+   (at most a 10:1 density ratio), which RRT's probabilistic completeness needs. With probability
+   ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate;
+   0.2 rather than B-RRT's 0.1 because a CE extension makes far more progress per goal sample).
+2. The extension from x_near (nearest by D) towards x_rand is the modified Algorithm 1: segment vectors
+   as in :mod:`planner.planners.cepp` (``n_segments`` = 3: turn, run, turn is enough to reach any point
+   with a Dubins car), N_t = 50 samples and N_iter = 20 iterations (100 and 50 when x_rand is the goal),
+   two-layer elites: the eta_a = 25 samples with the smallest C_T (distance to x_rand), then the
+   eta_b = 10 of those with the smallest running cost (J / T of the sample, the discrete-time objective of
+   (8)). The CE stops early once the distribution has collapsed (every std < ``collapse_std``).
+   Samples are cut at their first infeasible period, so every candidate is feasible.
+3. Only the first tau seconds of the best trajectory (the first of the eta_b elites of the last
+   iteration; a sample that entered the goal disk wins over those that did not) are added to the tree,
+   re-checked with the exact feasibility test. tau = 4 s (8 m, ~6 turning radii): long enough that about
+   15 good extensions span the 113 m diagonal of the paper's scenarios, short enough that the tree keeps
+   branching. A trajectory that reaches the goal region is added whole (``connect_goal``): truncating a
+   solution of (8) would only force more extensions to re-find it.
+
+Choices where the paper is silent (all parameters):
+
+* ``steer_distance`` = 10 m: a target farther than this is moved onto the segment x_near -> x_rand at
+  that distance. The CE horizon, and so its cost, grows with the target distance, and only tau = 4 s of
+  it is kept; 10 m (5 s) still lets the optimiser see the cost map well beyond the kept part.
+* ``elite_key`` = "mean_cost": the second elite layer ranks by the sample's J / T, the discrete-time
+  objective of (8), as the paper says. Ranking by J instead was measured worse (mean J over 6 seeds:
+  32.7 vs 30.0 on paper-2, 38.0 vs 37.7 on paper-2-obstacles, 30.1 vs 29.2 on paper-4-obstacles, and
+  1.5-1.8x slower): per extension J favours the shortest sample, not the one through cheap ground.
+* ``record_samples`` = 12: the last CE iteration of each successful extension (12 of its samples and its
+  elites, as state trajectories) is kept in ``PlanResult.extras["ce_samples"]`` for recordings; 0 keeps
+  nothing.
+* ``close_distance`` = 2.5 m (about two turning radii of 1.28 m): below it the basic RRT extension (99
+  fixed controls, 1 s) is used, as the paper does when "x_near and x_rand are too close"; a 3-segment CE
+  cannot steer a car to a point inside its own turning circles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.planners.base import register
+from planner.planners.cepp import GaussianCE, coarse_objective, evaluate_segments
+from planner.planners.rrt import BRRTParams, GrowingTree, RRTBase
+
+__all__ = ["CERRT", "CERRTParams"]
+
+
+@dataclass(frozen=True)
+class CERRTParams(BRRTParams):
+    """CE-RRT parameters. Paper values: max_extensions 500, N_t 50 / 100, N_iter 20 / 50, eta_a 25,
+    eta_b 10, the 99 fixed controls of the basic extension. Our choices (module docstring): tau (s),
+    n_segments, steer_distance (m), close_distance (m), accept_floor, goal_bias, smoothing, collapse_std
+    (rad/s and s), segment duration bounds (s, and factors of T_0 / M), ce_resolution_m (m)."""
+
+    n_samples: int = 50
+    n_iterations: int = 20
+    n_samples_goal: int = 100
+    n_iterations_goal: int = 50
+    eta_a: int = 25
+    eta_b: int = 10
+    tau: float = 4.0
+    n_segments: int = 3
+    steer_distance: float = 10.0
+    close_distance: float = 2.5
+    accept_floor: float = 0.1
+    smoothing: float = 0.7
+    collapse_std: float = 0.05
+    d_min: float = 0.1
+    d_init: tuple[float, float] = (0.5, 1.5)
+    d_max_factor: float = 2.0
+    ce_resolution_m: float = 0.1
+    connect_goal: bool = True
+    goal_bias: float = 0.2
+    elite_key: str = "mean_cost"
+    extension_duration: float = 1.0
+    record_samples: int = 12
+
+
+@register("ce-rrt", CERRTParams)
+class CERRT(RRTBase):
+    """Algorithm 2: rejection-sampled x_rand, D-nearest node, CE extension with two-layer elites."""
+
+    def new_stats(self) -> dict:
+        return {"extensions": 0, "rollouts": 0, "failed_extensions": 0, "ce_extensions": 0,
+                "basic_extensions": 0, "goal_extensions": 0, "ce_iterations": 0}
+
+    def sample(self, scenario, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
+        p = self.params
+        if rng.random() < p.goal_bias:
+            return np.array(scenario.goal, dtype=float), True
+        lo, hi = scenario.costmap.value_range
+        span = max(hi - lo, 1e-12)
+        while True:  # rejection sampling on the cost map, 32 candidates at a time
+            cand = scenario.world.sample_free(rng, 32)
+            c = scenario.costmap.values_xy(cand[:, 0], cand[:, 1])
+            accept = np.maximum(p.accept_floor, (hi - c) / span)
+            ok = rng.random(len(cand)) < accept
+            if ok.any():
+                return cand[int(np.argmax(ok))], False
+
+    def extend(self, scenario, tree: GrowingTree, near: int, target: np.ndarray, is_goal: bool,
+               rng: np.random.Generator, stats: dict):
+        p = self.params
+        obj = scenario.objective
+        x_near = tree.nodes[near]
+        delta = target[:2] - x_near[:2]
+        dist = float(np.hypot(*delta))
+        if dist < p.close_distance:
+            stats["basic_extensions"] += 1
+            return super().extend(scenario, tree, near, target, is_goal, rng, stats)
+        if dist > p.steer_distance:
+            target = x_near[:2] + delta * (p.steer_distance / dist)
+            dist = p.steer_distance
+        stats["ce_extensions"] += 1
+        stats["goal_extensions"] += int(is_goal)
+        n, iters = (p.n_samples_goal, p.n_iterations_goal) if is_goal else (p.n_samples, p.n_iterations)
+        seg = dist / scenario.car.speed / p.n_segments
+        ce = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min, p.d_max_factor * seg,
+                        (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
+        coarse = coarse_objective(obj, p.ce_resolution_m)
+        eta_a, eta_b = min(p.eta_a, n), min(p.eta_b, p.eta_a, n)
+        for _ in range(iters):
+            x = ce.sample(rng, n)
+            batch = evaluate_segments(coarse, x_near, x, p.n_segments, target)
+            stats["rollouts"] += n
+            stats["ce_iterations"] += 1
+            # layer 1: closest ends to x_rand (C_T); layer 2: cheapest running cost among them
+            # (a collision is a constraint violation: colliding samples rank after every free one)
+            first = np.lexsort((batch.end_dist, batch.collided))[:eta_a]
+            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
+            elites = first[np.lexsort((running[first], batch.collided[first]))[:eta_b]]
+            ce.update(x[elites])
+            if ce.max_std() < p.collapse_std:
+                break
+        if batch.reached.any():
+            reached = np.flatnonzero(batch.reached)
+            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
+            best = int(reached[np.argmin(running[reached])])
+        else:
+            best = int(elites[0])
+        keep = int(batch.length[best])
+        if not (batch.reached[best] and p.connect_goal):
+            keep = min(keep, max(1, round(p.tau / scenario.car.ts)))
+        if keep == 0:
+            return None
+        u = batch.controls[best, :keep]
+        ev = obj.evaluate(x_near, u[None, :])  # exact feasibility (the ranking used a coarser spacing)
+        k = int(ev.feasible_prefix()[0])
+        if k == 0:
+            return None
+        if p.record_samples:
+            stats.setdefault("ce_samples", []).append(_sample_record(tree.size, batch, elites, p.record_samples))
+        return u[:k].copy(), ev.states[0, : k + 1].copy(), float(ev.step_cost[0, :k].sum())
+
+
+def _sample_record(step: int, batch, elites: np.ndarray, n_samples: int, n_points: int = 30) -> dict:
+    """The last CE iteration of an extension, for recordings: ``n_samples`` of its samples and its elites
+    as state trajectories (each held at its own end), decimated to at most ``n_points`` states."""
+
+    def trajectories(rows: np.ndarray) -> np.ndarray:
+        length = batch.length[rows]
+        k = np.linspace(0, int(length.max()), min(n_points, int(length.max()) + 1)).round().astype(np.intp)
+        idx = np.minimum(k[None, :], length[:, None])
+        return batch.states[rows[:, None], idx].astype(np.float32)
+
+    rows = np.linspace(0, len(batch.length) - 1, min(n_samples, len(batch.length))).round().astype(np.intp)
+    return {"step": int(step), "samples": trajectories(rows), "elites": trajectories(np.asarray(elites))}

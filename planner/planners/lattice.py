@@ -1,0 +1,457 @@
+"""Lattice A*: the feasible near-optimal reference (``lattice-astar``).
+
+A* over (x, y, theta) whose edges are Dubins-car motion primitives: arcs of constant turn rate
+u = m dtheta / (n t_s) (m whole heading bins in n control periods, |u| <= u_max) and straight segments.
+Headings stay exactly on the bins theta_0 + k dtheta (offset by the start heading), positions are
+continuous (hybrid A*): a node keeps the exact end pose of its primitive chain, and one node per
+(position cell, heading bin) survives, the cheapest. The plan is therefore a real control sequence at t_s,
+and the search's J is the objective's J (same exact arcs, same Simpson rule, same feasibility test),
+up to round-off; the result is rescored by :func:`result_from_controls` like every planner's.
+
+The heuristic is the fast-marching cost-to-go from the goal disk (:mod:`planner.reference`), which ignores
+the heading and the turning limit: admissible up to its discretisation error (at 0.1 m it overestimates
+by up to ~0.3 % next to zones, so the plan may be that much above the lattice optimum). Hybrid A*'s
+one-node-per-cell pruning is the other approximation; defaults (64 heading bins, 0.15 m cells, 0.4 /
+0.8 / 1.6 s primitives) were measured at 0.07-0.4 % above the lower bound in 2-11 s on the built-in
+maps, most of the largest gap (paper-4) being the start heading. Expansions are vectorised:
+the ``batch_size`` best open nodes are popped together, and every primitive of every popped node is
+rolled out, costed and checked at once from primitive shapes precomputed per heading bin.
+
+The plan ends at the first state (end of a control period) inside the goal disk: a primitive entering the
+disk is truncated there and becomes a goal entry of the open list; the search stops when a goal entry is
+the cheapest open entry.
+
+Optional refinement (``refine``, off by default): L-BFGS-B on the controls of the lattice plan (box bounds
+|u| <= u_max, analytic gradient of J through the exact rollout, zone, workspace and goal violations as
+quadratic penalties); kept only if the refined controls are feasible, reach the goal and are cheaper.
+Measured: it gains little (0.01 % on paper-1-obstacles and paper-4-obstacles in 1.5-3.7 s, nothing on
+paper-4): the lattice plan already sits in a local minimum of J, and what remains of the gap is the start
+heading and the bound's own error.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.dubins import arc_poses
+from planner.planners.base import Budget, PlanResult, register, result_from_controls
+
+__all__ = ["LatticeAStar", "LatticeParams"]
+
+
+@dataclass(frozen=True)
+class LatticeParams:
+    """Resolution of the lattice and of the search.
+
+    heading_bins: number of heading bins K (dtheta = 2 pi / K), offset by the start heading.
+    cell_size: position cell (m) for duplicate detection: one node per (cell, heading bin).
+    durations: primitive durations in control periods; every whole number of heading bins reachable within
+        |u| <= u_max in that duration is a primitive (straight included).
+    heuristic_resolution: node spacing (m) of the fast-marching heuristic field.
+    heuristic_weight: f = g + w h; 1 keeps A* (near-)optimal.
+    batch_size: open nodes expanded together.
+    max_expansions: give up after this many expansions (returns no plan).
+    refine: polish the lattice plan's controls by L-BFGS-B (kept only if feasible and cheaper).
+    refine_iterations: L-BFGS-B iteration limit.
+    """
+
+    heading_bins: int = 64
+    cell_size: float = 0.15
+    durations: tuple[int, ...] = (2, 4, 8)
+    heuristic_resolution: float = 0.1
+    heuristic_weight: float = 1.0
+    batch_size: int = 256
+    max_expansions: int = 2_000_000
+    refine: bool = False
+    refine_iterations: int = 200
+
+    def __post_init__(self) -> None:
+        if self.heading_bins < 4:
+            raise ValueError(f"heading_bins: expected >= 4, got {self.heading_bins}")
+        if not self.cell_size > 0:
+            raise ValueError(f"cell_size: expected > 0 m, got {self.cell_size}")
+        if not self.durations or any(int(n) != n or n < 1 for n in self.durations):
+            raise ValueError(f"durations: expected positive whole numbers of periods, got {self.durations}")
+        if not self.heuristic_weight >= 0:
+            raise ValueError(f"heuristic_weight: expected >= 0, got {self.heuristic_weight}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size: expected >= 1, got {self.batch_size}")
+
+
+@dataclass
+class _Group:
+    """Primitives of one duration n: turn bins m (P,), controls u (P,), and per heading bin k the sample
+    offsets dx, dy (K, P, n, S) at fractions 1/S..1 of each period."""
+
+    n: int
+    turns: np.ndarray
+    u: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+
+
+def _primitives(car, theta0: float, params: LatticeParams, substeps: int) -> list[_Group]:
+    k_bins = params.heading_bins
+    dtheta = 2 * math.pi / k_bins
+    fractions = np.arange(1, substeps + 1) / substeps
+    groups = []
+    for n in sorted(set(int(d) for d in params.durations)):
+        m_max = int(math.floor(car.max_turn_rate * n * car.ts / dtheta + 1e-12))
+        turns = np.arange(-m_max, m_max + 1)
+        u = turns * dtheta / (n * car.ts)
+        controls = np.repeat(u[:, None], n, axis=1)  # (P, n)
+        p = len(turns)
+        dx = np.empty((k_bins, p, n, substeps))
+        dy = np.empty_like(dx)
+        for k in range(k_bins):
+            start = np.array([0.0, 0.0, theta0 + k * dtheta])
+            states = car.rollout(start, controls)
+            x, y, _ = arc_poses(states, controls, car.speed, car.ts, fractions)
+            dx[k], dy[k] = x, y
+        groups.append(_Group(n, turns, u, dx, dy))
+    return groups
+
+
+class _Nodes:
+    """Growable node table."""
+
+    def __init__(self, capacity: int = 1 << 16) -> None:
+        self.size = 0
+        self.x = np.empty(capacity)
+        self.y = np.empty(capacity)
+        self.k = np.empty(capacity, dtype=np.intp)
+        self.g = np.empty(capacity)
+        self.c = np.empty(capacity)  # running cost at the node (the next period's first Simpson node)
+        self.parent = np.empty(capacity, dtype=np.intp)
+        self.group = np.empty(capacity, dtype=np.intp)
+        self.prim = np.empty(capacity, dtype=np.intp)
+        self.periods = np.empty(capacity, dtype=np.intp)  # periods of the primitive used (truncated at goal)
+        self.key = np.empty(capacity, dtype=np.intp)
+
+    def add(self, **cols: np.ndarray) -> np.ndarray:
+        m = len(cols["x"])
+        if self.size + m > len(self.x):
+            cap = max(2 * len(self.x), self.size + m)
+            for name in ("x", "y", "k", "g", "c", "parent", "group", "prim", "periods", "key"):
+                old = getattr(self, name)
+                new = np.empty(cap, dtype=old.dtype)
+                new[: self.size] = old[: self.size]
+                setattr(self, name, new)
+        ids = np.arange(self.size, self.size + m)
+        for name, value in cols.items():
+            getattr(self, name)[ids] = value
+        self.size += m
+        return ids
+
+
+@register("lattice-astar", LatticeParams)
+class LatticeAStar:
+    """Hybrid A* over Dubins motion primitives with a fast-marching heuristic (see the module docstring)."""
+
+    def __init__(self, params: LatticeParams | None = None, heuristic=None) -> None:
+        """``heuristic``: an optional precomputed :class:`~planner.reference.CostToGo` of this scenario at
+        ``params.heuristic_resolution`` (the reference report reuses the lower bound's field)."""
+        self.params = params if params is not None else LatticeParams()
+        self.heuristic = heuristic
+
+    def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
+        from planner.reference import cost_to_go
+
+        budget = budget if budget is not None else Budget(None)
+        p = self.params
+        t0 = budget.elapsed()
+        heuristic = self.heuristic or cost_to_go(scenario, p.heuristic_resolution)
+        t_heur = budget.elapsed() - t0
+        controls, search = self._search(scenario, heuristic, budget)
+        stats = dict(search)
+        stats["heuristic_time_s"] = t_heur
+        stats["search_time_s"] = budget.elapsed() - t0 - t_heur
+        stats["refined"] = False
+        if controls is not None and p.refine and not budget.expired():
+            t_ref = budget.elapsed()
+            refined = refine_controls(scenario, controls, p.refine_iterations)
+            stats["refine_time_s"] = budget.elapsed() - t_ref
+            stats["unrefined_cost"] = float(scenario.objective.plan_metrics(np.array(scenario.start),
+                                                                            controls).cost)
+            if refined is not None:
+                controls = refined
+                stats["refined"] = True
+        stats["wall_time_s"] = budget.elapsed() - t0
+        if controls is None:
+            controls = np.zeros(0)
+        return result_from_controls(self.name, p, scenario, controls, stats=stats)
+
+    # ------------------------------------------------------------------------------------------ search
+    def search(self, scenario, heuristic, budget: Budget | None = None,
+               free_start_heading: bool = False) -> tuple[np.ndarray | None, dict]:
+        """The lattice search alone: controls (K,) or None, and counters.
+
+        ``free_start_heading`` (a diagnostic) starts from every heading bin at cost 0; the controls then
+        start from ``stats["start_heading"]`` instead of the scenario's heading. The difference in J
+        between the two searches is what the start heading costs the lattice plan (the bound ignores it).
+        """
+        return self._search(scenario, heuristic, budget if budget is not None else Budget(None),
+                            free_start_heading)
+
+    def _search(self, scenario, heuristic, budget: Budget,
+                free_start_heading: bool = False) -> tuple[np.ndarray | None, dict]:
+        p = self.params
+        obj = scenario.objective
+        car = scenario.car
+        world = scenario.world
+        ws = scenario.workspace
+        k_bins = p.heading_bins
+        s = obj.substeps
+        h3 = car.ts / s / 3.0
+        simpson = np.full(s, 2.0)
+        simpson[0::2] = 4.0
+        simpson[-1] = 1.0
+        theta0 = float(scenario.start[2])
+        groups = _primitives(car, theta0, p, s)
+        gx, gy = scenario.goal
+        r_goal = scenario.goal_radius
+        w = p.heuristic_weight
+
+        ncx = int(math.ceil((ws.xmax - ws.xmin) / p.cell_size)) + 1
+        ncy = int(math.ceil((ws.ymax - ws.ymin) / p.cell_size)) + 1
+        n_keys = ncx * ncy * k_bins
+        best_g = np.full(n_keys, np.inf)
+        best_id = np.full(n_keys, -1, dtype=np.intp)
+
+        def keys_of(x: np.ndarray, y: np.ndarray, k: np.ndarray) -> np.ndarray:
+            cx = np.clip(((x - ws.xmin) / p.cell_size).astype(np.intp), 0, ncx - 1)
+            cy = np.clip(((y - ws.ymin) / p.cell_size).astype(np.intp), 0, ncy - 1)
+            return (cy * ncx + cx) * k_bins + k
+
+        nodes = _Nodes()
+        sx, sy = float(scenario.start[0]), float(scenario.start[1])
+        stats = {"expansions": 0, "generated": 1, "batches": 0, "goal_entries": 0, "primitives":
+                 int(sum(len(gr.turns) for gr in groups)), "search_cost": None}
+        if not bool(world.is_free_xy(np.array(sx), np.array(sy))):
+            stats["status"] = "start not free"
+            return None, stats
+        if math.hypot(sx - gx, sy - gy) < r_goal:
+            stats["status"] = "start in goal"
+            return None, stats
+        c0 = float(obj.running_cost_xy(np.array(sx), np.array(sy)))
+        k_roots = np.arange(k_bins) if free_start_heading else np.array([0])
+        nr = len(k_roots)
+        key0 = keys_of(np.full(nr, sx), np.full(nr, sy), k_roots)
+        roots = nodes.add(x=np.full(nr, sx), y=np.full(nr, sy), k=k_roots, g=np.zeros(nr), c=np.full(nr, c0),
+                          parent=np.full(nr, -1), group=np.full(nr, -1), prim=np.full(nr, -1),
+                          periods=np.zeros(nr), key=key0)
+        best_g[key0] = 0.0
+        best_id[key0] = roots
+        h0 = float(heuristic.at_xy(np.array(sx), np.array(sy)))
+        # Heap entries: (f, id, is_goal). Goal entries are nodes too (key -1: never stale).
+        heap: list[tuple[float, int, int]] = [(w * h0, int(r), 0) for r in roots]
+        goal_id = -1
+        status = "exhausted"
+        while heap:
+            if budget.expired():
+                status = "budget expired"
+                break
+            if stats["expansions"] >= p.max_expansions:
+                status = "max expansions"
+                break
+            batch: list[int] = []
+            while heap and len(batch) < p.batch_size:
+                f, nid, is_goal = heap[0]
+                if is_goal:
+                    if not batch:
+                        goal_id = nid
+                    break
+                heapq.heappop(heap)
+                if best_id[nodes.key[nid]] == nid:  # not superseded by a cheaper node of its key
+                    batch.append(nid)
+            if goal_id >= 0:
+                status = "found"
+                break
+            if not batch:
+                continue
+            ids = np.asarray(batch, dtype=np.intp)
+            best_id[nodes.key[ids]] = -2  # expanded: a later node of the key must be strictly cheaper
+            stats["expansions"] += len(ids)
+            stats["batches"] += 1
+            bx, by, bk, bg, bc = nodes.x[ids], nodes.y[ids], nodes.k[ids], nodes.g[ids], nodes.c[ids]
+            for gi, gr in enumerate(groups):
+                n = gr.n
+                nprim = len(gr.turns)
+                px = bx[:, None, None, None] + gr.dx[bk]  # (B, P, n, S)
+                py = by[:, None, None, None] + gr.dy[bk]
+                cost = obj.running_cost_xy(px, py)
+                first = np.concatenate([np.broadcast_to(bc[:, None, None], (len(ids), nprim, 1)),
+                                        cost[:, :, :-1, -1]], axis=2)  # (B, P, n)
+                period_cost = h3 * (first + cost @ simpson)
+                cum = bg[:, None, None] + np.cumsum(period_cost, axis=2)
+                free = world.is_free_xy(px, py).all(axis=3)  # (B, P, n)
+                prefix_free = np.logical_and.accumulate(free, axis=2)
+                ex, ey = px[..., -1], py[..., -1]  # period ends (B, P, n)
+                in_goal = np.hypot(ex - gx, ey - gy) < r_goal
+                enters = in_goal.any(axis=2)
+                j_goal = in_goal.argmax(axis=2)  # first period ending inside
+                bi, pi = np.nonzero(enters)
+                ji = j_goal[bi, pi]
+                ok = prefix_free[bi, pi, ji]
+                bi, pi, ji = bi[ok], pi[ok], ji[ok]
+                if len(bi):
+                    gcost = cum[bi, pi, ji]
+                    kk = (bk[bi] + gr.turns[pi]) % k_bins
+                    gids = nodes.add(x=ex[bi, pi, ji], y=ey[bi, pi, ji], k=kk, g=gcost,
+                                     c=cost[bi, pi, ji, -1], parent=ids[bi], group=np.full(len(bi), gi),
+                                     prim=pi, periods=ji + 1, key=np.full(len(bi), -1))
+                    for f, nid in zip(gcost.tolist(), gids.tolist(), strict=True):
+                        heapq.heappush(heap, (f, nid, 1))
+                    stats["goal_entries"] += len(bi)
+                # Ordinary children: whole primitive feasible and not entering the goal.
+                full = prefix_free[..., -1] & ~enters
+                bi, pi = np.nonzero(full)
+                if not len(bi):
+                    continue
+                cx, cy = ex[bi, pi, -1], ey[bi, pi, -1]
+                kk = (bk[bi] + gr.turns[pi]) % k_bins
+                g_child = cum[bi, pi, -1]
+                keys = keys_of(cx, cy, kk)
+                order = np.lexsort((g_child, keys))  # by key, then g
+                keys_s = keys[order]
+                first_of_key = np.ones(len(order), dtype=bool)
+                first_of_key[1:] = keys_s[1:] != keys_s[:-1]
+                sel = order[first_of_key]
+                sel = sel[g_child[sel] < best_g[keys[sel]] - 1e-12]
+                if not len(sel):
+                    continue
+                bi, pi, keys, g_child = bi[sel], pi[sel], keys[sel], g_child[sel]
+                cx, cy, kk = cx[sel], cy[sel], kk[sel]
+                cids = nodes.add(x=cx, y=cy, k=kk, g=g_child, c=cost[bi, pi, -1, -1], parent=ids[bi],
+                                 group=np.full(len(bi), gi), prim=pi, periods=np.full(len(bi), n), key=keys)
+                best_g[keys] = g_child
+                best_id[keys] = cids
+                fvals = g_child + w * heuristic.at_xy(cx, cy)
+                stats["generated"] += len(cids)
+                for f, nid in zip(fvals.tolist(), cids.tolist(), strict=True):
+                    if math.isfinite(f):
+                        heapq.heappush(heap, (f, nid, 0))
+        stats["status"] = status
+        stats["open_size"] = len(heap)
+        if goal_id < 0:
+            return None, stats
+        stats["search_cost"] = float(nodes.g[goal_id])
+        chain = []
+        nid = goal_id
+        while nodes.parent[nid] >= 0:
+            gr = groups[nodes.group[nid]]
+            chain.append(np.full(int(nodes.periods[nid]), gr.u[nodes.prim[nid]]))
+            nid = nodes.parent[nid]
+        stats["start_heading"] = theta0 + float(nodes.k[nid]) * 2 * math.pi / k_bins
+        controls = np.concatenate(chain[::-1]) if chain else np.zeros(0)
+        # Round-off may push |u| a hair above u_max; the primitive set never exceeds it by construction.
+        controls = np.clip(controls, -car.max_turn_rate, car.max_turn_rate)
+        return controls, stats
+
+
+# ---------------------------------------------------------------------------------------------- refinement
+def _offsets(theta: np.ndarray, u: np.ndarray, f: np.ndarray, speed: float, ts: float):
+    """Exact arc offsets (..., S) from a period's start pose: heading theta (K,), turn rate u (K,),
+    fractions f (S,). Returns dx, dy (K, S)."""
+    phi = u[:, None] * (f * ts)
+    chord = speed * ts * f * np.sinc(phi / (2 * np.pi))
+    mid = theta[:, None] + 0.5 * phi
+    return chord * np.cos(mid), chord * np.sin(mid)
+
+
+def _penalised(u: np.ndarray, scenario, w_zone: float, w_goal: float, margin: float):
+    """J + penalties and its gradient with respect to the controls (K,), by the chain rule through the
+    exact rollout: d p_{k,s} / d u_j = D_{j,S} + t_s R (p_{k,s} - P_{j+1}) for k > j (R: rotation by
+    90 degrees, D the derivative of a period's own arc offset), D_{k,s} for k = j."""
+    obj, car, world = scenario.objective, scenario.car, scenario.world
+    s = obj.substeps
+    ts, v = car.ts, car.speed
+    f = np.arange(1, s + 1) / s
+    x0, y0, th0 = (float(c) for c in scenario.start)
+    k = len(u)
+    theta = th0 + np.concatenate([[0.0], np.cumsum(u * ts)])  # (K+1,)
+    ox, oy = _offsets(theta[:-1], u, f, v, ts)  # (K, S)
+    px0 = x0 + np.concatenate([[0.0], np.cumsum(ox[:, -1])])  # period starts P_k, (K+1,)
+    py0 = y0 + np.concatenate([[0.0], np.cumsum(oy[:, -1])])
+    px, py = px0[:-1, None] + ox, py0[:-1, None] + oy  # samples (K, S)
+    # Simpson weights per sample: the period end is also the next period's first node.
+    simpson = np.full(s, 2.0)
+    simpson[0::2] = 4.0
+    simpson[-1] = 1.0
+    wts = np.broadcast_to(simpson, (k, s)).copy()
+    wts[:-1, -1] += 1.0
+    wts *= ts / s / 3.0
+    c = obj.running_cost_xy(px, py)
+    value = float(np.sum(wts * c) + ts / s / 3.0 * obj.running_cost_xy(np.array(x0), np.array(y0)))
+    e = 1e-5
+    gx = wts * (obj.running_cost_xy(px + e, py) - obj.running_cost_xy(px - e, py)) / (2 * e)
+    gy = wts * (obj.running_cost_xy(px, py + e) - obj.running_cost_xy(px, py - e)) / (2 * e)
+    if len(world.obstacles):
+        viol = np.maximum(world.zone_radius + margin - world.signed_distance_xy(px, py), 0.0)
+        if viol.any():
+            value += w_zone * float(np.sum(viol**2))
+            ddx = (world.signed_distance_xy(px + e, py) - world.signed_distance_xy(px - e, py)) / (2 * e)
+            ddy = (world.signed_distance_xy(px, py + e) - world.signed_distance_xy(px, py - e)) / (2 * e)
+            gx -= 2 * w_zone * viol * ddx
+            gy -= 2 * w_zone * viol * ddy
+    ws = scenario.workspace
+    for arr, lo, hi, grad in ((px, ws.xmin, ws.xmax, gx), (py, ws.ymin, ws.ymax, gy)):
+        out_lo = np.maximum(lo + margin - arr, 0.0)
+        out_hi = np.maximum(arr - (hi - margin), 0.0)
+        value += w_zone * float(np.sum(out_lo**2 + out_hi**2))
+        grad += 2 * w_zone * (out_hi - out_lo)
+    dgx, dgy = px[-1, -1] - scenario.goal[0], py[-1, -1] - scenario.goal[1]
+    dist = math.hypot(dgx, dgy)
+    excess = max(dist - (scenario.goal_radius - 0.1 * margin), 0.0)
+    if excess > 0:
+        value += w_goal * excess**2
+        gx[-1, -1] += 2 * w_goal * excess * dgx / dist
+        gy[-1, -1] += 2 * w_goal * excess * dgy / dist
+    # D_{k,s}: derivative of each period's own offsets with respect to its u (central differences).
+    ex, ey = _offsets(theta[:-1], u + 1e-6, f, v, ts)
+    fx, fy = _offsets(theta[:-1], u - 1e-6, f, v, ts)
+    dx, dy = (ex - fx) / 2e-6, (ey - fy) / 2e-6
+    own = np.sum(gx * dx + gy * dy, axis=1)  # (K,)
+    # Suffix sums over later periods: A = sum G, B = sum G . R p with R p = (-p_y, p_x).
+    a_x = np.concatenate([np.cumsum(gx.sum(axis=1)[::-1])[::-1][1:], [0.0]])
+    a_y = np.concatenate([np.cumsum(gy.sum(axis=1)[::-1])[::-1][1:], [0.0]])
+    b_all = (gy * px - gx * py).sum(axis=1)
+    b = np.concatenate([np.cumsum(b_all[::-1])[::-1][1:], [0.0]])
+    p_next_x, p_next_y = px0[1:], py0[1:]
+    grad_u = own + a_x * dx[:, -1] + a_y * dy[:, -1] + ts * (b - (a_y * p_next_x - a_x * p_next_y))
+    return value, grad_u
+
+
+def refine_controls(scenario, controls: np.ndarray, iterations: int = 200, w_zone: float = 1e4,
+                    w_goal: float = 1e3, margin: float = 0.005) -> np.ndarray | None:
+    """L-BFGS-B polish of a feasible plan's controls (same length, |u| <= u_max), with quadratic penalties
+    for zone and workspace violations (active ``margin`` m before the true limits) and for ending outside
+    the goal disk (less ``margin`` / 10). The result is cut at its first state inside the goal disk and
+    returned only if it is feasible, reaches the goal and is cheaper than ``controls`` by the objective;
+    otherwise None."""
+    from scipy import optimize
+
+    u0 = np.asarray(controls, dtype=float).ravel()
+    if not len(u0):
+        return None
+    obj = scenario.objective
+    start = np.array(scenario.start)
+    base = obj.plan_metrics(start, u0)
+    u_max = scenario.car.max_turn_rate
+    res = optimize.minimize(_penalised, u0, args=(scenario, w_zone, w_goal, margin), jac=True,
+                            method="L-BFGS-B", bounds=[(-u_max, u_max)] * len(u0),
+                            options={"maxiter": int(iterations)})
+    u = np.clip(res.x, -u_max, u_max)
+    ev = obj.evaluate(start, u[None, :])
+    inside = np.nonzero(ev.goal_distance[0, 1:] < scenario.goal_radius)[0]
+    if not len(inside):
+        return None
+    u = u[: inside[0] + 1]
+    m = obj.plan_metrics(start, u)
+    if m.feasible and m.reached_goal and m.cost < base.cost:
+        return u
+    return None

@@ -1,0 +1,117 @@
+"""The deadline protocol of Suh & Oh, Sec. IV-D: repeat independent runs of a planner until a deadline
+(or for a fixed number of runs), keep the best successful one, and record every run.
+
+Run k's generator is ``np.random.Generator(np.random.PCG64(np.random.SeedSequence([trial_seed, k])))``,
+so run k is the same whatever the budget: a 2 s and a 10 s trial share their first runs, and with
+``runs=`` (no deadline) the whole result is bit-for-bit reproducible. A run still going at the deadline
+is stopped through its :class:`~planner.planners.base.Budget` and counted as unfinished, never as a
+success. "Best" means the lowest mean cost J / T (the objective (8) the paper's tables report); pass
+``key="cost"`` to rank by J instead.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.planners.base import Budget, PlanResult, make_planner
+
+__all__ = ["ProtocolResult", "RunRecord", "run_generator", "run_until"]
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run: index k, seed (trial_seed, k), start and end (s since the trial began), outcome, J
+    (cost x s), J / T, and whether it was stopped by the deadline."""
+
+    index: int
+    seed: tuple[int, int]
+    start_s: float
+    end_s: float
+    success: bool
+    cost: float
+    mean_cost: float
+    unfinished: bool
+
+
+@dataclass
+class ProtocolResult:
+    """best: the best successful run's result (None if none succeeded); runs: every run in order;
+    best_so_far: (time s, best key value) each time the best improved; totals: counts."""
+
+    planner: str
+    trial_seed: int
+    key: str
+    best: PlanResult | None
+    best_index: int | None
+    runs: list[RunRecord] = field(default_factory=list)
+    best_so_far: list[tuple[float, float]] = field(default_factory=list)
+    deadline_s: float | None = None
+    elapsed_s: float = 0.0
+
+    @property
+    def totals(self) -> dict[str, int]:
+        n_succ = sum(r.success for r in self.runs)
+        n_unf = sum(r.unfinished for r in self.runs)
+        return {"runs": len(self.runs), "successes": n_succ, "unfinished": n_unf,
+                "failures": len(self.runs) - n_succ - n_unf}
+
+    def best_at(self, t: float) -> float:
+        """The best key value found by time t (s), NaN before the first success."""
+        vals = [c for s, c in self.best_so_far if s <= t]
+        return vals[-1] if vals else float("nan")
+
+
+def run_generator(trial_seed: int, k: int) -> np.random.Generator:
+    """The generator of run k of a trial: depends only on (trial_seed, k)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(trial_seed), int(k)])))
+
+
+def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadline_s: float | None = None,
+              runs: int | None = None, *, key: str = "cost",
+              clock: Callable[[], float] = time.perf_counter) -> ProtocolResult:
+    """Repeat independent runs of ``planner`` (an instance or a registered name) on ``scenario`` until
+    ``deadline_s`` (s of wall time) has passed or ``runs`` runs are done, whichever comes first.
+
+    ``rng_or_seed``: the trial seed (int), or a Generator from which one trial seed is drawn.
+    """
+    if deadline_s is None and runs is None:
+        raise ValueError("run_until: give deadline_s (s), runs, or both")
+    if key not in ("mean_cost", "cost"):
+        raise ValueError(f"run_until: key must be 'mean_cost' or 'cost', got {key!r}")
+    if isinstance(planner, str):
+        planner = make_planner(planner)
+    if isinstance(rng_or_seed, np.random.Generator):
+        trial_seed = int(rng_or_seed.integers(0, 2**63 - 1))
+    else:
+        trial_seed = int(rng_or_seed)
+    t0 = clock()
+    out = ProtocolResult(planner=planner.name, trial_seed=trial_seed, key=key, best=None, best_index=None,
+                         deadline_s=deadline_s)
+    best_val = np.inf
+    k = 0
+    while runs is None or k < runs:
+        start = clock() - t0
+        if deadline_s is not None and start >= deadline_s:
+            break
+        remaining = None if deadline_s is None else deadline_s - start
+        result = planner.plan(scenario, run_generator(trial_seed, k), Budget(remaining, clock=clock))
+        end = clock() - t0
+        # a run that overran the deadline did not finish within it, whatever it returned
+        overran = deadline_s is not None and end > deadline_s
+        unfinished = bool(result.stats.get("unfinished", False)) or overran
+        success = bool(result.success) and not overran
+        out.runs.append(RunRecord(k, (trial_seed, k), start, end, success, float(result.cost),
+                                  float(result.mean_cost), unfinished))
+        if success:
+            val = float(getattr(result, key))
+            if val < best_val:
+                best_val = val
+                out.best, out.best_index = result, k
+                out.best_so_far.append((end, val))
+        k += 1
+    out.elapsed_s = clock() - t0
+    return out

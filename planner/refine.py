@@ -1,0 +1,479 @@
+"""Whole-plan refinement: minimise J over a feasible plan's entire control sequence (issue 8).
+
+Any planner's feasible plan (controls u_0..u_{K-1} at t_s, from the scenario's start) is polished by
+L-BFGS-B on
+
+    F(u, s) = J(u, s) + w_zone sum_n max(R + m_zone - d(q_n), 0)^2          (soft-obstacle zones)
+                      + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border)
+                      + w_goal max(|p_K - p_goal| - (r_goal - m_goal), 0)^2 (end inside the goal disk)
+
+Variables: the controls, |u_k| <= u_max as L-BFGS-B box bounds, and one shared duration scale s: every
+control period lasts s t_s instead of t_s, so at the fixed speed the plan can get shorter (or longer) by
+a continuous amount. J is the objective's own rule (the exact arc rollout, composite Simpson's rule with
+the objective's substeps S on every period, the running cost alpha + C_map + w_Phi Phi); at s = 1 and zero
+penalty weights F equals :meth:`~planner.objective.Objective.plan_metrics`' J to round-off. q_n are the
+Simpson nodes, d the signed distance to the nearest obstacle, b the distance to the workspace border.
+
+Gradient: exact, by reverse-mode differentiation through the exact arc rollout, written in complex
+numbers. With a_k = u_k s t_s and L = v s t_s, the node at fraction f of period k is
+q = P_k + L f e^{i theta_k} E(i a_k f), E(z) = (e^z - 1) / z, theta_k = theta_0 + sum_{j<k} a_j and
+P_{k+1} = P_k + (node at f = 1); adjoints flow back with suffix sums, vectorised over all nodes (no loop
+per node or period). The cost-map gradient is the bilinear map's analytic gradient (``surface="grid"``,
+the surface the evaluator integrates) or the GP posterior mean's analytic gradient (``surface="exact"``,
+the smooth model behind the grid); the signed-distance gradient is analytic for circles and rectangles.
+A test checks all of it against finite differences.
+
+Coarse-to-fine: the controls are first held constant over blocks of ``blocks[0]`` periods (initialised
+with the block means of the plan, which keeps its heading at every block boundary), then over smaller
+blocks, then freed (block 1). The optimum of the scaled problem is then put back on the t_s grid: the
+heading theta(t) of the scaled plan is sampled at multiples of t_s and each period's control is its heading
+change over t_s (so |u| <= u_max still holds, and the heading matches at every grid time); a last
+fixed-grid stage (s = 1) repairs the small difference. Every candidate is cut at its first state inside the
+goal disk, re-verified by :meth:`~planner.objective.Objective.evaluate` (the feasibility check of every
+planner) and kept only if it is feasible, ends in the goal disk and is cheaper than the input plan.
+
+Refinement cannot change the route around obstacles: it is a local method, and the zone penalty keeps
+the path on its side of every obstacle. Restarts (or the lattice search) choose routes; refinement
+polishes them.
+
+Budget: a :class:`~planner.planners.base.Budget` (checked after every L-BFGS-B iteration, one iteration is
+~1-5 ms on the built-in maps) and ``RefineParams.time_limit_s``; without either, refinement is limited by
+iteration counts only and is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from planner.planners.base import Budget, PlanResult, result_from_controls
+
+__all__ = ["PenalisedObjective", "RefineOutcome", "RefineParams", "refine_controls", "refine_result",
+           "resample_to_grid", "signed_distance_and_gradient"]
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Refinement parameters.
+
+    blocks: coarse-to-fine block sizes (control periods) of the scaled stages; 1 frees every control.
+    iterations: L-BFGS-B iteration limit of each scaled stage.
+    polish_iterations: L-BFGS-B iteration limit of the final fixed-grid stage (s = 1).
+    scale_bounds: bounds of the duration scale s (dimensionless).
+    surface: "grid" (the bilinear map the evaluator integrates) or "exact" (the GP posterior mean).
+    zone_weight: w_zone of the zone and border penalties (cost x s / m^2).
+    goal_weight: w_goal of the goal penalty (cost x s / m^2).
+    zone_margin: m_zone, how far (m) before the zone's edge and the border the penalty starts.
+    goal_margin: m_goal, how far (m) inside the goal disk's edge the end is pulled.
+    time_limit_s: an optional cap (s) on top of the budget; None: iteration-limited only.
+    """
+
+    blocks: tuple[int, ...] = (8, 2, 1)
+    iterations: int = 150
+    polish_iterations: int = 100
+    scale_bounds: tuple[float, float] = (0.5, 1.5)
+    surface: str = "grid"
+    zone_weight: float = 1e4
+    goal_weight: float = 1e3
+    zone_margin: float = 0.01
+    goal_margin: float = 0.01
+    time_limit_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.blocks or any(int(b) != b or b < 1 for b in self.blocks):
+            raise ValueError(f"blocks: expected positive whole numbers of periods, got {self.blocks}")
+        if self.surface not in ("grid", "exact"):
+            raise ValueError(f"surface: expected 'grid' or 'exact', got {self.surface!r}")
+        lo, hi = self.scale_bounds
+        if not 0 < lo <= 1 <= hi:
+            raise ValueError(f"scale_bounds: expected 0 < lo <= 1 <= hi, got {self.scale_bounds}")
+        if self.iterations < 0 or self.polish_iterations < 0:
+            raise ValueError("iterations: expected >= 0")
+
+
+@dataclass
+class RefineOutcome:
+    """controls: the refined controls (K',) rad/s, or the input when nothing better was found; cost: their
+    J (cost x s); improved: whether they differ from the input; initial_cost: the input's J; stats."""
+
+    controls: np.ndarray
+    cost: float
+    improved: bool
+    initial_cost: float
+    stats: dict = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------ geometry helpers
+def signed_distance_and_gradient(world, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                                np.ndarray]:
+    """Signed distance d (m) to the nearest obstacle and its gradient (dd/dx, dd/dy) (unitless).
+
+    Same distance as :meth:`~planner.world.World.signed_distance_xy`; the gradient is the analytic one of
+    the nearest obstacle (a unit vector away from it; zero where there are no obstacles). Vectorised over
+    points; one pass per obstacle.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    best = np.full(x.shape, np.inf)
+    gx = np.zeros(x.shape)
+    gy = np.zeros(x.shape)
+    for ob in world.obstacles:
+        dx, dy = x - ob.cx, y - ob.cy
+        if hasattr(ob, "radius"):
+            rho = np.hypot(dx, dy)
+            d = rho - ob.radius
+            safe = np.where(rho > 0, rho, 1.0)
+            ox, oy = np.where(rho > 0, dx / safe, 1.0), np.where(rho > 0, dy / safe, 0.0)
+        else:
+            c, s = math.cos(ob.angle), math.sin(ob.angle)
+            lx, ly = c * dx + s * dy, -s * dx + c * dy
+            sx, sy = np.where(lx >= 0, 1.0, -1.0), np.where(ly >= 0, 1.0, -1.0)
+            qx, qy = np.abs(lx) - ob.half_x, np.abs(ly) - ob.half_y
+            mx, my = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
+            outside = np.hypot(mx, my)
+            d = outside + np.minimum(np.maximum(qx, qy), 0.0)
+            out = outside > 0
+            safe = np.where(out, outside, 1.0)
+            ux = np.where(out, mx / safe, np.where(qx > qy, 1.0, 0.0)) * sx
+            uy = np.where(out, my / safe, np.where(qx > qy, 0.0, 1.0)) * sy
+            ox, oy = c * ux - s * uy, s * ux + c * uy
+        closer = d < best
+        best = np.where(closer, d, best)
+        gx = np.where(closer, ox, gx)
+        gy = np.where(closer, oy, gy)
+    return best, gx, gy
+
+
+def _expm1_over(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """E(z) = (e^z - 1) / z and E'(z) for complex z; Taylor series (16 terms) where |z| < 0.5."""
+    small = np.abs(z) < 0.5
+    zs = np.where(small, z, 0.0)
+    zb = np.where(small, 1.0, z)
+    e = np.zeros_like(z)
+    de = np.zeros_like(z)
+    fact = 1.0
+    power = np.ones_like(z)
+    for n in range(16):  # E = sum z^n / (n+1)!, E' = sum (n+1) z^n / (n+2)!
+        fact *= n + 1
+        e = e + power / fact
+        de = de + (n + 1) * power / (fact * (n + 2))
+        power = power * zs
+    ez = np.exp(zb)
+    e_big = (ez - 1.0) / zb
+    de_big = (ez * (zb - 1.0) + 1.0) / (zb * zb)
+    return np.where(small, e, e_big), np.where(small, de, de_big)
+
+
+# ------------------------------------------------------------------------------------ the objective
+class PenalisedObjective:
+    """F(u, s) of the module docstring and its exact gradient, for one scenario.
+
+    ``surface``: "grid" or "exact" (see :class:`RefineParams`); weights in cost x s / m^2, margins in m.
+    """
+
+    def __init__(self, scenario, surface: str = "grid", zone_weight: float = 1e4, goal_weight: float = 1e3,
+                 zone_margin: float = 0.01, goal_margin: float = 0.01) -> None:
+        self.scenario = scenario
+        self.obj = scenario.objective
+        self.car = scenario.car
+        self.world = scenario.world
+        self.surface = surface
+        self.zone_weight = float(zone_weight)
+        self.goal_weight = float(goal_weight)
+        self.zone_margin = float(zone_margin)
+        self.goal_margin = float(goal_margin)
+        s = self.obj.substeps
+        self.fractions = np.arange(1, s + 1) / s
+        simpson = np.full(s, 2.0)
+        simpson[0::2] = 4.0
+        simpson[-1] = 1.0
+        self.simpson = simpson
+        x0, y0, th0 = (float(c) for c in scenario.start)
+        self.p0 = complex(x0, y0)
+        self.theta0 = th0
+        self.c_start = float(self._cost(np.array([x0]), np.array([y0]))[0][0])
+
+    # running cost C and its gradient (per s, per s per m)
+    def _cost(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        obj = self.obj
+        cm = obj.costmap
+        if self.surface == "exact" and cm.model is not None:
+            c, gx, gy = _model_value_and_gradient(cm, x, y)
+        else:
+            c = cm.values_xy(x, y)
+            g = cm.gradient(np.stack([x, y], axis=-1))
+            gx, gy = g[..., 0], g[..., 1]
+        c = obj.alpha + c
+        if obj.phi_weight and len(self.world.obstacles):
+            d, dx, dy = signed_distance_and_gradient(self.world, x, y)
+            r, nu = self.world.zone_radius, self.world.nu
+            with np.errstate(over="ignore"):
+                logistic = 1.0 / (1.0 + np.exp(nu * (d - r / 2.0)))
+            phi = np.where(d <= 0.0, 1.0, np.where(d > r, 0.0, logistic))
+            dphi = np.where((d > 0.0) & (d <= r), -nu * logistic * (1.0 - logistic), 0.0)
+            c = c + obj.phi_weight * phi
+            gx = gx + obj.phi_weight * dphi * dx
+            gy = gy + obj.phi_weight * dphi * dy
+        return c, gx, gy
+
+    def value_and_grad(self, u: np.ndarray, scale: float = 1.0) -> tuple[float, np.ndarray, float]:
+        """F (cost x s), dF/du (K,) (cost x s per rad/s) and dF/ds for controls u (K,) rad/s and scale s."""
+        u = np.asarray(u, dtype=float)
+        ts, v = self.car.ts, self.car.speed
+        n_sub = len(self.fractions)
+        f = self.fractions
+        h = scale * ts  # period duration (s)
+        big_l = v * h  # period arc length (m)
+        a = u * h  # heading change per period (rad)
+        theta = self.theta0 + np.concatenate([[0.0], np.cumsum(a)])  # (K+1,)
+        e_th = np.exp(1j * theta[:-1])  # (K,)
+        z = 1j * a[:, None] * f  # (K, S)
+        e_z, de_z = _expm1_over(z)
+        rot = big_l * f * e_th[:, None]  # (K, S)
+        o = rot * e_z  # node offsets from the period start
+        p_start = self.p0 + np.concatenate([[0.0], np.cumsum(o[:, -1])])  # P_0..P_K
+        q = p_start[:-1, None] + o  # (K, S) nodes
+        qx, qy = q.real, q.imag
+        c, cgx, cgy = self._cost(qx, qy)
+        k = len(u)
+        wts = np.broadcast_to(self.simpson, (k, n_sub)).copy()
+        wts[:-1, -1] += 1.0  # a period's end is also the next period's first node
+        unit = h / (3.0 * n_sub)
+        integral = unit * (float(np.sum(wts * c)) + self.c_start)
+        value = integral
+        g = unit * wts * (cgx + 1j * cgy)  # adjoint of the nodes (complex: dF/dx + i dF/dy)
+        if self.zone_weight:
+            wz, mz = self.zone_weight, self.zone_margin
+            if len(self.world.obstacles):
+                d, ddx, ddy = signed_distance_and_gradient(self.world, qx, qy)
+                viol = np.maximum(self.world.zone_radius + mz - d, 0.0)
+                if viol.any():
+                    value += wz * float(np.sum(viol * viol))
+                    g = g - 2.0 * wz * viol * (ddx + 1j * ddy)
+            ws = self.scenario.workspace
+            lo_x, hi_x = np.maximum(ws.xmin + mz - qx, 0.0), np.maximum(qx - (ws.xmax - mz), 0.0)
+            lo_y, hi_y = np.maximum(ws.ymin + mz - qy, 0.0), np.maximum(qy - (ws.ymax - mz), 0.0)
+            value += wz * float(np.sum(lo_x**2 + hi_x**2 + lo_y**2 + hi_y**2))
+            g = g + 2.0 * wz * ((hi_x - lo_x) + 1j * (hi_y - lo_y))
+        g_end = 0.0j
+        if self.goal_weight:
+            diff = p_start[-1] - complex(*self.scenario.goal)
+            dist = abs(diff)
+            excess = max(dist - (self.scenario.goal_radius - self.goal_margin), 0.0)
+            if excess > 0:
+                value += self.goal_weight * excess**2
+                g_end = 2.0 * self.goal_weight * excess * diff / dist
+        # adjoint of P_k (k = 0..K), then of each period's end offset d_j = o[j, -1]: sum over k > j
+        g_p = np.concatenate([g.sum(axis=1), [g_end]])
+        g_d = np.cumsum(g_p[::-1])[::-1][1:]  # (K,): sum_{k >= j+1} g_p[k]
+        g_o = g.copy()
+        g_o[:, -1] += g_d
+
+        def re_dot(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+            return x1.real * x2.real + x1.imag * x2.imag
+
+        g_theta = re_dot(g_o, 1j * o).sum(axis=1)  # (K,)
+        g_a = re_dot(g_o, rot * (1j * f) * de_z).sum(axis=1)
+        g_a = g_a + np.concatenate([np.cumsum(g_theta[::-1])[::-1][1:], [0.0]])  # theta_k depends on a_{j<k}
+        g_len = float(re_dot(g_o, o).sum()) / big_l
+        grad_u = g_a * h
+        grad_h = float(np.dot(g_a, u)) + g_len * v + integral / h
+        return value, grad_u, grad_h * ts
+
+
+def _model_value_and_gradient(cm, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The map's exact model (GP posterior mean, normalised like the grid) and its analytic gradient."""
+    from planner.costmap import CostMap, GaussianProcess, LatticeGaussianProcess, se_kernel_1d
+
+    model = cm.model
+    shape = np.shape(x)
+    px, py = np.ravel(x), np.ravel(y)
+    if isinstance(model, CostMap):
+        val = model.values_xy(px, py)
+        grad = model.gradient(np.stack([px, py], axis=-1))
+        gx, gy = grad[:, 0], grad[:, 1]
+    elif isinstance(model, LatticeGaussianProcess):
+        l2, sf2 = model.hyper.length_scale2, model.hyper.sigma_f2
+        ky = se_kernel_1d(py, model.ys, l2)  # (N, ny)
+        kx = se_kernel_1d(px, model.xs, l2)  # (N, nx)
+        dky = ky * (model.ys[None, :] - py[:, None]) / l2
+        dkx = kx * (model.xs[None, :] - px[:, None]) / l2
+        kw = ky @ model.weights  # (N, nx)
+        val = model.prior_mean + sf2 * np.sum(kw * kx, axis=1)
+        gx = sf2 * np.sum(kw * dkx, axis=1)
+        gy = sf2 * np.sum((dky @ model.weights) * kx, axis=1)
+    elif isinstance(model, GaussianProcess):
+        l2, sf2 = model.hyper.length_scale2, model.hyper.sigma_f2
+        ddx = model.sites[None, :, 0] - px[:, None]
+        ddy = model.sites[None, :, 1] - py[:, None]
+        kw = np.exp(-(ddx**2 + ddy**2) / (2 * l2)) * model.weights[None, :]
+        val = model.prior_mean + sf2 * kw.sum(axis=1)
+        gx = sf2 * (kw * ddx).sum(axis=1) / l2
+        gy = sf2 * (kw * ddy).sum(axis=1) / l2
+    else:
+        raise TypeError(f"surface='exact': unsupported cost-map model {type(model).__name__}")
+    sc = cm.scale
+    return ((sc * val + cm.offset).reshape(shape), (sc * gx).reshape(shape), (sc * gy).reshape(shape))
+
+
+# ------------------------------------------------------------------------------------ grid and cut
+def resample_to_grid(u: np.ndarray, scale: float, ts: float) -> np.ndarray:
+    """Controls (K',) at period t_s (s) from controls u (K,) at period scale t_s: each new control is the
+    heading change of the scaled plan over its period / t_s; K' = ceil(K scale) (the end extends straight)."""
+    u = np.asarray(u, dtype=float)
+    h = scale * ts
+    t_old = h * np.arange(len(u) + 1)
+    theta = np.concatenate([[0.0], np.cumsum(u * h)])
+    k_new = max(1, math.ceil(len(u) * scale - 1e-9))
+    theta_new = np.interp(ts * np.arange(k_new + 1), t_old, theta)
+    return np.diff(theta_new) / ts
+
+
+def _cut_and_check(scenario, u: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Cut u at its first state inside the goal disk; (controls, J) if feasible and in the goal, else None."""
+    obj = scenario.objective
+    u_max = scenario.car.max_turn_rate
+    u = np.clip(np.asarray(u, dtype=float), -u_max, u_max)
+    start = np.array(scenario.start)
+    ev = obj.evaluate(start, u[None, :])
+    inside = np.nonzero(ev.goal_distance[0, 1:] < scenario.goal_radius)[0]
+    if not len(inside):
+        return None
+    n = int(inside[0]) + 1
+    if not (ev.start_free[0] and ev.step_free[0, :n].all()):
+        return None
+    return u[:n].copy(), float(ev.step_cost[0, :n].sum())
+
+
+# ------------------------------------------------------------------------------------ the optimiser
+class _OutOfTime(Exception):
+    pass
+
+
+def _blocks(k: int, b: int) -> np.ndarray:
+    return np.arange(0, k, b)
+
+
+def _stage(fun: PenalisedObjective, u: np.ndarray, scale: float, block: int, free_scale: bool,
+           scale_bounds: tuple[float, float], iterations: int, deadline) -> tuple[np.ndarray, float, int]:
+    """One L-BFGS-B stage on block-constant controls (and the scale if ``free_scale``)."""
+    k = len(u)
+    starts = _blocks(k, block)
+    counts = np.diff(np.append(starts, k))
+    z0 = np.add.reduceat(u, starts) / counts
+    u_max = fun.car.max_turn_rate
+    n_z = len(z0)
+    # the scale's variable is s / c so that its gradient is on the scale of the controls'
+    sc_unit = 1.0 / max(k, 1) ** 0.5
+
+    def expand(x: np.ndarray) -> tuple[np.ndarray, float]:
+        return np.repeat(x[:n_z], counts), (x[n_z] * sc_unit if free_scale else scale)
+
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
+        uu, ss = expand(x)
+        val, gu, gs = fun.value_and_grad(uu, ss)
+        gz = np.add.reduceat(gu, starts)
+        if free_scale:
+            gz = np.append(gz, gs * sc_unit)
+        return val, gz
+
+    x0 = np.append(z0, scale / sc_unit) if free_scale else z0
+    bounds = [(-u_max, u_max)] * n_z
+    if free_scale:
+        bounds.append((scale_bounds[0] / sc_unit, scale_bounds[1] / sc_unit))
+    state = {"x": x0.copy(), "nit": 0}
+
+    def callback(intermediate_result) -> None:
+        state["x"] = np.array(intermediate_result.x)
+        state["nit"] += 1
+        if deadline():
+            raise StopIteration
+
+    res = optimize.minimize(f, x0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback,
+                            options={"maxiter": int(iterations), "maxcor": 20})
+    x = res.x if res.success or state["nit"] == 0 else state["x"]
+    if not np.all(np.isfinite(x)):
+        x = x0
+    uu, ss = expand(np.asarray(x, dtype=float))
+    return np.clip(uu, -u_max, u_max), float(ss), int(res.nit)
+
+
+def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None,
+                    params: RefineParams | None = None) -> RefineOutcome:
+    """Refine one plan's controls (K,) rad/s; see the module docstring.
+
+    Returns the input unchanged (``improved`` False) when it is not a feasible plan that reaches the goal,
+    or when no candidate is feasible and cheaper. Stops within ``budget`` (and ``params.time_limit_s``).
+    """
+    p = params if params is not None else RefineParams()
+    t0 = time.perf_counter()
+    u0 = np.asarray(controls, dtype=float).ravel()
+    obj = scenario.objective
+    stats: dict = {"refine_stages": [], "refine_candidates": 0}
+    base = obj.plan_metrics(np.array(scenario.start), u0) if len(u0) else None
+    if base is None or not (base.feasible and base.reached_goal):
+        stats["refine_status"] = "input not a feasible plan"
+        stats["refine_time_s"] = time.perf_counter() - t0
+        return RefineOutcome(u0, float(base.cost) if base else float("nan"), False,
+                             float(base.cost) if base else float("nan"), stats)
+
+    def deadline() -> bool:
+        if budget is not None and budget.expired():
+            return True
+        return p.time_limit_s is not None and time.perf_counter() - t0 >= p.time_limit_s
+
+    fun = PenalisedObjective(scenario, p.surface, p.zone_weight, p.goal_weight, p.zone_margin, p.goal_margin)
+    best_u, best_cost = u0, float(base.cost)
+    ts = scenario.car.ts
+
+    def consider(u_grid: np.ndarray, label: str) -> None:
+        nonlocal best_u, best_cost
+        stats["refine_candidates"] += 1
+        got = _cut_and_check(scenario, u_grid)
+        if got is not None and got[1] < best_cost:
+            best_u, best_cost = got
+            stats["refine_best_stage"] = label
+
+    u, scale = u0.copy(), 1.0
+    status = "done"
+    for block in p.blocks:
+        if deadline():
+            status = "budget expired"
+            break
+        b = min(int(block), len(u))
+        u, scale, nit = _stage(fun, u, scale, b, True, p.scale_bounds, p.iterations, deadline)
+        stats["refine_stages"].append({"block": b, "iterations": nit, "scale": scale})
+        consider(resample_to_grid(u, scale, ts), f"block {b}")
+    # the fixed-grid stage polishes the better of: the last scaled stage on the grid, the best so far
+    if status == "done" and p.polish_iterations and not deadline():
+        grid_u = resample_to_grid(u, scale, ts)
+        got = _cut_and_check(scenario, grid_u)
+        start_u = got[0] if got is not None else best_u
+        u_pol, _, nit = _stage(fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations, deadline)
+        stats["refine_stages"].append({"block": 1, "iterations": nit, "scale": 1.0})
+        consider(u_pol, "grid polish")
+    elif status == "done" and deadline():
+        status = "budget expired"
+    improved = best_u is not u0
+    stats.update(refine_status=status, refine_time_s=time.perf_counter() - t0, refine_improved=improved,
+                 unrefined_cost=float(base.cost))
+    return RefineOutcome(best_u, best_cost, improved, float(base.cost), stats)
+
+
+def refine_result(scenario, result: PlanResult, budget: Budget | None = None,
+                  params: RefineParams | None = None, name: str | None = None) -> PlanResult:
+    """Refine a planner's successful :class:`PlanResult`; the new result is scored by
+    :func:`~planner.planners.base.result_from_controls` like every planner's and keeps the input's tree,
+    extras and stats (plus the refinement's). An unsuccessful result is returned as is."""
+    if not result.success:
+        return result
+    out = refine_controls(scenario, result.controls, budget, params)
+    stats = dict(result.stats)
+    stats.update(out.stats)
+    stats["refined"] = out.improved
+    return result_from_controls(name or result.planner, result.params, scenario, out.controls,
+                                stats=stats, tree=result.tree, extras=result.extras)

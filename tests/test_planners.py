@@ -1,0 +1,137 @@
+"""Planner contract tests (every registered planner) and OMPL-style statistical tests on fixed seeds."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from planner.planners import make_planner, planner_names
+from planner.scenario import load_scenario, parse_scenario
+
+OURS = {"b-rrt", "ca-rrt", "cepp", "ce-rrt"}
+MODULES = {"b-rrt": "rrt", "ca-rrt": "rrt", "cepp": "cepp", "ce-rrt": "cerrt"}
+
+
+def _names() -> list[str]:
+    names = set(planner_names())
+    for name in OURS - names:  # ours must be registered unless its module is not written yet
+        if importlib.util.find_spec(f"planner.planners.{MODULES[name]}") is not None:
+            names.add(name)  # present but unregistered: the test below fails on make_planner
+    return sorted(names)
+
+
+@pytest.fixture(scope="module")
+def small():
+    """paper-1-obstacles cut down to a 29 m trip next to an obstacle: quick for every planner."""
+    raw = load_scenario("paper-1-obstacles").raw
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
+    data["name"] = "small"
+    data["start"] = {"x": -40.0, "y": -40.0, "theta": 0.785398}
+    data["goal"] = {"x": -15.0, "y": -25.0, "radius": 1.0}
+    return parse_scenario(data, "small")
+
+
+def _edge_controls(states: np.ndarray, ts: float) -> np.ndarray:
+    # headings are not wrapped along a rollout, so the control of each period is its heading change / t_s
+    return np.diff(states[:, 2]) / ts
+
+
+@pytest.mark.parametrize("name", _names())
+def test_contract(name: str, small) -> None:
+    planner = make_planner(name)
+    r1 = planner.plan(small, np.random.default_rng(3))
+    r2 = make_planner(name).plan(small, np.random.default_rng(3))
+    # deterministic per seed, bit for bit
+    assert r1.controls.dtype == np.float64
+    assert np.array_equal(r1.controls, r2.controls)
+    assert r1.cost == r2.cost and r1.success == r2.success
+    # controls within the paper's bound
+    assert np.all(np.abs(r1.controls) <= small.car.max_turn_rate + 1e-12)
+    # fields consistent with the objective
+    m = small.objective.plan_metrics(np.array(small.start), r1.controls)
+    assert r1.cost == pytest.approx(m.cost, rel=1e-12, abs=1e-12)
+    assert r1.duration == pytest.approx(len(r1.controls) * small.car.ts)
+    assert r1.length == pytest.approx(r1.duration * small.car.speed)
+    if len(r1.controls):
+        assert r1.mean_cost == pytest.approx(r1.cost / r1.duration)
+    assert r1.states.shape == (len(r1.controls) + 1, 3)
+    assert r1.success == (m.feasible and m.reached_goal and len(r1.controls) > 0)
+    assert r1.feasible, f"{name} returned an infeasible plan"
+    assert "wall_time_s" in r1.stats
+    if name in OURS:  # search-based planners of other modules may count other things
+        for key in ("extensions", "rollouts"):
+            assert key in r1.stats
+    # every edge of the tree is a feasible trajectory
+    if r1.tree is not None:
+        tree = r1.tree
+        assert tree.nodes.shape == (len(tree.parents), 3) and len(tree.edges) == tree.size
+        assert tree.parents[0] == -1 and np.all(tree.parents[1:] < np.arange(1, tree.size))
+        for i in range(1, tree.size):
+            edge = tree.edges[i]
+            assert np.allclose(edge[0], tree.nodes[tree.parents[i]]) and np.allclose(edge[-1], tree.nodes[i])
+            u = _edge_controls(edge, small.car.ts)
+            assert np.all(np.abs(u) <= small.car.max_turn_rate + 1e-9)
+            ev = small.objective.evaluate(edge[0], np.clip(u, -small.car.max_turn_rate,
+                                                           small.car.max_turn_rate)[None, :])
+            assert ev.feasible[0], f"{name}: tree edge {i} is infeasible"
+
+
+@pytest.mark.parametrize("name", sorted(OURS & set(planner_names())))
+def test_budget_expired_gives_unfinished(name: str, small) -> None:
+    from planner.planners.base import Budget
+
+    r = make_planner(name).plan(small, np.random.default_rng(0), Budget(0.0))
+    assert not r.success and r.stats["unfinished"] is True
+
+
+def test_unknown_parameter_is_rejected() -> None:
+    with pytest.raises(ValueError, match="tau_typo"):
+        make_planner("ce-rrt", tau_typo=1.0)
+
+
+def test_paper_defaults() -> None:
+    p = make_planner("ce-rrt").params
+    assert (p.n_samples, p.n_iterations, p.n_samples_goal, p.n_iterations_goal) == (50, 20, 100, 50)
+    assert (p.eta_a, p.eta_b, p.max_extensions, p.n_controls) == (25, 10, 500, 99)
+    from planner.planners.rrt import fixed_controls
+
+    u = fixed_controls()
+    assert len(u) == 99 and u[0] == pytest.approx(-np.pi / 2 + 0.01) and u[-1] == pytest.approx(np.pi / 2 - 0.01)
+
+
+# ------------------------------------------------------------------------------------ statistical tests
+SEEDS = range(10)
+STAT_SCENARIO = "paper-2-obstacles"
+# measured success counts (of 10 single runs) on STAT_SCENARIO with seeds 0..9 (ce-rrt: 10), asserted at
+# that level minus a margin of 2; for cepp the lower bound is vacuous, and the paper's finding (it almost
+# never reaches the goal with obstacles) is asserted as an upper bound instead
+MEASURED = {"b-rrt": 10, "ca-rrt": 4, "cepp": 0}
+MARGIN = 2
+
+
+def _success_count(name: str, scenario) -> tuple[int, list]:
+    results = [make_planner(name).plan(scenario, np.random.default_rng(s)) for s in SEEDS]
+    return sum(r.success for r in results), results
+
+
+@pytest.mark.slow
+def test_cerrt_reaches_goal_9_of_10() -> None:
+    sc = load_scenario(STAT_SCENARIO)
+    n, results = _success_count("ce-rrt", sc)
+    print(f"\nce-rrt on {STAT_SCENARIO}: {n}/10 successes, mean J/T "
+          f"{np.mean([r.mean_cost for r in results if r.success]):.4f}")
+    assert n >= 9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["b-rrt", "ca-rrt", "cepp"])
+def test_other_success_rates(name: str) -> None:
+    sc = load_scenario(STAT_SCENARIO)
+    n, _ = _success_count(name, sc)
+    print(f"\n{name} on {STAT_SCENARIO}: {n}/10 successes")
+    expected = MEASURED[name]
+    assert n >= expected - MARGIN
+    if name == "cepp":  # the paper's finding (Table IV, Fig. 4): CEPP gets stuck with obstacles
+        assert n <= expected + MARGIN

@@ -1,0 +1,117 @@
+"""The deadline protocol: reproducibility, deadline handling, run records, and the paper's cost ordering."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.planners.base import PlanResult
+from planner.protocol import run_generator, run_until
+from planner.scenario import load_scenario, parse_scenario
+
+
+@pytest.fixture(scope="module")
+def small():
+    raw = load_scenario("paper-1").raw
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
+    data["name"] = "small-free"
+    data["goal"] = {"x": -25.0, "y": -25.0, "radius": 1.0}
+    return parse_scenario(data, "small-free")
+
+
+class FakeClock:
+    """A clock that advances only when told to, so deadline tests do not depend on machine speed."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class StubPlanner:
+    """Takes ``step`` fake seconds per run and succeeds on even runs (cost from the generator)."""
+
+    name = "stub"
+
+    def __init__(self, clock: FakeClock, step: float) -> None:
+        self.clock, self.step, self.calls = clock, step, 0
+
+    def plan(self, scenario, rng, budget=None) -> PlanResult:
+        value = float(rng.random())
+        self.clock.t += self.step
+        unfinished = budget is not None and budget.expired()
+        ok = self.calls % 2 == 0 and not unfinished
+        self.calls += 1
+        return PlanResult("stub", {}, ok, np.zeros(1), np.zeros((2, 3)), value, value, 0.2, 0.1, True,
+                          stats={"unfinished": unfinished})
+
+
+def test_runs_reproducible_bit_for_bit(small) -> None:
+    a = run_until("b-rrt", small, 7, runs=3)
+    b = run_until("b-rrt", small, 7, runs=3)
+    assert [r.seed for r in a.runs] == [(7, 0), (7, 1), (7, 2)]
+    assert [(r.success, r.cost) for r in a.runs] == [(r.success, r.cost) for r in b.runs]
+    assert a.best is not None and np.array_equal(a.best.controls, b.best.controls)
+    assert a.totals["runs"] == 3 and a.totals["successes"] == sum(r.success for r in a.runs)
+
+
+def test_run_k_same_under_either_budget(small) -> None:
+    fixed = run_until("b-rrt", small, 11, runs=2)
+    timed = run_until("b-rrt", small, 11, deadline_s=60.0, runs=2)
+    assert [r.cost for r in fixed.runs] == [r.cost for r in timed.runs]
+    g1, g2 = run_generator(11, 1), run_generator(11, 1)
+    assert g1.random() == g2.random()
+
+
+def test_deadline_stops_and_counts_unfinished(small) -> None:
+    clock = FakeClock()
+    planner = StubPlanner(clock, step=3.0)
+    out = run_until(planner, small, 0, deadline_s=10.0, clock=clock)
+    # runs start at 0, 3, 6, 9; the one started at 9 ends at 12 > 10: unfinished, not a success
+    assert [r.start_s for r in out.runs] == [0.0, 3.0, 6.0, 9.0]
+    assert out.runs[-1].unfinished and not out.runs[-1].success
+    assert out.totals == {"runs": 4, "successes": 2, "unfinished": 1, "failures": 1}
+    succ = [r for r in out.runs if r.success]
+    assert out.best is not None and out.best.mean_cost == min(r.mean_cost for r in succ)
+    # the best-so-far curve is non-increasing and timed at run ends
+    vals = [c for _, c in out.best_so_far]
+    assert vals == sorted(vals, reverse=True)
+    assert all(t in [r.end_s for r in succ] for t, _ in out.best_so_far)
+    assert np.isnan(out.best_at(1.0)) and out.best_at(100.0) == vals[-1]
+
+
+def test_seed_from_generator_and_errors(small) -> None:
+    clock = FakeClock()
+    a = run_until(StubPlanner(clock, 1.0), small, np.random.default_rng(5), runs=2, clock=clock)
+    b = run_until(StubPlanner(clock, 1.0), small, np.random.default_rng(5), runs=2, clock=clock)
+    assert a.trial_seed == b.trial_seed and [r.cost for r in a.runs] == [r.cost for r in b.runs]
+    with pytest.raises(ValueError):
+        run_until("b-rrt", small, 0)
+
+
+# ------------------------------------------------------------------------------------ the paper's ordering
+ORDER_SCENARIOS = ["paper-2", "paper-4-obstacles"]
+ORDER_SEEDS = [0, 1, 2]
+ORDER_RUNS = 5
+
+
+def _mean_best(name: str, scenario) -> float:
+    vals = []
+    for seed in ORDER_SEEDS:
+        out = run_until(name, scenario, seed, runs=ORDER_RUNS)
+        assert out.best is not None, f"{name}: no success in {ORDER_RUNS} runs, seed {seed}"
+        vals.append(out.best.cost)
+    return float(np.mean(vals))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario_name", ORDER_SCENARIOS)
+def test_paper_ordering(scenario_name: str) -> None:
+    sc = load_scenario(scenario_name)
+    names = ["ce-rrt", "ca-rrt", "b-rrt"] + ([] if sc.has_obstacles else ["cepp"])
+    means = {n: _mean_best(n, sc) for n in names}
+    print(f"\n{scenario_name}: mean best J over seeds {ORDER_SEEDS}, {ORDER_RUNS} runs: {means}")
+    assert means["ce-rrt"] < means["ca-rrt"] < means["b-rrt"]
+    if "cepp" in means:
+        assert means["ce-rrt"] < means["cepp"]
