@@ -212,7 +212,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     rrd = None
     if args.rrd:
         rrd = _record(args.rrd, sc, plan=best, protocol=proto, summary=_plan_summary(sc, name, seed, best, proto),
-                      params=vars_jsonable(args))
+                      params=vars_jsonable(args) | {"planner": name, "seed": seed, "scenario": sc.name})
     if args.json:
         extra = {"out": args.out, "rrd": str(rrd) if rrd else None}
         print(json.dumps(_plan_summary(sc, name, seed, best, proto) | extra))
@@ -308,8 +308,9 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
                 raise UsageError(f"{folder}: cannot create the log folder: {exc.strerror}") from None
             path = default_recording_path(sc.name, name, seed_for_noise, folder)
         t0 = time.perf_counter()
+        params = vars_jsonable(args) | {"planner": name, "seed": seed, "scenario": sc.name}
         summary["recording"] = str(_record(path, sc, plan=best, protocol=proto, sim=sim, summary=summary,
-                                           running_cost=sc.objective.running_cost, params=vars_jsonable(args)))
+                                           running_cost=sc.objective.running_cost, params=params))
         summary["recording_write_s"] = time.perf_counter() - t0
     return summary
 
