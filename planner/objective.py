@@ -132,8 +132,10 @@ class Objective:
     def evaluate_states(self, states: np.ndarray, controls: np.ndarray) -> Evaluation:
         """As :meth:`evaluate`, for states already rolled out from these controls."""
         s = self.substeps
-        fractions = np.arange(1, s + 1) / s
-        x, y, _ = arc_poses(states, controls, self.car.speed, self.car.ts, fractions)  # (N, K, S)
+        # nodes j / S, j = 1..S of every period; the last is the period's end state, already rolled out
+        xi, yi, _ = arc_poses(states, controls, self.car.speed, self.car.ts, np.arange(1, s) / s)
+        x = np.concatenate([xi, states[:, 1:, 0, None]], axis=2)  # (N, K, S)
+        y = np.concatenate([yi, states[:, 1:, 1, None]], axis=2)
         c_sub = self.running_cost_xy(x, y)
         x0, y0 = states[:, 0, 0], states[:, 0, 1]
         c_start = self.running_cost_xy(x0, y0)
