@@ -14,12 +14,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from planner.planners.base import Budget, PlanResult, make_planner
 
+if TYPE_CHECKING:
+    from planner.refine import RefineParams
+
 __all__ = ["ProtocolResult", "RunRecord", "run_generator", "run_until"]
+
+REFINE_SAFETY_S = 0.05  # s kept free at the deadline when refining (one L-BFGS-B iteration is a few ms)
 
 
 @dataclass(frozen=True)
@@ -72,11 +78,15 @@ def run_generator(trial_seed: int, k: int) -> np.random.Generator:
 
 def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadline_s: float | None = None,
               runs: int | None = None, *, key: str = "cost",
-              clock: Callable[[], float] = time.perf_counter) -> ProtocolResult:
+              clock: Callable[[], float] = time.perf_counter,
+              refine: bool | RefineParams = False) -> ProtocolResult:
     """Repeat independent runs of ``planner`` (an instance or a registered name) on ``scenario`` until
     ``deadline_s`` (s of wall time) has passed or ``runs`` runs are done, whichever comes first.
 
     ``rng_or_seed``: the trial seed (int), or a Generator from which one trial seed is drawn.
+    ``refine``: False (default), True or a :class:`~planner.refine.RefineParams`: refine every successful
+    run's plan (:func:`planner.refine.refine_result`) with the rest of the deadline (less 0.05 s) before
+    recording it.
     """
     if deadline_s is None and runs is None:
         raise ValueError("run_until: give deadline_s (s), runs, or both")
@@ -99,6 +109,13 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
             break
         remaining = None if deadline_s is None else deadline_s - start
         result = planner.plan(scenario, run_generator(trial_seed, k), Budget(remaining, clock=clock))
+        if refine is not False and result.success:
+            from planner.refine import RefineParams, refine_result
+
+            left = None if deadline_s is None else deadline_s - (clock() - t0) - REFINE_SAFETY_S
+            if left is None or left > 0:
+                result = refine_result(scenario, result, Budget(left, clock=clock),
+                                       refine if isinstance(refine, RefineParams) else None)
         end = clock() - t0
         # a run that overran the deadline did not finish within it, whatever it returned
         overran = deadline_s is not None and end > deadline_s

@@ -7,7 +7,7 @@ L-BFGS-B on
                       + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border)
                       + w_goal max(|p_K - p_goal| - (r_goal - m_goal), 0)^2 (end inside the goal disk)
 
-Variables: the controls, |u_k| <= u_max as L-BFGS-B box bounds, and one shared duration scale s: every
+Variables: the controls (in the heading basis below), and one shared duration scale s: every
 control period lasts s t_s instead of t_s, so at the fixed speed the plan can get shorter (or longer) by
 a continuous amount. J is the objective's own rule (the exact arc rollout, composite Simpson's rule with
 the objective's substeps S on every period, the running cost alpha + C_map + w_Phi Phi); at s = 1 and zero
@@ -23,14 +23,24 @@ the surface the evaluator integrates) or the GP posterior mean's analytic gradie
 the smooth model behind the grid); the signed-distance gradient is analytic for circles and rectangles.
 A test checks all of it against finite differences.
 
-Coarse-to-fine: the controls are first held constant over blocks of ``blocks[0]`` periods (initialised
-with the block means of the plan, which keeps its heading at every block boundary), then over smaller
-blocks, then freed (block 1). The optimum of the scaled problem is then put back on the t_s grid: the
-heading theta(t) of the scaled plan is sampled at multiples of t_s and each period's control is its heading
-change over t_s (so |u| <= u_max still holds, and the heading matches at every grid time); a last
-fixed-grid stage (s = 1) repairs the small difference. Every candidate is cut at its first state inside the
-goal disk, re-verified by :meth:`~planner.objective.Objective.evaluate` (the feasibility check of every
-planner) and kept only if it is feasible, ends in the goal disk and is cheaper than the input plan.
+Basis: L-BFGS-B runs in the heading basis, theta_k = theta_0 + sum_{j<k} u_j s t_s (a linear, invertible
+change of the control variables, u_k = (theta_{k+1} - theta_k) / (s t_s)). In the control basis a change
+of u_0 swings the whole rest of the plan about the start (a lever of up to 100 m), and L-BFGS-B crawled
+(measured on a CE-RRT plan of paper-2-obstacles, 1.41 x the bound: the control basis needed ~2000
+iterations to reach 1.183 x, the heading basis reached 1.179 x in ~550); a heading change only shifts the
+rest of the plan. The bound
+|u| <= u_max becomes a smooth penalty ``bound_weight`` max(|u| - (u_max - bound_margin), 0)^2, and the
+result is clipped to u_max before it is verified.
+
+Coarse-to-fine: the controls are first held constant over blocks of ``blocks[0]`` periods (the variables
+are the headings at block ends, linear in between; initialised from the plan, which keeps its heading at
+every block end), then over smaller blocks. The optimum of the scaled problem is then put back on the t_s
+grid: the heading theta(t) of the scaled plan is sampled at multiples of t_s and each period's control is
+its heading change over t_s (so |u| <= u_max still holds, and the heading matches at every grid time); a
+last fixed-grid stage (s = 1, every control free) repairs the small difference. Every candidate is cut
+at its first state inside the goal disk, re-verified by :meth:`~planner.objective.Objective.evaluate`
+(the feasibility check of every planner) and kept only if it is feasible, ends in the goal disk and is
+cheaper than the input plan.
 
 Refinement cannot change the route around obstacles: it is a local method, and the zone penalty keeps
 the path on its side of every obstacle. Restarts (or the lattice search) choose routes; refinement
@@ -46,13 +56,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import optimize
 
-from planner.planners.base import Budget, PlanResult, result_from_controls
+if TYPE_CHECKING:  # planner.planners imports this module (the refined planners); no import cycle at run time
+    from planner.planners.base import Budget, PlanResult
 
-__all__ = ["PenalisedObjective", "RefineOutcome", "RefineParams", "refine_controls", "refine_result",
+__all__ = ["BudgetLess", "PenalisedObjective", "RefineOutcome", "RefineParams", "refine_controls", "refine_result",
            "resample_to_grid", "signed_distance_and_gradient"]
 
 
@@ -69,18 +81,22 @@ class RefineParams:
     goal_weight: w_goal of the goal penalty (cost x s / m^2).
     zone_margin: m_zone, how far (m) before the zone's edge and the border the penalty starts.
     goal_margin: m_goal, how far (m) inside the goal disk's edge the end is pulled.
+    bound_weight: weight of the turn-rate bound's penalty ((cost x s) / (rad/s)^2), see below.
+    bound_margin: the penalty starts at u_max - bound_margin (rad/s); the result is clipped to u_max.
     time_limit_s: an optional cap (s) on top of the budget; None: iteration-limited only.
     """
 
-    blocks: tuple[int, ...] = (8, 2, 1)
-    iterations: int = 150
-    polish_iterations: int = 100
+    blocks: tuple[int, ...] = (8, 2)
+    iterations: int = 60
+    polish_iterations: int = 40
     scale_bounds: tuple[float, float] = (0.5, 1.5)
     surface: str = "grid"
-    zone_weight: float = 1e4
-    goal_weight: float = 1e3
+    zone_weight: float = 1e2
+    goal_weight: float = 1e2
     zone_margin: float = 0.01
     goal_margin: float = 0.01
+    bound_weight: float = 1e3
+    bound_margin: float = 2e-3
     time_limit_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -149,19 +165,13 @@ def signed_distance_and_gradient(world, x: np.ndarray, y: np.ndarray) -> tuple[n
 
 
 def _expm1_over(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """E(z) = (e^z - 1) / z and E'(z) for complex z; Taylor series (16 terms) where |z| < 0.5."""
-    small = np.abs(z) < 0.5
+    """E(z) = (e^z - 1) / z and E'(z) for complex z; Taylor series where |z| < 0.01."""
+    small = np.abs(z) < 1e-2
     zs = np.where(small, z, 0.0)
     zb = np.where(small, 1.0, z)
-    e = np.zeros_like(z)
-    de = np.zeros_like(z)
-    fact = 1.0
-    power = np.ones_like(z)
-    for n in range(16):  # E = sum z^n / (n+1)!, E' = sum (n+1) z^n / (n+2)!
-        fact *= n + 1
-        e = e + power / fact
-        de = de + (n + 1) * power / (fact * (n + 2))
-        power = power * zs
+    # E = sum z^n / (n+1)!, E' = sum (n+1) z^n / (n+2)!; five terms are exact to round-off for |z| < 0.01
+    e = 1.0 + zs * (1 / 2 + zs * (1 / 6 + zs * (1 / 24 + zs / 120)))
+    de = 1 / 2 + zs * (1 / 3 + zs * (1 / 8 + zs * (1 / 30 + zs / 144)))
     ez = np.exp(zb)
     e_big = (ez - 1.0) / zb
     de_big = (ez * (zb - 1.0) + 1.0) / (zb * zb)
@@ -223,12 +233,42 @@ class PenalisedObjective:
     def value_and_grad(self, u: np.ndarray, scale: float = 1.0) -> tuple[float, np.ndarray, float]:
         """F (cost x s), dF/du (K,) (cost x s per rad/s) and dF/ds for controls u (K,) rad/s and scale s."""
         u = np.asarray(u, dtype=float)
+        ts = self.car.ts
+        h = scale * ts
+        value, g_th, g_a, g_s = self._core(u * h, scale)
+        g_a = g_a + np.concatenate([np.cumsum(g_th[::-1])[::-1][1:], [0.0]])  # theta_k depends on a_{j<k}
+        return value, g_a * h, g_s + float(np.dot(g_a, u)) * ts
+
+    def value_and_grad_headings(self, theta: np.ndarray, scale: float = 1.0, bound_weight: float = 0.0,
+                                bound: float | None = None) -> tuple[float, np.ndarray, float]:
+        """F in the heading basis: theta (K,) the headings (rad) at the ends of the K periods (the start's is
+        fixed), so u_k = (theta_{k+1} - theta_k) / (s t_s). Adds bound_weight sum max(|u| - bound, 0)^2
+        ((cost x s) / (rad/s)^2; ``bound`` rad/s, default u_max) in place of box bounds on u. Returns F,
+        dF/dtheta (K,) and dF/ds."""
+        theta = np.asarray(theta, dtype=float)
+        ts = self.car.ts
+        h = scale * ts
+        a = np.diff(np.concatenate([[self.theta0], theta]))
+        value, g_th, g_a, g_s = self._core(a, scale)
+        if bound_weight:
+            lim = self.car.max_turn_rate if bound is None else bound
+            excess = np.maximum(np.abs(a) / h - lim, 0.0)
+            if excess.any():
+                value += bound_weight * float(np.sum(excess**2))
+                g_a = g_a + 2.0 * bound_weight * excess * np.sign(a) / h
+                g_s -= 2.0 * bound_weight * float(np.sum(excess * np.abs(a))) / (h * scale)
+        grad = g_a.copy()
+        grad[:-1] += g_th[1:] - g_a[1:]
+        return value, grad, g_s
+
+    def _core(self, a: np.ndarray, scale: float) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """F for heading changes a (K,) rad per period of scale t_s; direct partials: dF/dtheta_k (heading
+        at the start of period k, others fixed), dF/da_k (others fixed) and dF/ds at fixed a."""
         ts, v = self.car.ts, self.car.speed
         n_sub = len(self.fractions)
         f = self.fractions
         h = scale * ts  # period duration (s)
         big_l = v * h  # period arc length (m)
-        a = u * h  # heading change per period (rad)
         theta = self.theta0 + np.concatenate([[0.0], np.cumsum(a)])  # (K+1,)
         e_th = np.exp(1j * theta[:-1])  # (K,)
         z = 1j * a[:, None] * f  # (K, S)
@@ -239,7 +279,7 @@ class PenalisedObjective:
         q = p_start[:-1, None] + o  # (K, S) nodes
         qx, qy = q.real, q.imag
         c, cgx, cgy = self._cost(qx, qy)
-        k = len(u)
+        k = len(a)
         wts = np.broadcast_to(self.simpson, (k, n_sub)).copy()
         wts[:-1, -1] += 1.0  # a period's end is also the next period's first node
         unit = h / (3.0 * n_sub)
@@ -278,11 +318,8 @@ class PenalisedObjective:
 
         g_theta = re_dot(g_o, 1j * o).sum(axis=1)  # (K,)
         g_a = re_dot(g_o, rot * (1j * f) * de_z).sum(axis=1)
-        g_a = g_a + np.concatenate([np.cumsum(g_theta[::-1])[::-1][1:], [0.0]])  # theta_k depends on a_{j<k}
         g_len = float(re_dot(g_o, o).sum()) / big_l
-        grad_u = g_a * h
-        grad_h = float(np.dot(g_a, u)) + g_len * v + integral / h
-        return value, grad_u, grad_h * ts
+        return value, g_theta, g_a, (g_len * v + integral / h) * ts
 
 
 def _model_value_and_gradient(cm, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -350,39 +387,52 @@ def _cut_and_check(scenario, u: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 
 # ------------------------------------------------------------------------------------ the optimiser
-class _OutOfTime(Exception):
-    pass
+class BudgetLess:
+    """A view of a :class:`~planner.planners.base.Budget` that expires ``margin_s`` (s) early, so that work
+    stopped at it (plus one last iteration) still ends within the budget."""
 
+    def __init__(self, budget: Budget, margin_s: float) -> None:
+        self.budget = budget
+        self.margin_s = float(margin_s)
 
-def _blocks(k: int, b: int) -> np.ndarray:
-    return np.arange(0, k, b)
+    def expired(self) -> bool:
+        b = self.budget
+        return b.seconds is not None and b.elapsed() >= b.seconds - self.margin_s
 
 
 def _stage(fun: PenalisedObjective, u: np.ndarray, scale: float, block: int, free_scale: bool,
-           scale_bounds: tuple[float, float], iterations: int, deadline) -> tuple[np.ndarray, float, int]:
-    """One L-BFGS-B stage on block-constant controls (and the scale if ``free_scale``)."""
+           scale_bounds: tuple[float, float], iterations: int, bound_weight: float, bound: float,
+           deadline) -> tuple[np.ndarray, float, int]:
+    """One L-BFGS-B stage in the heading basis, on controls held constant over blocks of ``block`` periods
+    (variables: the headings at block ends, linear in between), and on the scale if ``free_scale``."""
     k = len(u)
-    starts = _blocks(k, block)
-    counts = np.diff(np.append(starts, k))
-    z0 = np.add.reduceat(u, starts) / counts
-    u_max = fun.car.max_turn_rate
-    n_z = len(z0)
-    # the scale's variable is s / c so that its gradient is on the scale of the controls'
-    sc_unit = 1.0 / max(k, 1) ** 0.5
+    ts = fun.car.ts
+    h0 = scale * ts
+    theta_full = fun.theta0 + np.concatenate([[0.0], np.cumsum(u * h0)])  # (K+1,)
+    knots = np.unique(np.append(np.arange(0, k, block), k))  # block ends, 0 and K included
+    idx = np.arange(1, k + 1)
+    right = np.searchsorted(knots, idx)  # knot at or after each period end
+    left = right - 1
+    w = (idx - knots[left]) / (knots[right] - knots[left])
+    n_z = len(knots) - 1
+    z0 = theta_full[knots[1:]]
+    sc_unit = 1.0 / max(k, 1) ** 0.5  # the scale's variable is s / c: gradients of like size
 
     def expand(x: np.ndarray) -> tuple[np.ndarray, float]:
-        return np.repeat(x[:n_z], counts), (x[n_z] * sc_unit if free_scale else scale)
+        full = np.concatenate([[fun.theta0], x[:n_z]])
+        return (1.0 - w) * full[left] + w * full[right], (x[n_z] * sc_unit if free_scale else scale)
 
     def f(x: np.ndarray) -> tuple[float, np.ndarray]:
-        uu, ss = expand(x)
-        val, gu, gs = fun.value_and_grad(uu, ss)
-        gz = np.add.reduceat(gu, starts)
+        th, ss = expand(x)
+        val, g_th, g_s = fun.value_and_grad_headings(th, ss, bound_weight, bound)
+        gz = (np.bincount(left, (1.0 - w) * g_th, minlength=n_z + 1)
+              + np.bincount(right, w * g_th, minlength=n_z + 1))[1:]
         if free_scale:
-            gz = np.append(gz, gs * sc_unit)
+            gz = np.append(gz, g_s * sc_unit)
         return val, gz
 
     x0 = np.append(z0, scale / sc_unit) if free_scale else z0
-    bounds = [(-u_max, u_max)] * n_z
+    bounds = [(None, None)] * n_z
     if free_scale:
         bounds.append((scale_bounds[0] / sc_unit, scale_bounds[1] / sc_unit))
     state = {"x": x0.copy(), "nit": 0}
@@ -394,11 +444,13 @@ def _stage(fun: PenalisedObjective, u: np.ndarray, scale: float, block: int, fre
             raise StopIteration
 
     res = optimize.minimize(f, x0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback,
-                            options={"maxiter": int(iterations), "maxcor": 20})
+                            options={"maxiter": int(iterations), "maxcor": 20, "maxls": 50})
     x = res.x if res.success or state["nit"] == 0 else state["x"]
     if not np.all(np.isfinite(x)):
         x = x0
-    uu, ss = expand(np.asarray(x, dtype=float))
+    th, ss = expand(np.asarray(x, dtype=float))
+    uu = np.diff(np.concatenate([[fun.theta0], th])) / (ss * ts)
+    u_max = fun.car.max_turn_rate
     return np.clip(uu, -u_max, u_max), float(ss), int(res.nit)
 
 
@@ -429,11 +481,13 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
     fun = PenalisedObjective(scenario, p.surface, p.zone_weight, p.goal_weight, p.zone_margin, p.goal_margin)
     best_u, best_cost = u0, float(base.cost)
     ts = scenario.car.ts
+    bound = scenario.car.max_turn_rate - p.bound_margin
 
     def consider(u_grid: np.ndarray, label: str) -> None:
         nonlocal best_u, best_cost
         stats["refine_candidates"] += 1
         got = _cut_and_check(scenario, u_grid)
+        stats["refine_stages"][-1]["cost"] = None if got is None else got[1]
         if got is not None and got[1] < best_cost:
             best_u, best_cost = got
             stats["refine_best_stage"] = label
@@ -445,7 +499,8 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
             status = "budget expired"
             break
         b = min(int(block), len(u))
-        u, scale, nit = _stage(fun, u, scale, b, True, p.scale_bounds, p.iterations, deadline)
+        u, scale, nit = _stage(fun, u, scale, b, True, p.scale_bounds, p.iterations, p.bound_weight,
+                               bound, deadline)
         stats["refine_stages"].append({"block": b, "iterations": nit, "scale": scale})
         consider(resample_to_grid(u, scale, ts), f"block {b}")
     # the fixed-grid stage polishes the better of: the last scaled stage on the grid, the best so far
@@ -453,7 +508,8 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
         grid_u = resample_to_grid(u, scale, ts)
         got = _cut_and_check(scenario, grid_u)
         start_u = got[0] if got is not None else best_u
-        u_pol, _, nit = _stage(fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations, deadline)
+        u_pol, _, nit = _stage(fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations,
+                               p.bound_weight, bound, deadline)
         stats["refine_stages"].append({"block": 1, "iterations": nit, "scale": 1.0})
         consider(u_pol, "grid polish")
     elif status == "done" and deadline():
@@ -465,15 +521,23 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
 
 
 def refine_result(scenario, result: PlanResult, budget: Budget | None = None,
-                  params: RefineParams | None = None, name: str | None = None) -> PlanResult:
-    """Refine a planner's successful :class:`PlanResult`; the new result is scored by
-    :func:`~planner.planners.base.result_from_controls` like every planner's and keeps the input's tree,
-    extras and stats (plus the refinement's). An unsuccessful result is returned as is."""
+                  params: RefineParams | None = None, name: str | None = None,
+                  planner_params: dict | None = None) -> PlanResult:
+    """Refine a planner's successful :class:`PlanResult` within ``budget``.
+
+    The new result is scored by :func:`~planner.planners.base.result_from_controls` like every planner's
+    and keeps the input's tree, extras and stats (plus the refinement's: ``refined``, ``unrefined_cost``,
+    ``refine_time_s``, ...); ``name`` and ``planner_params`` replace the input's when given. An unsuccessful
+    result is returned as is.
+    """
+    from planner.planners.base import result_from_controls
+
     if not result.success:
         return result
     out = refine_controls(scenario, result.controls, budget, params)
     stats = dict(result.stats)
     stats.update(out.stats)
     stats["refined"] = out.improved
-    return result_from_controls(name or result.planner, result.params, scenario, out.controls,
-                                stats=stats, tree=result.tree, extras=result.extras)
+    return result_from_controls(name or result.planner,
+                                planner_params if planner_params is not None else result.params, scenario,
+                                out.controls, stats=stats, tree=result.tree, extras=result.extras)

@@ -476,6 +476,63 @@ def cmd_bench_perf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _csv(text: str | None, flag: str, cast=str) -> list | None:
+    if text is None:
+        return None
+    try:
+        items = [cast(x.strip()) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"{flag}: expected a comma-separated list, got {text!r}") from None
+    if not items:
+        raise UsageError(f"{flag}: the list is empty")
+    return items
+
+
+def cmd_bench_paper(args: argparse.Namespace) -> int:
+    from sim.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, bench_paper
+
+    if args.deadlines is not None and args.runs is not None:
+        raise UsageError("--deadlines and --runs are exclusive")
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers and --scheduler are exclusive")
+    deadlines = _csv(args.deadlines, "--deadlines", float) or list(PAPER_DEADLINES)
+    if any(not (d > 0) for d in deadlines):
+        raise UsageError(f"--deadlines: expected positive seconds, got {args.deadlines}")
+    for flag, value in (("--runs", args.runs), ("--trials", args.trials), ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise UsageError(f"{flag}: expected a positive integer, got {value}")
+    out = args.out or f"results/{args.set}"
+    try:
+        summary = bench_paper(out, scenarios=_csv(args.scenarios, "--scenarios"), scenario_set=args.set,
+                              planners=_csv(args.planners, "--planners") or list(PAPER_PLANNERS),
+                              deadlines=deadlines, runs=args.runs, trials=args.trials, workers=args.workers,
+                              scheduler=args.scheduler, resume=args.resume, base_seed=args.seed,
+                              simulate=not args.no_sim, reference=not args.no_reference,
+                              progress=sys.stderr.isatty())
+    except (ValueError, FileExistsError) as exc:
+        raise UsageError(str(exc)) from None
+    print(f"sweep: {summary['ran']} tasks run, {summary['skipped']} already done, {len(summary['errors'])} errors, "
+          f"{summary['wall_s']:.1f} s; results in {Path(out) / 'results.sqlite'}")
+    for err in summary["errors"]:
+        print(f"  error: {err}", file=sys.stderr)
+    print(f"next: costaware bench report {out}")
+    return 0 if not summary["errors"] else 1
+
+
+def cmd_bench_report(args: argparse.Namespace) -> int:
+    from sim.bench.ompl_export import export_ompl
+    from sim.bench.report import bench_report
+
+    folder = Path(args.dir)
+    if not (folder / "results.sqlite").is_file():
+        raise UsageError(f"{folder}: no results.sqlite here (run costaware bench paper --out {folder} first)")
+    made = bench_report(folder)
+    ompl = export_ompl(folder)
+    print(f"wrote {folder / 'report.md'} and {len(made.get('figures', []))} figures; OMPL benchmark files in "
+          f"{folder / 'ompl'} ({len(ompl.get('logs', []))} logs + benchmark.db)")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------- main
 def _add_plan_options(a: argparse.ArgumentParser) -> None:
     a.add_argument("--planner", help=f"planner name (default: the scenario's, else {DEFAULT_PLANNER})")
@@ -559,6 +616,24 @@ def build_parser() -> argparse.ArgumentParser:
     a = bs.add_parser("perf", help="throughput and timing figures as JSON")
     a.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     a.set_defaults(func=cmd_bench_perf)
+    a = bs.add_parser("paper", help="the paper's sweep: deadline protocol x planners x trials, reference, MuJoCo")
+    a.add_argument("--set", default="paper", help="scenario set (default: paper)")
+    a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (instead of --set)")
+    a.add_argument("--planners", help="comma-separated planner names (default: b-rrt,ca-rrt,cepp,ce-rrt)")
+    a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 2,4,6,8,10)")
+    a.add_argument("--runs", type=int, help="a fixed number of runs per trial instead of deadlines (reproducible)")
+    a.add_argument("--trials", type=int, default=10)
+    a.add_argument("--seed", type=int, default=0, help="base seed of the trial seeds")
+    a.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
+    a.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
+    a.add_argument("--out", help="results folder (default: results/<set>)")
+    a.add_argument("--resume", action="store_true", help="skip what the results file already holds")
+    a.add_argument("--no-sim", action="store_true", help="do not execute the best plans in MuJoCo")
+    a.add_argument("--no-reference", action="store_true", help="do not compute the lower bound and lattice")
+    a.set_defaults(func=cmd_bench_paper)
+    a = bs.add_parser("report", help="Markdown tables and PNG figures of a sweep, plus OMPL benchmark files")
+    a.add_argument("dir")
+    a.set_defaults(func=cmd_bench_report)
     return p
 
 

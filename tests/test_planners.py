@@ -43,10 +43,11 @@ def test_contract(name: str, small) -> None:
     planner = make_planner(name)
     r1 = planner.plan(small, np.random.default_rng(3))
     r2 = make_planner(name).plan(small, np.random.default_rng(3))
-    # deterministic per seed, bit for bit
+    # deterministic per seed, bit for bit (external peers under a wall-clock cap declare they are not)
     assert r1.controls.dtype == np.float64
-    assert np.array_equal(r1.controls, r2.controls)
-    assert r1.cost == r2.cost and r1.success == r2.success
+    if getattr(planner, "bit_for_bit", True):
+        assert np.array_equal(r1.controls, r2.controls)
+        assert r1.cost == r2.cost and r1.success == r2.success
     # controls within the paper's bound
     assert np.all(np.abs(r1.controls) <= small.car.max_turn_rate + 1e-12)
     # fields consistent with the objective

@@ -79,6 +79,9 @@ class PlanResult:
 
 
 class Planner(Protocol):
+    """What every registered planner provides. ``bit_for_bit`` (default True when absent) is False only for
+    peers that search inside an external library under a wall-clock cap (OMPL)."""
+
     name: ClassVar[str]
     params: Any
 

@@ -21,12 +21,9 @@ The plan ends at the first state (end of a control period) inside the goal disk:
 disk is truncated there and becomes a goal entry of the open list; the search stops when a goal entry is
 the cheapest open entry.
 
-Optional refinement (``refine``, off by default): L-BFGS-B on the controls of the lattice plan (box bounds
-|u| <= u_max, analytic gradient of J through the exact rollout, zone, workspace and goal violations as
-quadratic penalties); kept only if the refined controls are feasible, reach the goal and are cheaper.
-Measured: it gains little (0.01 % on paper-1-obstacles and paper-4-obstacles in 1.5-3.7 s, nothing on
-paper-4): the lattice plan already sits in a local minimum of J, and what remains of the gap is the start
-heading and the bound's own error.
+Optional refinement (``refine``, off by default): the plan is polished by :mod:`planner.refine` (whole-plan
+L-BFGS-B with a free duration scale, kept only if feasible and cheaper), within the same budget; the
+registered ``lattice-astar-refined`` (:mod:`planner.planners.refined`) is this search followed by it.
 """
 
 from __future__ import annotations
@@ -55,8 +52,8 @@ class LatticeParams:
     heuristic_weight: f = g + w h; 1 keeps A* (near-)optimal.
     batch_size: open nodes expanded together.
     max_expansions: give up after this many expansions (returns no plan).
-    refine: polish the lattice plan's controls by L-BFGS-B (kept only if feasible and cheaper).
-    refine_iterations: L-BFGS-B iteration limit.
+    refine: polish the plan by :func:`planner.refine.refine_controls` (kept only if feasible and cheaper).
+    refine_iterations: its L-BFGS-B iteration limit per stage (RefineParams.iterations).
     """
 
     heading_bins: int = 64
@@ -67,7 +64,7 @@ class LatticeParams:
     batch_size: int = 256
     max_expansions: int = 2_000_000
     refine: bool = False
-    refine_iterations: int = 200
+    refine_iterations: int = 60
 
     def __post_init__(self) -> None:
         if self.heading_bins < 4:
@@ -172,14 +169,13 @@ class LatticeAStar:
         stats["search_time_s"] = budget.elapsed() - t0 - t_heur
         stats["refined"] = False
         if controls is not None and p.refine and not budget.expired():
-            t_ref = budget.elapsed()
-            refined = refine_controls(scenario, controls, p.refine_iterations)
-            stats["refine_time_s"] = budget.elapsed() - t_ref
-            stats["unrefined_cost"] = float(scenario.objective.plan_metrics(np.array(scenario.start),
-                                                                            controls).cost)
-            if refined is not None:
-                controls = refined
-                stats["refined"] = True
+            from planner.refine import RefineParams
+            from planner.refine import refine_controls as refine
+
+            out = refine(scenario, controls, budget, RefineParams(iterations=p.refine_iterations))
+            stats.update(out.stats)
+            controls = out.controls
+            stats["refined"] = out.improved
         stats["wall_time_s"] = budget.elapsed() - t0
         if controls is None:
             controls = np.zeros(0)
@@ -354,104 +350,21 @@ class LatticeAStar:
 
 
 # ---------------------------------------------------------------------------------------------- refinement
-def _offsets(theta: np.ndarray, u: np.ndarray, f: np.ndarray, speed: float, ts: float):
-    """Exact arc offsets (..., S) from a period's start pose: heading theta (K,), turn rate u (K,),
-    fractions f (S,). Returns dx, dy (K, S)."""
-    phi = u[:, None] * (f * ts)
-    chord = speed * ts * f * np.sinc(phi / (2 * np.pi))
-    mid = theta[:, None] + 0.5 * phi
-    return chord * np.cos(mid), chord * np.sin(mid)
-
-
+# The one refinement implementation is planner.refine; these two names remain for older callers.
 def _penalised(u: np.ndarray, scenario, w_zone: float, w_goal: float, margin: float):
-    """J + penalties and its gradient with respect to the controls (K,), by the chain rule through the
-    exact rollout: d p_{k,s} / d u_j = D_{j,S} + t_s R (p_{k,s} - P_{j+1}) for k > j (R: rotation by
-    90 degrees, D the derivative of a period's own arc offset), D_{k,s} for k = j."""
-    obj, car, world = scenario.objective, scenario.car, scenario.world
-    s = obj.substeps
-    ts, v = car.ts, car.speed
-    f = np.arange(1, s + 1) / s
-    x0, y0, th0 = (float(c) for c in scenario.start)
-    k = len(u)
-    theta = th0 + np.concatenate([[0.0], np.cumsum(u * ts)])  # (K+1,)
-    ox, oy = _offsets(theta[:-1], u, f, v, ts)  # (K, S)
-    px0 = x0 + np.concatenate([[0.0], np.cumsum(ox[:, -1])])  # period starts P_k, (K+1,)
-    py0 = y0 + np.concatenate([[0.0], np.cumsum(oy[:, -1])])
-    px, py = px0[:-1, None] + ox, py0[:-1, None] + oy  # samples (K, S)
-    # Simpson weights per sample: the period end is also the next period's first node.
-    simpson = np.full(s, 2.0)
-    simpson[0::2] = 4.0
-    simpson[-1] = 1.0
-    wts = np.broadcast_to(simpson, (k, s)).copy()
-    wts[:-1, -1] += 1.0
-    wts *= ts / s / 3.0
-    c = obj.running_cost_xy(px, py)
-    value = float(np.sum(wts * c) + ts / s / 3.0 * obj.running_cost_xy(np.array(x0), np.array(y0)))
-    e = 1e-5
-    gx = wts * (obj.running_cost_xy(px + e, py) - obj.running_cost_xy(px - e, py)) / (2 * e)
-    gy = wts * (obj.running_cost_xy(px, py + e) - obj.running_cost_xy(px, py - e)) / (2 * e)
-    if len(world.obstacles):
-        viol = np.maximum(world.zone_radius + margin - world.signed_distance_xy(px, py), 0.0)
-        if viol.any():
-            value += w_zone * float(np.sum(viol**2))
-            ddx = (world.signed_distance_xy(px + e, py) - world.signed_distance_xy(px - e, py)) / (2 * e)
-            ddy = (world.signed_distance_xy(px, py + e) - world.signed_distance_xy(px, py - e)) / (2 * e)
-            gx -= 2 * w_zone * viol * ddx
-            gy -= 2 * w_zone * viol * ddy
-    ws = scenario.workspace
-    for arr, lo, hi, grad in ((px, ws.xmin, ws.xmax, gx), (py, ws.ymin, ws.ymax, gy)):
-        out_lo = np.maximum(lo + margin - arr, 0.0)
-        out_hi = np.maximum(arr - (hi - margin), 0.0)
-        value += w_zone * float(np.sum(out_lo**2 + out_hi**2))
-        grad += 2 * w_zone * (out_hi - out_lo)
-    dgx, dgy = px[-1, -1] - scenario.goal[0], py[-1, -1] - scenario.goal[1]
-    dist = math.hypot(dgx, dgy)
-    excess = max(dist - (scenario.goal_radius - 0.1 * margin), 0.0)
-    if excess > 0:
-        value += w_goal * excess**2
-        gx[-1, -1] += 2 * w_goal * excess * dgx / dist
-        gy[-1, -1] += 2 * w_goal * excess * dgy / dist
-    # D_{k,s}: derivative of each period's own offsets with respect to its u (central differences).
-    ex, ey = _offsets(theta[:-1], u + 1e-6, f, v, ts)
-    fx, fy = _offsets(theta[:-1], u - 1e-6, f, v, ts)
-    dx, dy = (ex - fx) / 2e-6, (ey - fy) / 2e-6
-    own = np.sum(gx * dx + gy * dy, axis=1)  # (K,)
-    # Suffix sums over later periods: A = sum G, B = sum G . R p with R p = (-p_y, p_x).
-    a_x = np.concatenate([np.cumsum(gx.sum(axis=1)[::-1])[::-1][1:], [0.0]])
-    a_y = np.concatenate([np.cumsum(gy.sum(axis=1)[::-1])[::-1][1:], [0.0]])
-    b_all = (gy * px - gx * py).sum(axis=1)
-    b = np.concatenate([np.cumsum(b_all[::-1])[::-1][1:], [0.0]])
-    p_next_x, p_next_y = px0[1:], py0[1:]
-    grad_u = own + a_x * dx[:, -1] + a_y * dy[:, -1] + ts * (b - (a_y * p_next_x - a_x * p_next_y))
-    return value, grad_u
+    """J + penalties and dJ/du at the fixed grid (s = 1); see :class:`planner.refine.PenalisedObjective`."""
+    from planner.refine import PenalisedObjective
+
+    fun = PenalisedObjective(scenario, "grid", w_zone, w_goal, margin, 0.1 * margin)
+    value, grad, _ = fun.value_and_grad(np.asarray(u, dtype=float), 1.0)
+    return value, grad
 
 
-def refine_controls(scenario, controls: np.ndarray, iterations: int = 200, w_zone: float = 1e4,
-                    w_goal: float = 1e3, margin: float = 0.005) -> np.ndarray | None:
-    """L-BFGS-B polish of a feasible plan's controls (same length, |u| <= u_max), with quadratic penalties
-    for zone and workspace violations (active ``margin`` m before the true limits) and for ending outside
-    the goal disk (less ``margin`` / 10). The result is cut at its first state inside the goal disk and
-    returned only if it is feasible, reaches the goal and is cheaper than ``controls`` by the objective;
-    otherwise None."""
-    from scipy import optimize
+def refine_controls(scenario, controls: np.ndarray, iterations: int = 60) -> np.ndarray | None:
+    """:func:`planner.refine.refine_controls` with ``iterations``; the refined controls, or None if not
+    improved."""
+    from planner.refine import RefineParams
+    from planner.refine import refine_controls as refine
 
-    u0 = np.asarray(controls, dtype=float).ravel()
-    if not len(u0):
-        return None
-    obj = scenario.objective
-    start = np.array(scenario.start)
-    base = obj.plan_metrics(start, u0)
-    u_max = scenario.car.max_turn_rate
-    res = optimize.minimize(_penalised, u0, args=(scenario, w_zone, w_goal, margin), jac=True,
-                            method="L-BFGS-B", bounds=[(-u_max, u_max)] * len(u0),
-                            options={"maxiter": int(iterations)})
-    u = np.clip(res.x, -u_max, u_max)
-    ev = obj.evaluate(start, u[None, :])
-    inside = np.nonzero(ev.goal_distance[0, 1:] < scenario.goal_radius)[0]
-    if not len(inside):
-        return None
-    u = u[: inside[0] + 1]
-    m = obj.plan_metrics(start, u)
-    if m.feasible and m.reached_goal and m.cost < base.cost:
-        return u
-    return None
+    out = refine(scenario, controls, None, RefineParams(iterations=int(iterations)))
+    return out.controls if out.improved else None

@@ -35,7 +35,6 @@ Query it with ``sqlite3`` or ``pandas.read_sql("select * from results", sqlite3.
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import socket
@@ -511,5 +510,3 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
             "errors": errors, "wall_s": time.perf_counter() - t0}
 
 
-def _finite(x: Any) -> Any:
-    return x if not (isinstance(x, float) and not math.isfinite(x)) else None

@@ -1,0 +1,106 @@
+"""Refined planners: a planner's plan polished by whole-plan refinement (:mod:`planner.refine`).
+
+``ce-rrt-refined`` is the paper's CE-RRT (unchanged, stopping at its first tree path to the goal) whose
+plan is then refined with the rest of the budget; ``lattice-astar-refined`` does the same to the lattice
+A* plan. Refinement is local: it cannot change the route around obstacles, only polish it. Routes come
+from the inner planner (and, for CE-RRT, from restarts under :func:`planner.protocol.run_until`).
+
+Parameters are the inner planner's (same names and defaults) plus the refinement's, prefixed ``refine_``
+(see :class:`planner.refine.RefineParams`), so ``make_planner("ce-rrt-refined", tau=3.0,
+refine_iterations=100)`` works. The paper's ``ce-rrt`` stays unrefined.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import numpy as np
+
+from planner.planners.base import Budget, PlanResult, register
+from planner.planners.cerrt import CERRT, CERRTParams
+from planner.planners.lattice import LatticeAStar, LatticeParams
+from planner.refine import BudgetLess, RefineParams, refine_result
+
+__all__ = ["RefinedCERRT", "RefinedCERRTParams", "RefinedLattice", "RefinedLatticeParams", "RefinedPlanner"]
+
+_PREFIX = "refine_"
+REFINE_SAFETY_S = 0.05  # s left at the end of the budget: refinement stops this early (one iteration ~ms)
+
+
+def _with_refinement(inner: type, name: str) -> type:
+    """A frozen parameter dataclass: the fields of ``inner`` plus RefineParams' fields prefixed refine_."""
+    extra = [(_PREFIX + f.name, f.type, dataclasses.field(default=f.default))
+             for f in dataclasses.fields(RefineParams)]
+    cls = dataclasses.make_dataclass(name, extra, bases=(inner,), frozen=True)
+    cls.__module__ = __name__
+    cls.__doc__ = (f"{inner.__name__}'s parameters plus refinement parameters (RefineParams' fields, "
+                   f"prefixed {_PREFIX!r}).")
+    return cls
+
+
+RefinedCERRTParams = _with_refinement(CERRTParams, "RefinedCERRTParams")
+RefinedLatticeParams = _with_refinement(LatticeParams, "RefinedLatticeParams")
+
+
+class RefinedPlanner:
+    """Run the inner planner, then refine its plan with what is left of the budget."""
+
+    name: ClassVar[str]
+    inner_cls: ClassVar[type]
+    inner_params_cls: ClassVar[type]
+    inner_overrides: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, params=None) -> None:
+        self.params = params if params is not None else self._params_cls()()
+
+    @classmethod
+    def _params_cls(cls) -> type:
+        from planner.planners.base import _REGISTRY
+
+        return _REGISTRY[cls.name][1]
+
+    def inner_params(self):
+        """The inner planner's parameters (the fields it knows, with ``inner_overrides`` applied)."""
+        values = {f.name: getattr(self.params, f.name) for f in dataclasses.fields(self.inner_params_cls)}
+        values.update(self.inner_overrides)
+        return self.inner_params_cls(**values)
+
+    def refine_params(self) -> RefineParams:
+        """The refinement's parameters."""
+        return RefineParams(**{f.name: getattr(self.params, _PREFIX + f.name)
+                               for f in dataclasses.fields(RefineParams)})
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        budget = budget if budget is not None else Budget(None)
+        t0 = budget.elapsed()
+        inner = self.inner_cls(self.inner_params()).plan(scenario, rng, budget)
+        params = dataclasses.asdict(self.params)
+        until = BudgetLess(budget, REFINE_SAFETY_S)
+        if inner.success and not until.expired():
+            result = refine_result(scenario, inner, until, self.refine_params(), name=self.name,
+                                   planner_params=params)
+        else:
+            result = dataclasses.replace(inner, planner=self.name, params=params,
+                                         stats={**inner.stats, "refined": False})
+        result.stats["inner_wall_time_s"] = inner.stats.get("wall_time_s")
+        result.stats["wall_time_s"] = budget.elapsed() - t0
+        return result
+
+
+@register("ce-rrt-refined", RefinedCERRTParams)
+class RefinedCERRT(RefinedPlanner):
+    """The paper's CE-RRT, its first plan refined (see the module docstring)."""
+
+    inner_cls = CERRT
+    inner_params_cls = CERRTParams
+
+
+@register("lattice-astar-refined", RefinedLatticeParams)
+class RefinedLattice(RefinedPlanner):
+    """Lattice A*, its plan refined (see the module docstring). The inner search's own ``refine`` flag is
+    ignored: this planner always refines, with the ``refine_`` parameters."""
+
+    inner_cls = LatticeAStar
+    inner_params_cls = LatticeParams
+    inner_overrides = {"refine": False}

@@ -1,0 +1,207 @@
+"""Refinement benchmark (issue 8): J and J / lower bound per planner, scenario and deadline, all scored by
+our own evaluator; refinement time per plan; how often restarts find the best route.
+
+Deadline costs come from one trial per (planner, scenario, seed) run to the longest budget: run k of a
+trial is the same whatever the deadline (:mod:`planner.protocol`), so the best J at a shorter budget t is
+the best over the runs that ended by t (``ProtocolResult.best_at``). For refined planners this is slightly
+pessimistic: a separate trial with deadline t would still refine its last run partially before t.
+
+Run: ``python -m sim.bench.refine_perf --budgets 2 5 10 --json out.json`` (see ``--help``). Measured,
+never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from planner.planners import make_planner, planner_names
+from planner.protocol import run_generator, run_until
+from planner.reference import lower_bound_estimate
+from planner.scenario import load_scenario, scenario_sets
+
+__all__ = ["PLANNERS", "refinement_benchmark", "refinement_timing", "route_signature", "route_statistics"]
+
+ANYTIME = ("ompl-",)  # planners that use their whole budget: one run per budget, timed, not the protocol
+PLANNERS = ("ce-rrt", "ce-rrt-refined", "lattice-astar", "lattice-astar-refined", "ompl-bitstar",
+            "ompl-rrtstar")
+
+
+def _default_scenarios() -> list[str]:
+    sets = scenario_sets()
+    return sets.get("smooth", []) + sets.get("paper", [])
+
+
+def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: list[str] | None = None,
+                         planners: tuple[str, ...] = PLANNERS, seeds: tuple[int, ...] = (0,),
+                         progress=None) -> list[dict[str, Any]]:
+    """One row per (scenario, planner, seed, budget): best J (cost x s) by the budget (s), J / lower bound,
+    runs and successes by then. Planners not registered are skipped; the lower bound
+    (``lower_bound_estimate(...).chosen``) is computed once per scenario. ``progress``: called with each row.
+    """
+    names = set(planner_names())
+    planners = tuple(p for p in planners if p in names)
+    rows: list[dict[str, Any]] = []
+    for name in scenarios if scenarios is not None else _default_scenarios():
+        sc = load_scenario(name)
+        sc.objective.evaluate(np.array(sc.start), np.zeros((1, 2)))  # warm the map and distance caches
+        t0 = time.perf_counter()
+        bound = float(lower_bound_estimate(sc, check=False)[0].chosen)
+        bound_s = time.perf_counter() - t0
+        for planner in planners:
+            if planner.startswith(ANYTIME):
+                for seed in seeds:
+                    for b in budgets:
+                        rows.append(_anytime_row(sc, planner, int(seed), float(b), bound, bound_s))
+                        if progress is not None:
+                            progress(rows[-1])
+                continue
+            for seed in seeds:
+                try:
+                    res = run_until(make_planner(planner), sc, int(seed), deadline_s=float(max(budgets)))
+                    error = None
+                except Exception as exc:  # a peer planner failing must not stop the table
+                    res, error = None, f"{type(exc).__name__}: {exc}"
+                for b in budgets:
+                    row: dict[str, Any] = {"scenario": name, "planner": planner, "seed": int(seed),
+                                           "budget_s": float(b), "lower_bound": bound,
+                                           "lower_bound_time_s": bound_s}
+                    if res is None:
+                        row.update(cost=None, ratio=None, runs=0, successes=0, error=error)
+                    else:
+                        cost = res.best_at(float(b))
+                        done = [r for r in res.runs if r.end_s <= b]
+                        row.update(cost=None if math.isnan(cost) else cost,
+                                   ratio=None if math.isnan(cost) else cost / bound,
+                                   runs=len(done), successes=sum(r.success for r in done))
+                    rows.append(row)
+                    if progress is not None:
+                        progress(row)
+    return rows
+
+
+def _anytime_row(sc, planner: str, seed: int, budget: float, bound: float, bound_s: float) -> dict[str, Any]:
+    """An anytime peer (it plans until its budget): one run with Budget(budget), rescored by our evaluator;
+    its wall time is reported (it may overrun the budget slightly)."""
+    from planner.planners import Budget
+
+    row: dict[str, Any] = {"scenario": sc.name, "planner": planner, "seed": seed, "budget_s": budget,
+                           "lower_bound": bound, "lower_bound_time_s": bound_s}
+    try:
+        t0 = time.perf_counter()
+        r = make_planner(planner).plan(sc, run_generator(seed, 0), Budget(budget))
+        wall = time.perf_counter() - t0
+        m = sc.objective.plan_metrics(np.array(sc.start), r.controls) if len(r.controls) else None
+        ok = bool(m is not None and m.feasible and m.reached_goal)
+        cost = float(m.cost) if ok else None
+        row.update(cost=cost, ratio=None if cost is None else cost / bound, runs=1, successes=int(ok),
+                   wall_time_s=wall)
+    except Exception as exc:  # a peer failing must not stop the table
+        row.update(cost=None, ratio=None, runs=0, successes=0, error=f"{type(exc).__name__}: {exc}")
+    return row
+
+
+def refinement_timing(scenarios: list[str], planner: str = "ce-rrt", seeds: tuple[int, ...] = (0, 1, 2)
+                      ) -> list[dict[str, Any]]:
+    """Wall time (s) of refining single plans of ``planner`` (no budget: iteration-limited), and the gain."""
+    from planner.refine import refine_controls
+
+    rows = []
+    for name in scenarios:
+        sc = load_scenario(name)
+        for seed in seeds:
+            r = make_planner(planner).plan(sc, np.random.default_rng(seed))
+            if not r.success:
+                continue
+            t0 = time.perf_counter()
+            out = refine_controls(sc, r.controls)
+            rows.append({"scenario": name, "planner": planner, "seed": seed, "periods": len(r.controls),
+                         "refine_time_s": time.perf_counter() - t0, "cost_before": out.initial_cost,
+                         "cost_after": out.cost, "improved": out.improved})
+    return rows
+
+
+def route_signature(scenario, states: np.ndarray) -> tuple[int, ...]:
+    """Homotopy signature of a path: for each obstacle, the whole number of turns by which the path's
+    winding angle around the obstacle's centre differs from the straight start-goal segment's. Two paths
+    with the same signature pass every obstacle on the same side (same homotopy class, for convex
+    obstacles with the path's end joined to the goal)."""
+    p = np.asarray(states, dtype=float)[:, :2]
+    p = np.vstack([p, np.asarray(scenario.goal, dtype=float)[None, :]])  # close the path at the goal centre
+    start, goal = p[0], p[-1]
+    sig = []
+    for ob in scenario.world.obstacles:
+        c = np.array([ob.cx, ob.cy])
+
+        def winding(path: np.ndarray, c: np.ndarray = c) -> float:
+            ang = np.arctan2(path[:, 1] - c[1], path[:, 0] - c[0])
+            return float(np.sum(np.angle(np.exp(1j * np.diff(ang)))))
+
+        straight = winding(np.linspace(start, goal, 200))
+        sig.append(int(round((winding(p) - straight) / (2 * math.pi))))
+    return tuple(sig)
+
+
+def route_statistics(scenario_name: str, planner: str = "ce-rrt-refined", n_runs: int = 12,
+                     trial_seed: int = 0) -> dict[str, Any]:
+    """Run ``n_runs`` independent runs (the protocol's run generators) and count distinct routes, how often
+    the best run's route is found, and the costs per route."""
+    sc = load_scenario(scenario_name)
+    pl = make_planner(planner)
+    runs = []
+    for k in range(n_runs):
+        r = pl.plan(sc, run_generator(trial_seed, k))
+        if r.success:
+            runs.append((route_signature(sc, r.states), float(r.cost), float(r.stats.get("wall_time_s", 0))))
+    if not runs:
+        return {"scenario": scenario_name, "planner": planner, "runs": n_runs, "successes": 0}
+    best_sig = min(runs, key=lambda t: t[1])[0]
+    routes: dict[str, dict[str, Any]] = {}
+    for sig, cost, _ in runs:
+        d = routes.setdefault(str(sig), {"count": 0, "best_cost": math.inf})
+        d["count"] += 1
+        d["best_cost"] = min(d["best_cost"], cost)
+    return {"scenario": scenario_name, "planner": planner, "runs": n_runs, "successes": len(runs),
+            "distinct_routes": len(routes), "best_route": str(best_sig),
+            "best_route_hits": sum(s == best_sig for s, _, _ in runs),
+            "mean_run_time_s": float(np.mean([t for _, _, t in runs])), "routes": routes}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budgets", type=float, nargs="+", default=[2, 5, 20])
+    ap.add_argument("--scenarios", nargs="+", default=None)
+    ap.add_argument("--planners", nargs="+", default=list(PLANNERS))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--json", default=None, help="write the rows to this file")
+    ap.add_argument("--routes", type=int, default=0, help="also run route statistics with this many runs")
+    args = ap.parse_args(argv)
+
+    def show(row: dict[str, Any]) -> None:
+        ratio = "   -   " if row["ratio"] is None else f"{row['ratio']:.4f}"
+        cost = "   -   " if row["cost"] is None else f"{row['cost']:.3f}"
+        print(f"{row['scenario']:18s} {row['planner']:22s} {row['budget_s']:5.1f}s J={cost} "
+              f"ratio={ratio} runs={row['runs']} succ={row['successes']}"
+              + (f" ERROR {row['error']}" if row.get("error") else ""), flush=True)
+
+    rows = refinement_benchmark(tuple(args.budgets), args.scenarios, tuple(args.planners), tuple(args.seeds),
+                                progress=show)
+    out: dict[str, Any] = {"rows": rows}
+    if args.routes:
+        out["routes"] = [route_statistics(s, n_runs=args.routes) for s in (args.scenarios or ["paper-2-obstacles"])
+                         if load_scenario(s).has_obstacles]
+        print(json.dumps(out["routes"], indent=1), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
