@@ -185,7 +185,7 @@ class PenalisedObjective:
     ``surface``: "grid" or "exact" (see :class:`RefineParams`); weights in cost x s / m^2, margins in m.
     """
 
-    def __init__(self, scenario, surface: str = "grid", zone_weight: float = 1e4, goal_weight: float = 1e3,
+    def __init__(self, scenario, surface: str = "grid", zone_weight: float = 1e2, goal_weight: float = 1e2,
                  zone_margin: float = 0.01, goal_margin: float = 0.01) -> None:
         self.scenario = scenario
         self.obj = scenario.objective
@@ -394,6 +394,13 @@ class BudgetLess:
     def __init__(self, budget: Budget, margin_s: float) -> None:
         self.budget = budget
         self.margin_s = float(margin_s)
+
+    @property
+    def seconds(self) -> float | None:
+        return None if self.budget.seconds is None else self.budget.seconds - self.margin_s
+
+    def elapsed(self) -> float:
+        return self.budget.elapsed()
 
     def expired(self) -> bool:
         b = self.budget

@@ -104,7 +104,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                 "seed": (int, 0), "sites": (str, "lattice"), "site_spacing": (_NUM, 1.0),
                 "n_sites": (int, 1500), "restarts": (int, 5), "file": (str, None), "extent": (list, None),
                 "interpolation": (str, "gp")},
-    "planner": {"name": (str, "ce-rrt"), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
+    "planner": {"name": (str, None), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
 }
 OBSTACLE_SCHEMA = {
     "circle": {"type": (str, REQUIRED), "x": (_NUM, REQUIRED), "y": (_NUM, REQUIRED), "radius": (_NUM, REQUIRED)},

@@ -63,7 +63,7 @@ def write(path, name, description, start, goal, cm, obstacles):
              "[zone]", f"radius = {ZONE}", "nu = 5.0", "",
              "[costmap]", 'source = "gp-prior"', "sigma_f2 = 1.0", f"length_scale2 = {cm['l2']}",
              "noise_var = 0.0001", f"seed = {cm['seed']}", "site_spacing = 1.0", "resolution = 0.1", "",
-             "[planner]", 'name = "ce-rrt"', "deadline_s = 10.0", ""]
+             "[planner]", "deadline_s = 10.0", ""]
     for o in obstacles:
         lines.append("[[obstacles]]")
         lines += [f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'

@@ -17,7 +17,9 @@ from typing import Any
 __all__ = ["main"]
 
 EXIT_USAGE = 2
-DEFAULT_PLANNER = "ce-rrt"
+# The planner used when neither the command line nor the scenario names one: the one that measured best
+# on our benchmark at the default 10 s budget (README, "The default planner").
+DEFAULT_PLANNER = "lattice-astar-refined"
 
 
 class UsageError(Exception):

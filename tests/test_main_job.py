@@ -43,9 +43,11 @@ def test_main_job_recording_reads_back(main_job):
     store = logs.open_store(files[0])
     info = logs.show_recording(files[0])
     names = {e["entity"] for e in info["entities"]}
-    for entity in ("/world/costmap", "/world/obstacles/zones", "/world/plan/tree/edges", "/world/plan/path",
-                   "/world/robot", "/world/sim/reference", "/sim/tracking/position_error_m", "/sim/cost/J_sim"):
+    for entity in ("/world/costmap", "/world/obstacles/zones", "/world/plan/path", "/world/robot",
+                   "/world/sim/reference", "/sim/tracking/position_error_m", "/sim/cost/J_sim"):
         assert entity in names, entity
+    if s["planner"] not in ("lattice-astar", "lattice-astar-refined"):  # the lattice search keeps no tree
+        assert "/world/plan/tree/edges" in names
     recorded = info["summary"]
     for key, value in recorded.items():
         assert s[key] == value, key

@@ -191,11 +191,16 @@ def test_refined_planners_improve_their_inner_plan(small):
     for name, inner in (("ce-rrt-refined", "ce-rrt"), ("lattice-astar-refined", "lattice-astar")):
         kw = {"heading_bins": 32, "cell_size": 0.3} if inner == "lattice-astar" else {}
         r0 = make_planner(inner, **kw).plan(small, np.random.default_rng(5))
-        r1 = make_planner(name, **kw).plan(small, np.random.default_rng(5))
+        r1 = make_planner(name, **kw, **({"fine_pass": False} if inner == "lattice-astar" else {})).plan(
+            small, np.random.default_rng(5))
         assert r1.planner == name and r1.success and r1.feasible
         assert r1.cost <= r0.cost
         assert r1.stats["unrefined_cost"] == pytest.approx(r0.cost, rel=1e-12)
         assert r1.params["refine_iterations"] == RefineParams().iterations
+    # with the fine pass (default) the lattice planner is never worse than its coarse pass alone
+    r2 = make_planner("lattice-astar-refined").plan(small, np.random.default_rng(5))
+    r3 = make_planner("lattice-astar-refined", fine_pass=False).plan(small, np.random.default_rng(5))
+    assert r2.success and r2.cost <= r3.cost
 
 
 def test_protocol_refine_option(small):

@@ -169,10 +169,10 @@ class LatticeAStar:
         stats["search_time_s"] = budget.elapsed() - t0 - t_heur
         stats["refined"] = False
         if controls is not None and p.refine and not budget.expired():
-            from planner.refine import RefineParams
+            from planner.refine import BudgetLess, RefineParams
             from planner.refine import refine_controls as refine
 
-            out = refine(scenario, controls, budget, RefineParams(iterations=p.refine_iterations))
+            out = refine(scenario, controls, BudgetLess(budget, 0.05), RefineParams(iterations=p.refine_iterations))
             stats.update(out.stats)
             controls = out.controls
             stats["refined"] = out.improved

@@ -28,10 +28,13 @@ _PREFIX = "refine_"
 REFINE_SAFETY_S = 0.05  # s left at the end of the budget: refinement stops this early (one iteration ~ms)
 
 
-def _with_refinement(inner: type, name: str) -> type:
-    """A frozen parameter dataclass: the fields of ``inner`` plus RefineParams' fields prefixed refine_."""
-    extra = [(_PREFIX + f.name, f.type, dataclasses.field(default=f.default))
-             for f in dataclasses.fields(RefineParams)]
+def _with_refinement(inner: type, name: str, **defaults: Any) -> type:
+    """A frozen parameter dataclass: the fields of ``inner`` (with ``defaults`` replacing some of its
+    defaults) plus RefineParams' fields prefixed refine_."""
+    types = {f.name: f.type for f in dataclasses.fields(inner)}
+    extra = [(key, types[key], dataclasses.field(default=value)) for key, value in defaults.items()]
+    extra += [(_PREFIX + f.name, f.type, dataclasses.field(default=f.default))
+              for f in dataclasses.fields(RefineParams)]
     cls = dataclasses.make_dataclass(name, extra, bases=(inner,), frozen=True)
     cls.__module__ = __name__
     cls.__doc__ = (f"{inner.__name__}'s parameters plus refinement parameters (RefineParams' fields, "
@@ -40,7 +43,21 @@ def _with_refinement(inner: type, name: str) -> type:
 
 
 RefinedCERRTParams = _with_refinement(CERRTParams, "RefinedCERRTParams")
-RefinedLatticeParams = _with_refinement(LatticeParams, "RefinedLatticeParams")
+# A coarser, faster lattice than lattice-astar's (it only has to find the route; refinement polishes it):
+# 32 heading bins, 0.3 m cells, a 0.2 m heuristic field. On smooth-1 (under load) the search took 1.6 s
+# instead of 3.7 s for 30.227 instead of 30.219, before refinement.
+_RefinedLatticeBase = _with_refinement(LatticeParams, "RefinedLatticeParams", heading_bins=32, cell_size=0.3,
+                                       heuristic_resolution=0.2)
+
+
+@dataclasses.dataclass(frozen=True)
+class RefinedLatticeParams(_RefinedLatticeBase):
+    """lattice-astar's parameters (coarser defaults), refine_* parameters, and the fine pass:
+    fine_pass: after the coarse pass, run and refine the fine lattice if time is left (keep the cheaper);
+    fine_reserve_s: the fine search stops this long (s) before the budget ends, leaving time to refine."""
+
+    fine_pass: bool = True
+    fine_reserve_s: float = 1.0
 
 
 class RefinedPlanner:
@@ -74,7 +91,14 @@ class RefinedPlanner:
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         budget = budget if budget is not None else Budget(None)
         t0 = budget.elapsed()
-        inner = self.inner_cls(self.inner_params()).plan(scenario, rng, budget)
+        result = self._refined(scenario, rng, budget, self.inner_params())
+        result.stats["wall_time_s"] = budget.elapsed() - t0
+        return result
+
+    def _refined(self, scenario, rng: np.random.Generator, budget: Budget, inner_params,
+                 inner_budget=None) -> PlanResult:
+        """One inner plan (within ``inner_budget``, default the budget), refined within the budget."""
+        inner = self.inner_cls(inner_params).plan(scenario, rng, inner_budget or budget)
         params = dataclasses.asdict(self.params)
         until = BudgetLess(budget, REFINE_SAFETY_S)
         if inner.success and not until.expired():
@@ -84,7 +108,6 @@ class RefinedPlanner:
             result = dataclasses.replace(inner, planner=self.name, params=params,
                                          stats={**inner.stats, "refined": False})
         result.stats["inner_wall_time_s"] = inner.stats.get("wall_time_s")
-        result.stats["wall_time_s"] = budget.elapsed() - t0
         return result
 
 
@@ -104,3 +127,26 @@ class RefinedLattice(RefinedPlanner):
     inner_cls = LatticeAStar
     inner_params_cls = LatticeParams
     inner_overrides = {"refine": False}
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        """The coarse lattice (this planner's inner parameters), refined; then, if ``fine_pass`` and time
+        is left, the fine lattice (lattice-astar's resolution: 64 bins, 0.15 m cells, 0.1 m heuristic),
+        refined; the cheaper wins. The fine search stops ``fine_reserve_s`` before the budget ends (it
+        then returns no plan) so that its plan can still be refined."""
+        budget = budget if budget is not None else Budget(None)
+        t0 = budget.elapsed()
+        p = self.params
+        best = self._refined(scenario, rng, budget, self.inner_params())
+        best.stats["pass"] = "coarse"
+        if p.fine_pass and not BudgetLess(budget, p.fine_reserve_s).expired():
+            fine = LatticeParams()
+            fine_params = dataclasses.replace(self.inner_params(), heading_bins=fine.heading_bins,
+                                              cell_size=fine.cell_size,
+                                              heuristic_resolution=fine.heuristic_resolution)
+            other = self._refined(scenario, rng, budget, fine_params, BudgetLess(budget, p.fine_reserve_s))
+            other.stats["pass"] = "fine"
+            other.stats["coarse_cost"] = best.cost if best.success else None
+            if other.success and (not best.success or other.cost < best.cost):
+                best = other
+        best.stats["wall_time_s"] = budget.elapsed() - t0
+        return best

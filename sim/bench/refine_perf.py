@@ -5,6 +5,8 @@ Deadline costs come from one trial per (planner, scenario, seed) run to the long
 trial is the same whatever the deadline (:mod:`planner.protocol`), so the best J at a shorter budget t is
 the best over the runs that ended by t (``ProtocolResult.best_at``). For refined planners this is slightly
 pessimistic: a separate trial with deadline t would still refine its last run partially before t.
+Planners in ``PER_BUDGET`` (``lattice-astar-refined``, whose fine pass uses the budget) get one trial per
+budget; anytime peers (``ompl-*``) one run with ``Budget(t)`` per budget, rescored by our evaluator.
 
 Run: ``python -m sim.bench.refine_perf --budgets 2 5 10 --json out.json`` (see ``--help``). Measured,
 never asserted.
@@ -29,6 +31,7 @@ from planner.scenario import load_scenario, scenario_sets
 __all__ = ["PLANNERS", "refinement_benchmark", "refinement_timing", "route_signature", "route_statistics"]
 
 ANYTIME = ("ompl-",)  # planners that use their whole budget: one run per budget, timed, not the protocol
+PER_BUDGET = ("lattice-astar-refined",)  # its fine pass uses the budget: one protocol trial per budget
 PLANNERS = ("ce-rrt", "ce-rrt-refined", "lattice-astar", "lattice-astar-refined", "ompl-bitstar",
             "ompl-rrtstar")
 
@@ -63,12 +66,19 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
                             progress(rows[-1])
                 continue
             for seed in seeds:
+                trials: dict[float, Any] = {}
+                error = None
                 try:
-                    res = run_until(make_planner(planner), sc, int(seed), deadline_s=float(max(budgets)))
-                    error = None
+                    if planner in PER_BUDGET:
+                        for b in budgets:
+                            trials[b] = run_until(make_planner(planner), sc, int(seed), deadline_s=float(b))
+                    else:
+                        res = run_until(make_planner(planner), sc, int(seed), deadline_s=float(max(budgets)))
+                        trials = {b: res for b in budgets}
                 except Exception as exc:  # a peer planner failing must not stop the table
-                    res, error = None, f"{type(exc).__name__}: {exc}"
+                    trials, error = {}, f"{type(exc).__name__}: {exc}"
                 for b in budgets:
+                    res = trials.get(b)
                     row: dict[str, Any] = {"scenario": name, "planner": planner, "seed": int(seed),
                                            "budget_s": float(b), "lower_bound": bound,
                                            "lower_bound_time_s": bound_s}
@@ -101,7 +111,9 @@ def _anytime_row(sc, planner: str, seed: int, budget: float, bound: float, bound
         ok = bool(m is not None and m.feasible and m.reached_goal)
         cost = float(m.cost) if ok else None
         row.update(cost=cost, ratio=None if cost is None else cost / bound, runs=1, successes=int(ok),
-                   wall_time_s=wall)
+                   wall_time_s=wall, returned_plan=bool(len(r.controls)),
+                   note=r.stats.get("error") or ("infeasible after conversion"
+                                                 if r.stats.get("infeasible_after_conversion") else None))
     except Exception as exc:  # a peer failing must not stop the table
         row.update(cost=None, ratio=None, runs=0, successes=0, error=f"{type(exc).__name__}: {exc}")
     return row
@@ -188,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         cost = "   -   " if row["cost"] is None else f"{row['cost']:.3f}"
         print(f"{row['scenario']:18s} {row['planner']:22s} {row['budget_s']:5.1f}s J={cost} "
               f"ratio={ratio} runs={row['runs']} succ={row['successes']}"
-              + (f" ERROR {row['error']}" if row.get("error") else ""), flush=True)
+              + (f" ERROR {row['error']}" if row.get("error") else "")
+              + (f" ({row['note']})" if row.get("note") else ""), flush=True)
 
     rows = refinement_benchmark(tuple(args.budgets), args.scenarios, tuple(args.planners), tuple(args.seeds),
                                 progress=show)
