@@ -331,15 +331,15 @@ class NoPlanError(Exception):
 
 
 def _sim_table(rows: list[dict[str, Any]]) -> str:
-    head = (f"{'scenario':<20} {'planner':<14} {'goal':>4} {'coll':>4} {'J_plan':>9} {'J_sim':>9} {'dJ %':>6} "
+    head = (f"{'scenario':<20} {'planner':<22} {'goal':>4} {'coll':>4} {'J_plan':>9} {'J_sim':>9} {'dJ %':>6} "
             f"{'max err m':>9} {'rms m':>7} {'RTF':>5}")
     lines = [head]
     for r in rows:
         if "error" in r:
-            lines.append(f"{r['scenario']:<20} {r.get('planner', ''):<14} {r['error']}")
+            lines.append(f"{r['scenario']:<20} {r.get('planner', ''):<22} {r['error']}")
             continue
         dj = 100 * r["J_rel_diff"] if r["J_rel_diff"] is not None else float("nan")
-        lines.append(f"{r['scenario']:<20} {r['planner']:<14} {'yes' if r['reached_goal'] else 'NO':>4} "
+        lines.append(f"{r['scenario']:<20} {r['planner']:<22} {'yes' if r['reached_goal'] else 'NO':>4} "
                      f"{'YES' if r['collided'] else 'no':>4} {r['J_plan']:>9.3f} {r['J_sim']:>9.3f} {dj:>6.2f} "
                      f"{r['max_position_error_m']:>9.4f} {r['rms_position_error_m']:>7.4f} "
                      f"{r['real_time_factor']:>5.0f}")
