@@ -1,19 +1,14 @@
-"""Stand-in planning world and synthetic plans for the MuJoCo execution tests.
-
-``SimWorld`` mirrors the attribute names of planner.world (workspace with
-xmin/xmax/ymin/ymax, obstacles of CircleObstacle / RectObstacle shape, zone_radius,
-signed_distance) so the sim package can be tested without the planner.
-"""
+"""Synthetic worlds and plans for the MuJoCo execution tests (on planner.world's geometry)."""
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
+from planner.world import CircleObstacle, RectObstacle, Workspace, World
 from sim.execute import SimResult, execute, plan_cost, reference_rollout
 
 SPEED_MPS = 2.0
@@ -22,51 +17,8 @@ U_MAX_RAD_S = math.pi / 2 - 0.01
 ALPHA = 1.0  # time weight of the running cost (cost / s)
 
 
-@dataclass(frozen=True)
-class Workspace:
-    xmin: float
-    xmax: float
-    ymin: float
-    ymax: float
-
-
-@dataclass(frozen=True)
-class CircleObstacle:
-    cx: float
-    cy: float
-    radius: float
-
-
-@dataclass(frozen=True)
-class RectObstacle:
-    cx: float
-    cy: float
-    half_x: float
-    half_y: float
-    angle: float = 0.0
-
-
-@dataclass
-class SimWorld:
-    workspace: Workspace
-    obstacles: list = field(default_factory=list)
-    zone_radius: float = 0.3
-
-    def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance (m) from points (N, 2) to the nearest obstacle boundary, < 0 inside."""
-        p = np.atleast_2d(np.asarray(points, dtype=float))
-        best = np.full(p.shape[0], np.inf)
-        for ob in self.obstacles:
-            if hasattr(ob, "radius"):
-                d = np.hypot(p[:, 0] - ob.cx, p[:, 1] - ob.cy) - ob.radius
-            else:
-                c, s = math.cos(ob.angle), math.sin(ob.angle)
-                lx = c * (p[:, 0] - ob.cx) + s * (p[:, 1] - ob.cy)
-                ly = -s * (p[:, 0] - ob.cx) + c * (p[:, 1] - ob.cy)
-                qx, qy = np.abs(lx) - ob.half_x, np.abs(ly) - ob.half_y
-                d = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
-            best = np.minimum(best, d)
-        return best
+# The sim tests use the planner's own world (one geometry implementation); SimWorld is its name here.
+SimWorld = World
 
 
 def synthetic_world(zone_radius: float = 0.3) -> SimWorld:

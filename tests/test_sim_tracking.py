@@ -11,6 +11,19 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from sim_fixtures import (
+    GOAL_RADIUS_M,
+    SPEED_MPS,
+    TS_S,
+    U_MAX_RAD_S,
+    CircleObstacle,
+    SimWorld,
+    Workspace,
+    nominal_run,
+    plan_case,
+    running_cost,
+    synthetic_world,
+)
 
 from sim.arena import (
     ROBOT_PREFIX,
@@ -26,37 +39,6 @@ from sim.control import (
     wheel_speeds_from_twist,
 )
 from sim.execute import Perturbation, SimResult, execute, reference_rollout
-
-try:  # tests/ as a plain directory (rootdir-relative import) or as a package
-    from sim_fixtures import (
-        GOAL_RADIUS_M,
-        SPEED_MPS,
-        TS_S,
-        U_MAX_RAD_S,
-        CircleObstacle,
-        SimWorld,
-        Workspace,
-        nominal_run,
-        plan_case,
-        running_cost,
-        synthetic_world,
-        world,  # noqa: F401 - pytest fixture
-    )
-except ImportError:  # pragma: no cover
-    from tests.sim_fixtures import (  # type: ignore[no-redef]
-        GOAL_RADIUS_M,
-        SPEED_MPS,
-        TS_S,
-        U_MAX_RAD_S,
-        CircleObstacle,
-        SimWorld,
-        Workspace,
-        nominal_run,
-        plan_case,
-        running_cost,
-        synthetic_world,
-        world,  # noqa: F401
-    )
 
 # Closed-loop acceptance bounds (brief): position error max / RMS (m), relative cost error.
 MAX_ERR_M = 0.05
