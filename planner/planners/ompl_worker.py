@@ -99,7 +99,8 @@ def _solve(toml_text: str, planner: str, deadline_wall: float, seed: int, goal_s
             s.setYaw(self._rng.uniform(-math.pi, math.pi))
 
         def maxSampleCount(self):
-            return 1 << 30
+            # BIT* draws goal states until none are left; a huge count makes it loop for ever (measured)
+            return 64
 
     start = space.allocState()
     start.setX(sc.start[0])
