@@ -6,9 +6,10 @@ import importlib.util
 
 import numpy as np
 import pytest
+from scenario_helpers import cut_down
 
 from planner.planners import make_planner, planner_names
-from planner.scenario import load_scenario, parse_scenario
+from planner.scenario import load_scenario
 
 OURS = {"b-rrt", "ca-rrt", "cepp", "ce-rrt"}
 MODULES = {"b-rrt": "rrt", "ca-rrt": "rrt", "cepp": "cepp", "ce-rrt": "cerrt"}
@@ -25,12 +26,8 @@ def _names() -> list[str]:
 @pytest.fixture(scope="module")
 def small():
     """paper-1-obstacles cut down to a 29 m trip next to an obstacle: quick for every planner."""
-    raw = load_scenario("paper-1-obstacles").raw
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
-    data["name"] = "small"
-    data["start"] = {"x": -40.0, "y": -40.0, "theta": 0.785398}
-    data["goal"] = {"x": -15.0, "y": -25.0, "radius": 1.0}
-    return parse_scenario(data, "small")
+    return cut_down("paper-1-obstacles", "small", {"x": -15.0, "y": -25.0, "radius": 1.0},
+                    {"x": -40.0, "y": -40.0, "theta": 0.785398})
 
 
 def _edge_controls(states: np.ndarray, ts: float) -> np.ndarray:

@@ -4,19 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scenario_helpers import cut_down
 
 from planner.planners.base import PlanResult
 from planner.protocol import run_generator, run_until
-from planner.scenario import load_scenario, parse_scenario
+from planner.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
 def small():
-    raw = load_scenario("paper-1").raw
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
-    data["name"] = "small-free"
-    data["goal"] = {"x": -25.0, "y": -25.0, "radius": 1.0}
-    return parse_scenario(data, "small-free")
+    return cut_down("paper-1", "small-free", {"x": -25.0, "y": -25.0, "radius": 1.0})
 
 
 class FakeClock:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scenario_helpers import scenario_dict
+from scenario_helpers import cut_down, scenario_dict
 
 from planner.costmap import CostMap
 from planner.dubins import DubinsCar
@@ -179,12 +179,8 @@ def test_refinement_respects_its_budget():
 @pytest.fixture(scope="module")
 def small():
     """paper-1-obstacles cut down to a 29 m trip next to an obstacle (as in test_planners)."""
-    raw = load_scenario("paper-1-obstacles").raw
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
-    data["name"] = "small"
-    data["start"] = {"x": -40.0, "y": -40.0, "theta": 0.785398}
-    data["goal"] = {"x": -15.0, "y": -25.0, "radius": 1.0}
-    return parse_scenario(data, "small")
+    return cut_down("paper-1-obstacles", "small", {"x": -15.0, "y": -25.0, "radius": 1.0},
+                    {"x": -40.0, "y": -40.0, "theta": 0.785398})
 
 
 def test_refined_planners_improve_their_inner_plan(small):
