@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.world import CircleObstacle, RectObstacle, Workspace, World
-from sim.execute import SimResult, execute, plan_cost, reference_rollout
+from sim.execution.execute import SimResult, execute, plan_cost, reference_rollout
 
 SPEED_MPS = 2.0
 TS_S = 0.1
@@ -106,7 +106,7 @@ def plan_case(name: str) -> tuple[tuple[float, float, float], np.ndarray, tuple[
 
     The goal disk (radius GOAL_RADIUS_M) is centred on the plan's end point; J_plan is
     the running cost integrated along the exact kinematic reference until it enters
-    the goal disk (sim.execute.plan_cost, 1 ms trapezoid)."""
+    the goal disk (sim.execution.execute.plan_cost, 1 ms trapezoid)."""
     start, controls = PLANS[name]()
     goal = plan_end(start, controls)
     j_plan, _ = plan_cost(

@@ -12,7 +12,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from sim.bench.sweep import RESULTS_NAME, SweepConfig, bench_paper, derive_results, sweep_tasks
+from sim.app.bench.sweep import RESULTS_NAME, SweepConfig, bench_paper, derive_results, sweep_tasks
 
 SCEN = ["paper-1", "paper-1-obstacles"]
 PLAN = ["b-rrt", "ca-rrt"]
@@ -38,8 +38,8 @@ def test_derive_results_best_by_deadline():
 
 def test_tiny_sweep_end_to_end_and_report(tmp_path):
     pytest.importorskip("matplotlib")
-    from sim.bench.ompl_export import export_ompl
-    from sim.bench.report import bench_report
+    from sim.app.bench.ompl_export import export_ompl
+    from sim.app.bench.report import bench_report
 
     out = tmp_path / "sweep"
     summary = bench_paper(out, scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, progress=False)

@@ -10,7 +10,7 @@ import pytest
 
 from planner.planfile import check_plan_matches, load_plan
 from planner.scenario import load_scenario
-from sim.cli import main
+from sim.app.cli import main
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from planner.scenario import DEFAULT_SCENARIO, scenario_sets
-from sim import logs
-from sim.cli import main
+from sim.app.cli import main
+from sim.recording import logs
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
-"""Rerun recordings: write one run with sim.record, read it back with rerun's reader (sim.logs).
+"""Rerun recordings: write one run with sim.recording.record, read it back with rerun's reader (sim.recording.logs).
 
-Every check reads the file through ``rerun.chunk.RrdReader`` (sim.logs), never trusting the writer.
+Every check reads the file through ``rerun.chunk.RrdReader`` (sim.recording.logs), never trusting the writer.
 Run with:  cd /work/main && /work/venv/bin/python -m pytest tests/test_record.py -q
 """
 
@@ -18,10 +18,10 @@ import pytest
 
 from planner.planners.base import Tree, result_from_controls
 from planner.scenario import load_scenario
-from sim import logs
-from sim.control import wrap_angle
-from sim.execute import execute, plan_cost, reference_rollout
-from sim.record import (
+from sim.execution.control import wrap_angle
+from sim.execution.execute import execute, plan_cost, reference_rollout
+from sim.recording import logs
+from sim.recording.record import (
     MAX_CE_ELITES,
     MAX_CE_SAMPLES,
     MAX_CE_STEPS,
@@ -240,7 +240,7 @@ def test_failed_write_leaves_no_file(run, tmp_path, monkeypatch):
     with pytest.raises(RecordingWriteError, match="does not exist"):
         write_recording(tmp_path / "no" / "x.rrd", sc)
     target = tmp_path / "x.rrd"
-    import sim.record as record
+    import sim.recording.record as record
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt

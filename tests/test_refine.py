@@ -211,7 +211,7 @@ def test_protocol_refine_option(small):
 
 
 def test_refined_plan_tracks_on_mujoco():
-    from sim.run import simulate
+    from sim.execution.run import simulate
 
     sc = load_scenario("paper-1-obstacles")
     proto = run_until(make_planner("ce-rrt-refined"), sc, 0, runs=1)

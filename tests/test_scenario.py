@@ -19,7 +19,7 @@ from planner.scenario import (
     parse_scenario,
     scenario_sets,
 )
-from sim.cli import main
+from sim.app.cli import main
 
 
 def test_builtin_sets():
@@ -198,9 +198,9 @@ def test_export_npz(tmp_path, capsys):
 
 
 def test_console_script_exits_2_without_traceback():
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", "scenario", "show", "nope"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "sim.app.cli", "scenario", "show", "nope"], capture_output=True,
                           text=True, check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", "frobnicate"], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "sim.app.cli", "frobnicate"], capture_output=True, text=True,
                           check=False)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1

@@ -17,7 +17,7 @@ import pytest
 from planner.planners import make_planner
 from planner.protocol import run_until
 from planner.scenario import DEFAULT_SCENARIO, load_scenario, scenario_sets
-from sim.run import simulate
+from sim.execution.run import simulate
 
 SCENARIOS = [n for n in scenario_sets()["paper"] if n.endswith("-obstacles")] + [DEFAULT_SCENARIO]
 MAX_ERR_M, RMS_ERR_M, REL_J = 0.05, 0.02, 0.02

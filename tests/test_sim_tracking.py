@@ -25,20 +25,20 @@ from sim_fixtures import (
     synthetic_world,
 )
 
-from sim.arena import (
+from sim.execution.arena import (
     ROBOT_PREFIX,
     arena_spec,
     arena_xml,
     nominal_robot_params,
     robot_params,
 )
-from sim.control import (
+from sim.execution.control import (
     kanayama_control,
     kanayama_control_scalar,
     twist_from_wheel_speeds,
     wheel_speeds_from_twist,
 )
-from sim.execute import Perturbation, SimResult, execute, reference_rollout
+from sim.execution.execute import Perturbation, SimResult, execute, reference_rollout
 
 # Closed-loop acceptance bounds (brief): position error max / RMS (m), relative cost error.
 MAX_ERR_M = 0.05

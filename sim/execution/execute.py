@@ -21,7 +21,7 @@ reference pose, position / heading / cross-track errors, commanded and measured
 wheel speeds and an actuator-saturation flag.
 
 Modes:
-  ``"closed"``: Kanayama tracking law (sim.control) on the measured chassis pose,
+  ``"closed"``: Kanayama tracking law (sim.execution.control) on the measured chassis pose,
       converted to wheel speed commands with the NOMINAL wheel radius / track width.
   ``"open"``: wheel speed commands from the plan's (speed, u_k) only.
 
@@ -52,8 +52,8 @@ import mujoco
 import numpy as np
 
 from planner.dubins import DubinsCar
-from sim.arena import ROBOT_PREFIX, arena_spec, nominal_robot_params, obstacle_geom_names, robot_params
-from sim.control import (
+from sim.execution.arena import ROBOT_PREFIX, arena_spec, nominal_robot_params, obstacle_geom_names, robot_params
+from sim.execution.control import (
     DEFAULT_GAINS,
     KanayamaGains,
     cross_track_error,

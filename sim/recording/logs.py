@@ -5,7 +5,7 @@ Functions behind ``costaware logs list [DIR]`` (:func:`list_recordings`, :func:`
 that return the logged data of one entity (:func:`read_scalars`, :func:`read_transforms`,
 :func:`read_points`, :func:`read_text`, :func:`read_json`, :func:`read_any_values`,
 :func:`read_grid_map`, :func:`read_line_strips`); the entity hierarchy is documented in
-:mod:`sim.record`. Only this module and :mod:`sim.record` import ``rerun``.
+:mod:`sim.recording.record`. Only this module and :mod:`sim.recording.record` import ``rerun``.
 
 A file that is missing, not a Rerun recording, or truncated (no footer / manifest) raises
 :class:`RecordingReadError`, a ValueError with a one-line message.

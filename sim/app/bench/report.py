@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.bench.sweep import RESULTS_NAME
+from sim.app.bench.sweep import RESULTS_NAME
 
 __all__ = ["bench_report", "load_tables"]
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.execute import Perturbation, SimResult, execute
+from sim.execution.execute import Perturbation, SimResult, execute
 
 __all__ = ["simulate", "sim_summary"]
 

@@ -8,7 +8,7 @@ pessimistic: a separate trial with deadline t would still refine its last run pa
 Planners in ``PER_BUDGET`` (``lattice-astar-refined``, whose fine pass uses the budget) get one trial per
 budget; anytime peers (``ompl-*``) one run with ``Budget(t)`` per budget, rescored by our evaluator.
 
-Run: ``python -m sim.bench.refine_perf --budgets 2 5 10 --json out.json`` (see ``--help``). Measured,
+Run: ``python -m sim.app.bench.refine_perf --budgets 2 5 10 --json out.json`` (see ``--help``). Measured,
 never asserted.
 """
 

@@ -25,7 +25,7 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
-from sim.bench.sweep import RESULTS_NAME
+from sim.app.bench.sweep import RESULTS_NAME
 
 __all__ = ["export_ompl", "RUN_PROPERTIES"]
 

@@ -1,6 +1,6 @@
 """Write one Rerun recording (``.rrd``) per planning / simulation run.
 
-Only this module and :mod:`sim.logs` import ``rerun``. A recording is written to a temporary name in the
+Only this module and :mod:`sim.recording.logs` import ``rerun``. A recording is written to a temporary name in the
 target folder and renamed once it is complete and re-readable, so a failure or Ctrl-C never leaves a
 truncated file under the final name.
 
@@ -51,7 +51,7 @@ Entity hierarchy (all lengths in m, angles in rad, times in s; ``[S]`` = static,
     /sim/wheels/saturated               [sim_time] Scalars, 1 when the actuators saturated
     /sim/cost/running                   [sim_time] Scalars, running cost at the chassis (cost/s)
     /sim/cost/J_sim                     [sim_time] Scalars, running cost integrated along the chassis
-                                        (trapezoid; last interval cut at the goal entry, as sim.execute)
+                                        (trapezoid; last interval cut at the goal entry, as sim.execution.execute)
     /sim/cost/J_plan                    [sim_time] Scalars, running cost integrated along the reference
                                         until the reference enters the goal disk
     /summary/<key>                  [sim_time, at the last tick; plan_time if no sim] Scalars, each
@@ -216,7 +216,7 @@ def cumulative_cost(running_cost: RunningCost, t: np.ndarray, xy: np.ndarray,
     """Running cost integrated along ``xy`` at times ``t`` (trapezoid), one value per sample.
 
     If a sample lies inside the goal disk, the interval that enters it is cut at the linearly interpolated
-    entry (as ``sim.execute``) and the integral stays constant from there on. ``costs``: running_cost(xy)
+    entry (as ``sim.execution.execute``) and the integral stays constant from there on. ``costs``: running_cost(xy)
     when already computed.
     """
     t = np.asarray(t, dtype=float)
@@ -317,7 +317,7 @@ def _robot_geometry() -> tuple[list, list, list]:
     spheres as (centre, quaternion xyzw, rgba u8, size) tuples."""
     import mujoco
 
-    from sim.arena import robot_spec
+    from sim.execution.arena import robot_spec
 
     model = robot_spec().compile()
     data = mujoco.MjData(model)
@@ -345,7 +345,7 @@ def _robot_geometry() -> tuple[list, list, list]:
 
 
 def _log_robot_geometry(rec: rr.RecordingStream) -> dict[str, Any]:
-    from sim.arena import nominal_robot_params
+    from sim.execution.arena import nominal_robot_params
 
     boxes, cyls, spheres = _robot_geometry()
     if boxes:
@@ -637,7 +637,7 @@ def write_recording(path: str | Path, scenario: Any, plan: Any = None, protocol:
         scenario: the :class:`planner.scenario.Scenario`.
         plan: the :class:`PlanResult` that was executed (tree, CE samples in ``extras``, best path).
         protocol: the deadline-protocol result (``runs``, ``best_so_far``), duck-typed.
-        sim: the :class:`sim.execute.SimResult`.
+        sim: the :class:`sim.execution.execute.SimResult`.
         summary: the numbers ``--json`` prints (JSON-able dict).
         running_cost: cost per second at points (N, 2) -> (N,), e.g. ``scenario.objective.running_cost``;
             needed for the running-cost, J_sim and J_plan series.

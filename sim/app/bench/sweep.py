@@ -193,7 +193,7 @@ def _scenario(name: str):
 
 
 def _sim_columns(scenario, controls: np.ndarray) -> dict[str, Any]:
-    from sim.run import simulate
+    from sim.execution.run import simulate
 
     sim = simulate(scenario, controls)
     return {"J_sim": float(sim.cost), "sim_reached_goal": int(sim.reached_goal), "sim_collided": int(sim.collided),

@@ -250,7 +250,7 @@ def _perturbation(items: list[str] | None, seed: int):
 
     import numpy as np
 
-    from sim.execute import Perturbation
+    from sim.execution.execute import Perturbation
 
     values = _parse_assignments(items, "--perturb")
     fields = {f.name for f in dataclasses.fields(Perturbation) if f.name != "rng"}
@@ -282,7 +282,7 @@ def _plan_from_file(path: str, sc):
 
 
 def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
-    from sim.run import sim_summary, simulate
+    from sim.execution.run import sim_summary, simulate
 
     sc = _load(scenario_name)
     if args.plan:
@@ -298,7 +298,7 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
                    perturbation=_perturbation(args.perturb, seed_for_noise))
     summary = sim_summary(sc, name, seed, best.cost, sim)
     if not args.no_rrd:
-        from sim.record import default_recording_path
+        from sim.recording.record import default_recording_path
 
         if args.rrd and not getattr(args, "all", False):
             path = Path(args.rrd)
@@ -318,7 +318,7 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
 
 
 def _record(path, scenario, **kwargs) -> Path:
-    from sim.record import RecordingWriteError, write_recording
+    from sim.recording.record import RecordingWriteError, write_recording
 
     try:
         return write_recording(path, scenario, **kwargs)
@@ -409,7 +409,7 @@ class _Progress:
 
 
 def cmd_sim_model(args: argparse.Namespace) -> int:
-    from sim.arena import arena_xml
+    from sim.execution.arena import arena_xml
 
     sc = _load(args.scenario)
     try:
@@ -423,7 +423,7 @@ def cmd_sim_model(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------- logs
 def cmd_logs_list(args: argparse.Namespace) -> int:
-    from sim.logs import format_list, list_recordings
+    from sim.recording.logs import format_list, list_recordings
 
     folder = Path(args.dir)
     if not folder.is_dir():
@@ -434,7 +434,7 @@ def cmd_logs_list(args: argparse.Namespace) -> int:
 
 
 def cmd_logs_show(args: argparse.Namespace) -> int:
-    from sim.logs import RecordingReadError, format_show, show_recording
+    from sim.recording.logs import RecordingReadError, format_show, show_recording
 
     try:
         info = show_recording(args.file)
@@ -472,7 +472,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------- bench
 def cmd_bench_perf(args: argparse.Namespace) -> int:
-    from sim.bench.perf import run_perf
+    from sim.app.bench.perf import run_perf
 
     print(json.dumps(run_perf(quick=args.quick), indent=2))
     return 0
@@ -491,7 +491,7 @@ def _csv(text: str | None, flag: str, cast=str) -> list | None:
 
 
 def cmd_bench_paper(args: argparse.Namespace) -> int:
-    from sim.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, bench_paper
+    from sim.app.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, bench_paper
 
     if args.deadlines is not None and args.runs is not None:
         raise UsageError("--deadlines and --runs are exclusive")
@@ -522,8 +522,8 @@ def cmd_bench_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_report(args: argparse.Namespace) -> int:
-    from sim.bench.ompl_export import export_ompl
-    from sim.bench.report import bench_report
+    from sim.app.bench.ompl_export import export_ompl
+    from sim.app.bench.report import bench_report
 
     folder = Path(args.dir)
     if not (folder / "results.sqlite").is_file():

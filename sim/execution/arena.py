@@ -31,7 +31,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-ROBOT_XML_PATH: Path = Path(__file__).resolve().parent.parent / "models" / "diffdrive.xml"
+ROBOT_XML_PATH: Path = Path(__file__).resolve().parents[2] / "models" / "diffdrive.xml"
 ROBOT_PREFIX: str = "robot/"
 
 PHYSICS_TIMESTEP_S: float = 0.002
@@ -235,7 +235,7 @@ def arena_spec(
     """Build the arena ``MjSpec`` for ``world`` with the robot attached at the origin.
 
     The robot's free joint puts the chassis at (0, 0, wheel_radius) heading +x at
-    ``qpos0``; sim.execute overwrites the pose and velocity before stepping.
+    ``qpos0``; sim.execution.execute overwrites the pose and velocity before stepping.
 
     Args:
         world: planning world (see module docstring).

@@ -128,7 +128,7 @@ def kanayama_control_scalar(
     gains: KanayamaGains = DEFAULT_GAINS,
 ) -> tuple[float, float]:
     """Same law as ``kanayama_control`` on Python floats (math module, ~10x faster
-    than numpy on scalars; used once per control tick in sim.execute)."""
+    than numpy on scalars; used once per control tick in sim.execution.execute)."""
     dx = ref_x_m - x_m
     dy = ref_y_m - y_m
     c = math.cos(theta_rad)

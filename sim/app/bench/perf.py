@@ -82,7 +82,7 @@ def map_build_times() -> list[dict[str, Any]]:
 def simulation_speed(scenario_name: str = "smooth-1") -> dict[str, Any]:
     """Real-time factor of the MuJoCo execution of a CE-RRT plan, closed and open loop."""
     from planner.planners import make_planner
-    from sim.run import simulate
+    from sim.execution.run import simulate
 
     sc = load_scenario(scenario_name)
     plan = make_planner("ce-rrt").plan(sc, np.random.default_rng(0))
@@ -110,7 +110,7 @@ def reference_figures(names: list[str]) -> list[dict[str, Any]]:
 
 
 def run_perf(quick: bool = False) -> dict[str, Any]:
-    from sim.bench.planners_perf import planner_perf
+    from sim.app.bench.planners_perf import planner_perf
 
     repeats = 5 if quick else 50
     names = list(builtin_scenarios())

@@ -1,1 +1,0 @@
-"""Benchmarks: `costaware bench perf` (throughput and timings)."""
