@@ -14,12 +14,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from planner.defaults import DEFAULT_PLANNER
+
 __all__ = ["main"]
 
 EXIT_USAGE = 2
-# The planner used when neither the command line nor the scenario names one: the one that measured best
-# on our benchmark at the default 10 s budget (README, "The default planner").
-DEFAULT_PLANNER = "lattice-astar-refined"
 
 
 class UsageError(Exception):

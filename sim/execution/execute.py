@@ -52,7 +52,14 @@ import mujoco
 import numpy as np
 
 from planner.dubins import DubinsCar
-from sim.execution.arena import ROBOT_PREFIX, arena_spec, nominal_robot_params, obstacle_geom_names, robot_params
+from sim.execution.arena import (
+    ROBOT_PREFIX,
+    RobotParams,
+    arena_spec,
+    nominal_robot_params,
+    obstacle_geom_names,
+    robot_params,
+)
 from sim.execution.control import (
     DEFAULT_GAINS,
     KanayamaGains,
@@ -133,6 +140,7 @@ class SimResult:
     min_clearance_m: float = math.inf
     min_wall_clearance_m: float = math.inf
     saturation_fraction: float = 0.0
+    plan_cost: float | None = None  # J of the executed plan (cost units), when the caller knows it
 
     def summary(self) -> str:
         """One-line human-readable summary."""
@@ -243,6 +251,144 @@ def _yaw(qw: float, qx: float, qy: float, qz: float) -> float:
     return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
+# A run in four steps, each a function below: set up (arena, reference, initial state), then every control
+# tick measure the chassis, stop on a collision / the goal / the end, and step with the next wheel command;
+# finally the measured log becomes a SimResult.
+
+
+@dataclass
+class _Robot:
+    """The compiled arena and the indices a run reads and writes every tick."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    true_params: RobotParams  # the simulated (possibly perturbed) robot
+    nominal: RobotParams  # what the controller believes
+    qpos_adr: int  # the free root joint's qpos (x, y, z, quaternion)
+    qvel_adr: int
+    wheel_dofs: tuple[int, int]  # left, right
+    actuators: tuple[int, int]  # left, right
+    obstacle_mask: np.ndarray  # (ngeom,) True for obstacle and wall geoms
+    substeps: int  # physics steps per control tick
+    tick_s: float  # control period (s)
+
+
+def _set_up_robot(world: Any, pert: Perturbation, control_rate_hz: float) -> _Robot:
+    """Assemble and compile the arena with the (perturbed) robot; find the handles the loop needs."""
+    spec = arena_spec(
+        world,
+        floor_friction_scale=pert.floor_friction_scale,
+        wheel_radius_scale=1.0 + pert.wheel_radius_mismatch,
+        payload_kg=pert.payload_kg,
+    )
+    model = spec.compile()
+    dt = float(model.opt.timestep)
+    substeps = int(round(1.0 / (control_rate_hz * dt)))
+    if substeps < 1 or abs(substeps * dt * control_rate_hz - 1.0) > 1e-9:
+        raise ValueError(f"1/control_rate_hz = {1.0 / control_rate_hz} s is not a multiple of {dt} s")
+    root = model.joint(ROBOT_PREFIX + "root")
+    mask = np.zeros(model.ngeom, dtype=bool)
+    for name in obstacle_geom_names(world):
+        mask[model.geom(name).id] = True
+    return _Robot(
+        model=model,
+        data=mujoco.MjData(model),
+        true_params=robot_params(model, ROBOT_PREFIX),
+        nominal=nominal_robot_params(),
+        qpos_adr=int(root.qposadr[0]),
+        qvel_adr=int(root.dofadr[0]),
+        wheel_dofs=tuple(int(model.joint(ROBOT_PREFIX + f"wheel_{s}").dofadr[0]) for s in ("left", "right")),
+        actuators=tuple(model.actuator(ROBOT_PREFIX + f"wheel_{s}").id for s in ("left", "right")),
+        obstacle_mask=mask,
+        substeps=substeps,
+        tick_s=substeps * dt,
+    )
+
+
+@dataclass
+class _Reference:
+    """The plan's continuous kinematic reference at every control tick, plus its feed-forward wheel speeds
+    (nominal kinematics). Python lists as well as arrays: the loop reads one scalar per tick."""
+
+    times: np.ndarray
+    pose: np.ndarray  # (N, 3)
+    pose_rows: list[list[float]]
+    v: list[float]
+    omega: list[float]
+    ff: list[tuple[float, float]]  # (left, right) rad/s
+
+    @classmethod
+    def at_ticks(cls, start: Sequence[float], u: np.ndarray, ts: float, speed: float, robot: _Robot,
+                 settle_s: float) -> _Reference:
+        n_ticks = int(math.ceil((u.size * ts + settle_s) / robot.tick_s - 1e-9))
+        times = np.arange(n_ticks + 1) * robot.tick_s
+        x, y, theta, v, omega = reference_rollout(start, u, ts, speed, times)
+        left, right = wheel_speeds_from_twist(v, omega, robot.nominal.wheel_radius_m, robot.nominal.track_width_m)
+        pose = np.column_stack([x, y, theta])
+        return cls(times, pose, pose.tolist(), v.tolist(), omega.tolist(),
+                   list(zip(left.tolist(), right.tolist(), strict=True)))
+
+
+def _place_at_start(robot: _Robot, start: Sequence[float], speed: float, u0: float, pert: Perturbation) -> None:
+    """Put the chassis on the (offset) start pose, already moving with the plan's v and u_0, wheels rolling."""
+    data, qa, va = robot.data, robot.qpos_adr, robot.qvel_adr
+    x0 = float(start[0]) + pert.offset_x_m
+    y0 = float(start[1]) + pert.offset_y_m
+    th0 = float(start[2]) + pert.offset_theta_rad
+    data.qpos[qa : qa + 7] = [x0, y0, robot.nominal.wheel_radius_m, math.cos(th0 / 2), 0.0, 0.0, math.sin(th0 / 2)]
+    data.qvel[va : va + 6] = [speed * math.cos(th0), speed * math.sin(th0), 0.0, 0.0, 0.0, u0]
+    wheels = wheel_speeds_from_twist(speed, u0, robot.true_params.wheel_radius_m, robot.true_params.track_width_m)
+    for dof, act, w in zip(robot.wheel_dofs, robot.actuators, wheels, strict=True):
+        data.qvel[dof] = w
+        data.ctrl[act] = w
+    mujoco.mj_forward(robot.model, data)
+
+
+def _measure(robot: _Robot) -> tuple[float, float, float, float, float]:
+    """Chassis x (m), y (m), yaw (rad) and measured left / right wheel speeds (rad/s)."""
+    qa = robot.qpos_adr
+    x, y, _z, qw, qx, qy, qz = robot.data.qpos[qa : qa + 7].tolist()
+    qvel = robot.data.qvel
+    return x, y, _yaw(qw, qx, qy, qz), float(qvel[robot.wheel_dofs[0]]), float(qvel[robot.wheel_dofs[1]])
+
+
+def _first_collision(robot: _Robot, time_s: float, x: float, y: float) -> CollisionEvent | None:
+    """The first contact of a robot geom with an obstacle or wall geom in the last physics step, if any."""
+    data = robot.data
+    if not data.ncon:
+        return None
+    geoms = data.contact.geom[: data.ncon]
+    hit = robot.obstacle_mask[geoms]
+    if not hit.any():
+        return None
+    row = int(np.nonzero(hit.any(axis=1))[0][0])
+    g_obs, g_rob = geoms[row] if hit[row, 0] else geoms[row, ::-1]
+    return CollisionEvent(time_s=time_s, position_m=(x, y), geom_name=robot.model.geom(int(g_obs)).name,
+                          robot_geom_name=robot.model.geom(int(g_rob)).name)
+
+
+def _wheel_command(closed: bool, ref: _Reference, i: int, x: float, y: float, th: float, gains: KanayamaGains,
+                   nominal: RobotParams) -> tuple[float, float]:
+    """Wheel speed commands (rad/s) for tick i: the Kanayama law on the measured pose, or the feed-forward."""
+    if not closed:
+        return ref.ff[i]
+    rx, ry, rth = ref.pose_rows[i]
+    v_c, w_c = kanayama_control_scalar(rx, ry, rth, ref.v[i], ref.omega[i], x, y, th, gains)
+    half = 0.5 * nominal.track_width_m * w_c
+    return (v_c - half) / nominal.wheel_radius_m, (v_c + half) / nominal.wheel_radius_m
+
+
+def _step_with(robot: _Robot, c_l: float, c_r: float) -> bool:
+    """Apply the wheel commands for one control tick; True if the actuators saturated (speed or torque)."""
+    ctrl, force = robot.data.ctrl, robot.data.actuator_force
+    a_l, a_r = robot.actuators
+    ctrl[a_l], ctrl[a_r] = c_l, c_r
+    mujoco.mj_step(robot.model, robot.data, robot.substeps)
+    lim = robot.true_params.wheel_speed_limit_rad_s
+    force_lim = 0.999 * robot.true_params.torque_limit_nm
+    return abs(c_l) > lim or abs(c_r) > lim or abs(force[a_l]) >= force_lim or abs(force[a_r]) >= force_lim
+
+
 def execute(
     world: Any,
     running_cost: RunningCost,
@@ -281,130 +427,66 @@ def execute(
     pert = perturbation or Perturbation()
     u_plan = np.asarray(controls, dtype=float).ravel()
 
-    spec = arena_spec(
-        world,
-        floor_friction_scale=pert.floor_friction_scale,
-        wheel_radius_scale=1.0 + pert.wheel_radius_mismatch,
-        payload_kg=pert.payload_kg,
-    )
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    true_params = robot_params(model, ROBOT_PREFIX)
-
-    nominal = nominal_robot_params()
-    r_nom, track_nom = nominal.wheel_radius_m, nominal.track_width_m
-    footprint = true_params.footprint_radius_m
-
-    dt = float(model.opt.timestep)
-    n_sub = int(round(1.0 / (control_rate_hz * dt)))
-    if n_sub < 1 or abs(n_sub * dt * control_rate_hz - 1.0) > 1e-9:
-        raise ValueError(f"1/control_rate_hz = {1.0 / control_rate_hz} s is not a multiple of {dt} s")
-    dt_c = n_sub * dt
-    plan_duration = u_plan.size * ts
-    n_ticks = int(math.ceil((plan_duration + settle_s) / dt_c - 1e-9))
-    times = np.arange(n_ticks + 1) * dt_c
-    rx, ry, rth, rv, rw = reference_rollout(start, u_plan, ts, speed, times)
-    rx_l, ry_l, rth_l, rv_l, rw_l = rx.tolist(), ry.tolist(), rth.tolist(), rv.tolist(), rw.tolist()
-    ff_left, ff_right = wheel_speeds_from_twist(rv, rw, r_nom, track_nom)
-    ff_left_l, ff_right_l = ff_left.tolist(), ff_right.tolist()
-
-    # Indices into the compiled model.
-    root = model.joint(ROBOT_PREFIX + "root")
-    qa, va = int(root.qposadr[0]), int(root.dofadr[0])
-    jl, jr = model.joint(ROBOT_PREFIX + "wheel_left"), model.joint(ROBOT_PREFIX + "wheel_right")
-    vl, vr = int(jl.dofadr[0]), int(jr.dofadr[0])
-    act_l = model.actuator(ROBOT_PREFIX + "wheel_left").id
-    act_r = model.actuator(ROBOT_PREFIX + "wheel_right").id
-    ctrl_lim = true_params.wheel_speed_limit_rad_s
-    force_lim = 0.999 * true_params.torque_limit_nm
-    obstacle_mask = np.zeros(model.ngeom, dtype=bool)
-    for name in obstacle_geom_names(world):
-        obstacle_mask[model.geom(name).id] = True
-
-    # Initial state: on the (perturbed) start pose, already moving with the plan's v, u_0.
-    x0 = float(start[0]) + pert.offset_x_m
-    y0 = float(start[1]) + pert.offset_y_m
-    th0 = float(start[2]) + pert.offset_theta_rad
-    u0 = float(u_plan[0]) if u_plan.size else 0.0
-    r_true = true_params.wheel_radius_m
-    data.qpos[qa : qa + 7] = [x0, y0, r_nom, math.cos(th0 / 2), 0.0, 0.0, math.sin(th0 / 2)]
-    data.qvel[va : va + 6] = [speed * math.cos(th0), speed * math.sin(th0), 0.0, 0.0, 0.0, u0]
-    wl0, wr0 = wheel_speeds_from_twist(speed, u0, r_true, true_params.track_width_m)
-    data.qvel[vl], data.qvel[vr] = wl0, wr0
-    data.ctrl[act_l], data.ctrl[act_r] = wl0, wr0
-    mujoco.mj_forward(model, data)
-
-    noise_std = pert.actuator_noise_rad_s
+    # set up
+    robot = _set_up_robot(world, pert, control_rate_hz)
+    ref = _Reference.at_ticks(start, u_plan, ts, speed, robot, settle_s)
+    _place_at_start(robot, start, speed, float(u_plan[0]) if u_plan.size else 0.0, pert)
+    n_ticks = ref.times.size - 1
     noise = None
-    if noise_std > 0.0:
+    if pert.actuator_noise_rad_s > 0.0:
         rng = pert.rng if pert.rng is not None else np.random.default_rng(0)
-        noise = (rng.standard_normal((n_ticks + 1, 2)) * noise_std).tolist()
+        noise = (rng.standard_normal((n_ticks + 1, 2)) * pert.actuator_noise_rad_s).tolist()
 
     pose = np.zeros((n_ticks + 1, 3))
     cmd = np.zeros((n_ticks + 1, 2))
     meas = np.zeros((n_ticks + 1, 2))
     sat = np.zeros(n_ticks + 1, dtype=bool)
-    qpos, qvel, ctrl, afrc = data.qpos, data.qvel, data.ctrl, data.actuator_force
     gx, gy, gr2 = float(goal[0]), float(goal[1]), float(goal_radius) ** 2
     closed = mode == "closed"
     reached = False
     collision: CollisionEvent | None = None
     last = n_ticks
-    step = mujoco.mj_step
-
     for i in range(n_ticks + 1):
-        x, y, _z, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()
-        th = _yaw(qw, qx, qy, qz)
-        pose[i, 0], pose[i, 1], pose[i, 2] = x, y, th
-        meas[i, 0], meas[i, 1] = qvel[vl], qvel[vr]
-        if i > 0 and data.ncon:
-            geoms = data.contact.geom[: data.ncon]
-            hit = obstacle_mask[geoms]
-            if hit.any():
-                row = int(np.nonzero(hit.any(axis=1))[0][0])
-                g_obs, g_rob = geoms[row] if hit[row, 0] else geoms[row, ::-1]
-                collision = CollisionEvent(
-                    time_s=i * dt_c,
-                    position_m=(x, y),
-                    geom_name=model.geom(int(g_obs)).name,
-                    robot_geom_name=model.geom(int(g_rob)).name,
-                )
+        # measure
+        x, y, th, meas[i, 0], meas[i, 1] = _measure(robot)
+        pose[i] = x, y, th
+        # stop: a collision in the last tick, the goal disk, or the end of the plan plus settling
+        if i > 0:
+            collision = _first_collision(robot, i * robot.tick_s, x, y)
+            if collision is not None:
                 last = i
                 break
         if (x - gx) ** 2 + (y - gy) ** 2 <= gr2:
-            reached = True
-            last = i
+            reached, last = True, i
             break
         if i == n_ticks:
             break
-        if closed:
-            v_c, w_c = kanayama_control_scalar(
-                rx_l[i], ry_l[i], rth_l[i], rv_l[i], rw_l[i], x, y, th, gains
-            )
-            c_l = (v_c - 0.5 * track_nom * w_c) / r_nom
-            c_r = (v_c + 0.5 * track_nom * w_c) / r_nom
-        else:
-            c_l, c_r = ff_left_l[i], ff_right_l[i]
+        # step with control
+        c_l, c_r = _wheel_command(closed, ref, i, x, y, th, gains, robot.nominal)
         if noise is not None:
             c_l += noise[i][0]
             c_r += noise[i][1]
-        clipped = abs(c_l) > ctrl_lim or abs(c_r) > ctrl_lim
-        cmd[i, 0], cmd[i, 1] = c_l, c_r
-        ctrl[act_l], ctrl[act_r] = c_l, c_r
-        step(model, data, n_sub)
-        sat[i] = clipped or abs(afrc[act_l]) >= force_lim or abs(afrc[act_r]) >= force_lim
+        cmd[i] = c_l, c_r
+        sat[i] = _step_with(robot, c_l, c_r)
 
     n = last + 1
-    t = times[:n]
-    pose, cmd, meas, sat = pose[:n], cmd[:n], meas[:n], sat[:n]
-    ref = np.column_stack([rx[:n], ry[:n], rth[:n]])
-    pos_err = np.hypot(pose[:, 0] - ref[:, 0], pose[:, 1] - ref[:, 1])
-    head_err = wrap_angle(pose[:, 2] - ref[:, 2])
-    xte = cross_track_error(ref[:, 0], ref[:, 1], ref[:, 2], pose[:, 0], pose[:, 1])
+    return _result(world, running_cost, mode, ref, robot, pose[:n], cmd[:n], meas[:n], sat[:n], reached,
+                   collision, goal, goal_radius, u_plan.size * ts, control_rate_hz, wall0)
 
-    cost, t_end = _integrate_until(
-        running_cost, t, pose[:, :2], n - 1, goal if reached else None, goal_radius
-    )
+
+def _result(world: Any, running_cost: RunningCost, mode: str, ref: _Reference, robot: _Robot, pose: np.ndarray,
+            cmd: np.ndarray, meas: np.ndarray, sat: np.ndarray, reached: bool, collision: CollisionEvent | None,
+            goal: Sequence[float], goal_radius: float, plan_duration: float, control_rate_hz: float,
+            wall0: float) -> SimResult:
+    """Errors, J_sim and clearances from the per-tick log of the first len(pose) ticks."""
+    n = len(pose)
+    t = ref.times[:n]
+    rp = ref.pose[:n]
+    pos_err = np.hypot(pose[:, 0] - rp[:, 0], pose[:, 1] - rp[:, 1])
+    head_err = wrap_angle(pose[:, 2] - rp[:, 2])
+    xte = cross_track_error(rp[:, 0], rp[:, 1], rp[:, 2], pose[:, 0], pose[:, 1])
+    cost, t_end = _integrate_until(running_cost, t, pose[:, :2], n - 1, goal if reached else None, goal_radius)
+    footprint = robot.true_params.footprint_radius_m
     sd = np.asarray(world.signed_distance(pose[:, :2]), dtype=float)
     ws = world.workspace
     wall_d = np.minimum.reduce(
@@ -426,7 +508,7 @@ def execute(
         control_rate_hz=control_rate_hz,
         time_s=t,
         pose=pose,
-        ref_pose=ref,
+        ref_pose=rp,
         position_error_m=pos_err,
         heading_error_rad=head_err,
         cross_track_error_m=xte,

@@ -5,26 +5,46 @@ The simulator receives a scenario and a plan and never plans.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
 import numpy as np
 
+from planner.planners.base import PlanResult
+from planner.protocol import ProtocolResult
+from planner.scenario import Scenario
 from sim.execution.execute import Perturbation, SimResult, execute
 
 __all__ = ["simulate", "sim_summary"]
 
+def simulate(scenario: Scenario, plan: PlanResult | ProtocolResult | np.ndarray, mode: str = "closed",
+             perturbation: Perturbation | None = None, *, settle_s: float = 2.0,
+             control_rate_hz: float = 100.0) -> SimResult:
+    """Execute a plan from the scenario's start on the MuJoCo robot and return the run, tick by tick.
 
-def simulate(scenario, controls: np.ndarray, *, mode: str = "closed", perturbation: Perturbation | None = None,
-             settle_s: float = 2.0, control_rate_hz: float = 100.0) -> SimResult:
-    """Execute ``controls`` (rad/s at the scenario's t_s) from the scenario's start on the MuJoCo robot.
+    plan: a :class:`~planner.planners.base.PlanResult`, a :class:`~planner.protocol.ProtocolResult` (its
+        best run) or the controls themselves (rad/s at the scenario's t_s).
+    mode: "closed" (Kanayama tracking, default) or "open" (feed-forward wheel speeds only).
 
-    Cost is accumulated with the scenario's own running cost (alpha + C_map + w_Phi Phi) along the
-    simulated chassis position.
+    Cost is accumulated with the scenario's own running cost (alpha + C_map + w_Phi Phi) along the simulated
+    chassis position: ``result.cost`` is J_sim and ``result.plan_cost`` the plan's own J (when the plan
+    carries it), so ``result.cost / result.plan_cost - 1`` is the relative cost error; the tracking errors are
+    ``result.position_error_m`` (per tick) and its ``max_`` / ``rms_`` summaries.
     """
-    return execute(scenario.world, scenario.objective.running_cost, scenario.start, np.asarray(controls, float),
-                   scenario.car.ts, scenario.car.speed, goal=scenario.goal, goal_radius=scenario.goal_radius,
-                   mode=mode, control_rate_hz=control_rate_hz, settle_s=settle_s, perturbation=perturbation)
+    if isinstance(plan, ProtocolResult):
+        if plan.best is None:
+            raise ValueError(f"plan: {plan.planner} found no successful run in {len(plan.runs)} runs: "
+                             "nothing to simulate")
+        plan = plan.best
+    plan_cost = float(plan.cost) if isinstance(plan, PlanResult) else None
+    controls = plan.controls if isinstance(plan, PlanResult) else np.asarray(plan, dtype=float)
+    if controls.ndim != 1 or controls.size == 0:
+        raise ValueError(f"plan: expected a non-empty control sequence (K,) in rad/s, got shape {controls.shape}")
+    run = execute(scenario.world, scenario.objective.running_cost, scenario.start, controls, scenario.car.ts,
+                  scenario.car.speed, goal=scenario.goal, goal_radius=scenario.goal_radius, mode=mode,
+                  control_rate_hz=control_rate_hz, settle_s=settle_s, perturbation=perturbation)
+    return dataclasses.replace(run, plan_cost=plan_cost) if plan_cost is not None else run
 
 
 def _finite(x: float) -> float | None:
