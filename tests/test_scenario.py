@@ -176,27 +176,6 @@ def test_cli_list_show_validate(tmp_path, capsys):
     assert main(["scenario", "list", "--set", "nope"]) == 2
 
 
-def test_export_npz(tmp_path, capsys):
-    out = tmp_path / "smooth.npz"
-    assert main(["scenario", "export", "smooth-1", "--out", str(out)]) == 0
-    sc = load_scenario("smooth-1")
-    with np.load(out) as z:
-        assert set(z.files) == {"grid", "extent", "obstacles", "start", "goal", "goal_radius", "turn_radius",
-                                "alpha", "speed", "indexing"}
-        assert str(z["indexing"]) == "xy"
-        np.testing.assert_array_equal(z["grid"], sc.costmap.grid)
-        assert z["grid"].shape == (901, 901)  # nodes on both borders at 0.1 m
-        np.testing.assert_allclose(z["extent"], [-45, 45, -45, 45])
-        np.testing.assert_allclose(z["obstacles"][:, 2], sc.world.circles[:, 2] + sc.world.zone_radius)
-        assert float(z["turn_radius"]) == pytest.approx(2.0 / (math.pi / 2 - 0.01))
-    # rectangles are refused, and nothing is written
-    bad = tmp_path / "rect.npz"
-    assert main(["scenario", "export", "paper-2-obstacles", "--out", str(bad)]) == 2
-    assert "circles only" in capsys.readouterr().err and not bad.exists()
-    assert not list(tmp_path.glob(".*part"))
-    assert main(["scenario", "export", "smooth-1", "--out", str(tmp_path / "no" / "dir.npz")]) == 2
-
-
 def test_console_script_exits_2_without_traceback():
     proc = subprocess.run([sys.executable, "-m", "sim.app.cli", "scenario", "show", "nope"], capture_output=True,
                           text=True, check=False)

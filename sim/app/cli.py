@@ -102,26 +102,15 @@ def cmd_scenario_validate(args: argparse.Namespace) -> int:
 def cmd_scenario_export(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from planner.world import RectObstacle
+    from planner.export import scenario_arrays
 
-    sc = _load(args.name)
-    if any(isinstance(o, RectObstacle) for o in sc.world.obstacles):
-        raise UsageError(f"{sc.source}: obstacles: the .npz export holds circles only and this scenario has "
-                         "rectangles; export a scenario with circular obstacles")
-    circles = sc.world.circles.copy()
-    circles[:, 2] += sc.world.zone_radius
-    cmap = sc.costmap
-    arrays = {
-        "grid": cmap.grid, "extent": np.array(cmap.extent), "obstacles": circles.reshape(-1, 3),
-        "start": np.array(sc.start), "goal": np.array(sc.goal), "goal_radius": np.array(sc.goal_radius),
-        "turn_radius": np.array(sc.car.turn_radius), "alpha": np.array(sc.alpha),
-        "speed": np.array(sc.car.speed), "indexing": np.array("xy"),
-    }
+    arrays = scenario_arrays(_load(args.name))
     out = Path(args.out)
     atomic_write(out, lambda fh: np.savez(fh, **arrays), mode="wb")
-    print(f"wrote {out}: grid {cmap.grid.shape[1]} x {cmap.grid.shape[0]} nodes, {len(circles)} obstacles")
+    ny, nx = arrays["grid"].shape
+    print(f"wrote {out}: grid {nx} x {ny} nodes ({int(arrays['free'].sum())} free), "
+          f"{len(arrays['obstacles'])} circles, {len(arrays['rectangles'])} rectangles")
     return 0
-
 
 
 # ------------------------------------------------------------------------------------------- plan
