@@ -36,6 +36,15 @@ def test_derive_results_best_by_deadline():
     assert d[1]["best_length"] == pytest.approx(2.0 * 8.0 / 0.4)
 
 
+def test_derive_results_counts_cut_off_runs_apart():
+    # the last run of a deadline trial is stopped by the budget: cut off, never a success, never finished
+    runs = [(0, 0.0, 0.8, 1, 10.0, 0.5, 0), (1, 0.8, 1.6, 0, 9.0, 0.45, 0), (2, 1.6, 2.01, 1, 8.0, 0.4, 1)]
+    (d,) = derive_results(runs, [2.0], speed=2.0)
+    assert (d["n_runs"], d["n_unfinished"], d["n_success"], d["best_index"]) == (3, 1, 1, 0)
+    (d,) = derive_results(runs, None, speed=2.0)  # a runs=N trial: only the budget flag cuts a run off
+    assert (d["n_runs"], d["n_unfinished"], d["n_success"]) == (3, 1, 1)
+
+
 def test_tiny_sweep_end_to_end_and_report(tmp_path):
     pytest.importorskip("matplotlib")
     from sim.app.bench.ompl_export import export_ompl
@@ -54,8 +63,8 @@ def test_tiny_sweep_end_to_end_and_report(tmp_path):
 
     rep = bench_report(out)
     md = (out / "report.md").read_text()
-    for needle in ("Table I:", "Table II:", "Table III", "Table IV", "MuJoCo", "reference (lattice A*)",
-                   "| b-rrt |", "| ca-rrt |"):
+    for needle in ("Table I:", "Table II:", "Table III:", "Table III-mean", "Table IV", "MuJoCo",
+                   "reference (lattice A*)", "| B-RRT |", "| CA-RRT |", "finished runs", "cut off"):
         assert needle in md, needle
     assert (out / "fig1_maps_free.png").stat().st_size > 0
     assert (out / "fig3_maps_obstacles.png").stat().st_size > 0

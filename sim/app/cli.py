@@ -611,7 +611,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--set", default="paper", help="scenario set (default: paper)")
     a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (instead of --set)")
     a.add_argument("--planners", help="comma-separated planner names (default: b-rrt,ca-rrt,cepp,ce-rrt)")
-    a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 2,4,6,8,10)")
+    a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 1,2,5,10,20)")
     a.add_argument("--runs", type=int, help="a fixed number of runs per trial instead of deadlines (reproducible)")
     a.add_argument("--trials", type=int, default=10)
     a.add_argument("--seed", type=int, default=0, help="base seed of the trial seeds")

@@ -13,9 +13,10 @@ Mapping: an OMPL *experiment* = one scenario at one budget (name ``<scenario>_<b
 deadline, run count = trials); a *planner* = ``costaware_<planner>`` plus the reference
 ``costaware_lattice-astar`` (one run); a *run* = one trial, with properties ``time REAL`` (the budget used,
 s), ``solved BOOLEAN``, ``best cost REAL`` (J / T of the best plan, the ranking key), ``cost J REAL``,
-``solution length REAL`` (m), ``time to best REAL`` (s), ``protocol runs INTEGER``, ``protocol successes
-INTEGER``, ``seed INTEGER``, ``J sim REAL``, ``tracking rms error REAL``; progress rows are the best J / T
-each time it improved (``time REAL``, ``best cost REAL``).
+``solution length REAL`` (m), ``time to best REAL`` (s), ``protocol runs INTEGER`` (runs started),
+``protocol successes INTEGER``, ``protocol cut off INTEGER`` (runs the deadline stopped; finished runs are
+the difference), ``seed INTEGER``, ``J sim REAL``, ``tracking rms error REAL``; progress rows are the best
+J / T each time it improved (``time REAL``, ``best cost REAL``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ __all__ = ["export_ompl", "RUN_PROPERTIES"]
 
 RUN_PROPERTIES = [("time", "REAL"), ("solved", "BOOLEAN"), ("best cost", "REAL"), ("cost J", "REAL"),
                   ("solution length", "REAL"), ("time to best", "REAL"), ("protocol runs", "INTEGER"),
-                  ("protocol successes", "INTEGER"), ("seed", "INTEGER"), ("J sim", "REAL"),
+                  ("protocol successes", "INTEGER"), ("protocol cut off", "INTEGER"), ("seed", "INTEGER"),
+                  ("J sim", "REAL"),
                   ("tracking rms error", "REAL")]
 PROGRESS_PROPERTIES = [("time", "REAL"), ("best cost", "REAL")]
 
@@ -73,7 +75,7 @@ def _experiments(conn: sqlite3.Connection) -> list[dict[str, Any]]:
             (r["scenario"], r["planner"], r["trial"]), [])), default=0.0)
         is_last = budget is None or budget == t["horizon_s"]
         row = [used, int(r["best_cost"] is not None), r["best_mean_cost"], r["best_cost"], r["best_length"],
-               best_end, r["n_runs"], r["n_success"], t["seed"], t["J_sim"] if is_last else None,
+               best_end, r["n_runs"], r["n_success"], r["n_unfinished"], t["seed"], t["J_sim"] if is_last else None,
                t["sim_rms_error_m"] if is_last else None]
         pl = exps[ek]["planners"].setdefault(f"costaware_{r['planner']}", {"settings": [
             f"planner = {r['planner']}", f"trials = {config['trials']}",
@@ -86,7 +88,7 @@ def _experiments(conn: sqlite3.Connection) -> list[dict[str, Any]]:
             e["planners"]["costaware_lattice-astar"] = {
                 "settings": ["planner = lattice-astar", "reference = yes", f"lower bound J = {ref['lower_bound']}"],
                 "runs": [[(ref["ref_wall_s"] or 0.0), ref["ref_success"], ref["ref_mean_cost"], ref["ref_cost"],
-                          ref["ref_length"], ref["ref_wall_s"], 1, ref["ref_success"], 0, ref["ref_J_sim"],
+                          ref["ref_length"], ref["ref_wall_s"], 1, ref["ref_success"], 0, 0, ref["ref_J_sim"],
                           ref["ref_sim_rms_error_m"]]], "progress": [[]]}
     conn.row_factory = None
     return list(exps.values())

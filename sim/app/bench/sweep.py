@@ -9,7 +9,7 @@ trial would have made; a run still going at t would have been stopped there (an 
 success). The best for deadline t is therefore the best successful run with ``end_s <= t``, and the
 counts for t are the runs that started before t (unfinished if they ended after t). This equals running
 the five deadlines separately up to timing noise (start times shift by the jitter of earlier runs), and
-costs D instead of the sum of the deadlines (2+4+6+8+10 = 30 s vs 10 s per trial: 3x here, 5x for the
+costs D instead of the sum of the deadlines (1+2+5+10+20 = 38 s vs 20 s per trial: 1.9x here, 3.3x for the
 paper's 200..600 s). With ``runs=N`` (no deadline) the trial is deterministic: the same seeds give the
 same results on any machine, pool or Dask cluster.
 
@@ -54,7 +54,8 @@ __all__ = ["SweepConfig", "bench_paper", "derive_results", "open_results", "run_
 
 RESULTS_NAME = "results.sqlite"
 PAPER_PLANNERS = ("b-rrt", "ca-rrt", "cepp", "ce-rrt")
-PAPER_DEADLINES = (2.0, 4.0, 6.0, 8.0, 10.0)
+# five deadlines (s), as the paper's 200..600 s, long enough for the best-cost curves to flatten
+PAPER_DEADLINES = (1.0, 2.0, 5.0, 10.0, 20.0)
 
 
 @dataclass(frozen=True)
@@ -277,14 +278,16 @@ def _run_reference(task: dict[str, Any], sc, t0: float) -> dict[str, Any]:
 def derive_results(runs: Iterable[tuple], deadlines: Iterable[float] | None, speed: float) -> list[dict[str, Any]]:
     """The per-deadline results of one trial from its runs (k, start_s, end_s, success, J, J/T, unfinished).
 
-    For deadline t: runs started before t; successes are successful runs that ended by t; the best is the
-    lowest J / T among them. With ``deadlines=None`` (a runs=N trial) one row for the whole trial.
+    For deadline t: runs started before t; unfinished (cut off) are those still going at t or stopped by
+    the budget; successes are successful runs that finished by t (so finished = runs - unfinished, and the
+    successes are among them); the best is the lowest J / T among the successes. With ``deadlines=None``
+    (a runs=N trial) one row for the whole trial.
     """
     runs = list(runs)
     out = []
     for t in (list(deadlines) if deadlines is not None else [None]):
         started = [r for r in runs if t is None or r[1] < t]
-        ok = [r for r in started if r[3] and (t is None or r[2] <= t)]
+        ok = [r for r in started if r[3] and not r[6] and (t is None or r[2] <= t)]
         unfinished = [r for r in started if r[6] or (t is not None and r[2] > t)]
         row: dict[str, Any] = {"budget": f"{t:g}s" if t is not None else "all", "deadline_s": t,
                                "n_runs": len(started), "n_success": len(ok), "n_unfinished": len(unfinished),
