@@ -5,8 +5,9 @@ Run k's generator is ``np.random.Generator(np.random.PCG64(np.random.SeedSequenc
 so run k is the same whatever the budget: a 2 s and a 10 s trial share their first runs, and with
 ``runs=`` (no deadline) the whole result is bit-for-bit reproducible. A run still going at the deadline
 is stopped through its :class:`~planner.planners.base.Budget` and counted as unfinished, never as a
-success. "Best" means the lowest mean cost J / T (the objective (8) the paper's tables report); pass
-``key="cost"`` to rank by J instead.
+success. "Best" means the lowest J (``key="cost"``, the default: the integral cost every planner
+minimises); pass ``key="mean_cost"`` to rank by the mean cost J / T of the paper's objective (8), as the
+paper's sweep does for its tables (J / T has no minimiser over free durations: see the README).
 """
 
 from __future__ import annotations
