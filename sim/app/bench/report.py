@@ -117,10 +117,11 @@ def _scenario_obj(cache: dict[str, Any], name: str, scen: dict[str, dict]) -> An
 
 def jt_floor(scenario: Any) -> float:
     """alpha + the least C_map over the free space: no feasible trajectory has a lower J / T (a time average of
-    C = alpha + C_map (+ w Phi >= 0)), and circling near the minimum approaches it.
+    C = alpha + C_map (+ w Phi >= 0)); circling near the minimum comes close where the map is flat there.
 
-    The bilinear map's least value over a cell is at one of its corners, so the minimum is taken over the
-    nodes of every cell that touches a free node (the free raster dilated by one node), a true lower bound.
+    The bilinear map's least value over a cell is at one of its corners, and a cell that holds a free point
+    has a free corner (unless two zones almost touch across it), so the minimum is taken over the free
+    nodes and their eight neighbours.
     """
     from planner.export import scenario_arrays
 
@@ -150,8 +151,9 @@ def loiter_check(scenario: Any, controls: np.ndarray, loops: int = LOOPS) -> dic
     A circle of n control periods at the constant turn rate 2 pi / (n t_s) (n the fewest periods within the
     turn-rate bound) returns to the same pose, so the rest of the plan is unchanged and still ends in the goal
     disk; every loop adds its J_loop and n t_s of time, so J / T falls towards J_loop / (n t_s) the more loops
-    there are. Checked with the objective's own evaluation (feasible, reaches the goal). Returns the plan's
-    J / T, the J / T with the loops, and the limit.
+    there are. The loops stay feasible and outside the goal disk, so the plan still first enters the disk
+    at its end; the result is checked with the objective's own evaluation. Returns the plan's J / T, the
+    J / T with the loops, and the limit.
     """
     obj, car = scenario.objective, scenario.car
     u = np.asarray(controls, dtype=float)
@@ -160,9 +162,10 @@ def loiter_check(scenario: Any, controls: np.ndarray, loops: int = LOOPS) -> dic
     n = math.ceil(2 * math.pi / (car.max_turn_rate * car.ts) - 1e-9)
     w = 2 * math.pi / (n * car.ts)
     best = (math.inf, 0, 1.0)
-    for sign in (1.0, -1.0):
-        ev = obj.evaluate(states, np.full((len(states), n), sign * w))
-        cost = np.where(ev.feasible, ev.cost, np.inf)
+    for sign in (1.0, -1.0):  # a loop at every state before the goal, left and right
+        ev = obj.evaluate(states[:-1], np.full((len(states) - 1, n), sign * w))
+        keep = ev.feasible & (ev.goal_distance.min(axis=1) >= scenario.goal_radius)  # and outside the goal disk
+        cost = np.where(keep, ev.cost, np.inf)
         i = int(np.argmin(cost))
         best = min(best, (float(cost[i]), i, sign))
     j_loop, i, sign = best
