@@ -101,26 +101,15 @@ def cmd_scenario_validate(args: argparse.Namespace) -> int:
 def cmd_scenario_export(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from planner.world import RectObstacle
+    from planner.export import scenario_arrays
 
-    sc = _load(args.name)
-    if any(isinstance(o, RectObstacle) for o in sc.world.obstacles):
-        raise UsageError(f"{sc.source}: obstacles: the .npz export holds circles only and this scenario has "
-                         "rectangles; export a scenario with circular obstacles")
-    circles = sc.world.circles.copy()
-    circles[:, 2] += sc.world.zone_radius
-    cmap = sc.costmap
-    arrays = {
-        "grid": cmap.grid, "extent": np.array(cmap.extent), "obstacles": circles.reshape(-1, 3),
-        "start": np.array(sc.start), "goal": np.array(sc.goal), "goal_radius": np.array(sc.goal_radius),
-        "turn_radius": np.array(sc.car.turn_radius), "alpha": np.array(sc.alpha),
-        "speed": np.array(sc.car.speed), "indexing": np.array("xy"),
-    }
+    arrays = scenario_arrays(_load(args.name))
     out = Path(args.out)
     atomic_write(out, lambda fh: np.savez(fh, **arrays), mode="wb")
-    print(f"wrote {out}: grid {cmap.grid.shape[1]} x {cmap.grid.shape[0]} nodes, {len(circles)} obstacles")
+    ny, nx = arrays["grid"].shape
+    print(f"wrote {out}: grid {nx} x {ny} nodes ({int(arrays['free'].sum())} free), "
+          f"{len(arrays['obstacles'])} circles, {len(arrays['rectangles'])} rectangles")
     return 0
-
 
 
 # ------------------------------------------------------------------------------------------- plan
@@ -621,7 +610,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--set", default="paper", help="scenario set (default: paper)")
     a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (instead of --set)")
     a.add_argument("--planners", help="comma-separated planner names (default: b-rrt,ca-rrt,cepp,ce-rrt)")
-    a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 2,4,6,8,10)")
+    a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 1,2,5,10,20)")
     a.add_argument("--runs", type=int, help="a fixed number of runs per trial instead of deadlines (reproducible)")
     a.add_argument("--trials", type=int, default=10)
     a.add_argument("--seed", type=int, default=0, help="base seed of the trial seeds")
