@@ -34,7 +34,7 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
-__all__ = ["BoundEstimate", "CostToGo", "cost_to_go", "lower_bound", "lower_bound_estimate",
+__all__ = ["BoundEstimate", "CostToGo", "cost_to_come", "cost_to_go", "lower_bound", "lower_bound_estimate",
            "reference_report"]
 
 
@@ -63,6 +63,25 @@ class CostToGo:
         top = v[iy + 1, ix] + tx * (v[iy + 1, ix + 1] - v[iy + 1, ix])
         return bottom + ty * (top - bottom)
 
+    def at(self, x: float, y: float) -> float:
+        """:meth:`at_xy` for one point, in plain Python (a per-state callback from C++, as OMPL's heuristic,
+        pays ~20 us for numpy's dispatch on a scalar, this ~1 us); the tests check the two agree."""
+        rows = self.__dict__.get("_rows")
+        if rows is None:
+            rows = self.values.tolist()  # nested lists: plain-Python indexing without numpy scalars
+            object.__setattr__(self, "_rows", rows)
+        xmin, xmax, ymin, ymax = self.extent
+        ny, nx = self.values.shape
+        fx = (min(max(x, xmin), xmax) - xmin) / self.h
+        fy = (min(max(y, ymin), ymax) - ymin) / self.h
+        ix = min(max(int(fx), 0), nx - 2)
+        iy = min(max(int(fy), 0), ny - 2)
+        tx, ty = fx - ix, fy - iy
+        r0, r1 = rows[iy], rows[iy + 1]
+        bottom = r0[ix] + tx * (r0[ix + 1] - r0[ix])
+        top = r1[ix] + tx * (r1[ix + 1] - r1[ix])
+        return bottom + ty * (top - bottom)
+
 
 def _node_axes(scenario, h: float) -> tuple[np.ndarray, np.ndarray, float]:
     ws = scenario.workspace
@@ -74,32 +93,66 @@ def _node_axes(scenario, h: float) -> tuple[np.ndarray, np.ndarray, float]:
     return xs, ys, h_eff
 
 
-def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
-    """Solve |grad T| = (alpha + C_map) / v from the goal circle on a node grid of spacing ``resolution``.
-
-    Nodes inside a soft-obstacle zone or outside the workspace are masked (``World.is_free_xy``).
-    """
-    t0 = time.perf_counter()
+def _march(scenario, resolution: float, order: int, center, radius: float) -> tuple:
+    """Fast marching of |grad T| = (alpha + C_map) / v outward from the circle |p - center| = radius (m) on
+    the node grid (zones and the outside masked). Returns (values, phi, free, running, h, extent): values
+    are inf on free nodes the front never reached, and meaningless inside the circle (phi <= 0) and in the
+    zones; phi the signed distance to the circle (m); free the node mask; running alpha + C_map."""
     xs, ys, h = _node_axes(scenario, resolution)
     gx, gy = np.meshgrid(xs, ys)
     running = scenario.objective.running_cost_xy(gx, gy)
     if np.any(running <= 0):
         raise ValueError("lower bound: the running cost alpha + C_map must be positive everywhere "
                          f"(min {running.min():.3g}); the eikonal speed v / C is undefined")
-    phi = np.hypot(gx - scenario.goal[0], gy - scenario.goal[1]) - scenario.goal_radius
+    phi = np.hypot(gx - center[0], gy - center[1]) - radius
     free = scenario.world.is_free_xy(gx, gy)
     phi_m = np.ma.MaskedArray(phi, ~free) if not free.all() else phi
     travel = skfmm.travel_time(phi_m, scenario.car.speed / running, dx=h, order=order)
     values = np.ma.filled(np.ma.masked_invalid(travel), np.inf).astype(float)
-    values[phi <= 0] = 0.0  # free nodes the front never reached (walled-off pockets) stay at inf
-    # Zone nodes: the smallest finite value among neighbours, spread two cells into the zone.
+    return values, phi, free, running, h, (float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1]))
+
+
+def _spread_into_zones(values: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Zone nodes: the smallest finite value among neighbours, spread two cells into the zone (so a free
+    point next to a zone interpolates to a finite, optimistic value)."""
     blocked = ~free
     for _ in range(2):
         if not blocked.any():
             break
         spread = ndimage.grey_erosion(values, size=(3, 3), mode="nearest")
         values = np.where(blocked, np.minimum(values, spread), values)
-    extent = (float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1]))
+    return values
+
+
+def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
+    """Solve |grad T| = (alpha + C_map) / v from the goal circle on a node grid of spacing ``resolution``.
+
+    Nodes inside a soft-obstacle zone or outside the workspace are masked (``World.is_free_xy``).
+    """
+    t0 = time.perf_counter()
+    values, phi, free, _, h, extent = _march(scenario, resolution, order, scenario.goal[:2], scenario.goal_radius)
+    values[phi <= 0] = 0.0  # free nodes the front never reached (walled-off pockets) stay at inf
+    values = _spread_into_zones(values, free)
+    return CostToGo(values, extent, h, time.perf_counter() - t0)
+
+
+def cost_to_come(scenario, resolution: float, order: int = 2) -> CostToGo:
+    """A lower bound on the cost (cost x s) of reaching each point from the start, any heading, no turning
+    limit: the cost-to-go's mirror image, marched from the start. A point source is the worst case for fast
+    marching, so the front starts on the circle of radius 2 h around the start and every value outside gets
+    the least cost of crossing it, c_min 2 h / v; inside the circle T = c_min |p - start| / v (c_min: the
+    smallest running cost on the grid). Each piece is a lower bound of the exact value, so the field is one.
+    Same grid, masking and zone treatment as :func:`cost_to_go`."""
+    t0 = time.perf_counter()
+    r0 = 2.0 * resolution
+    sx, sy = float(scenario.start[0]), float(scenario.start[1])
+    values, phi, free, running, h, extent = _march(scenario, resolution, order, (sx, sy), r0)
+    c_min = float(running.min())
+    v = scenario.car.speed
+    inside = phi <= 0
+    values = values + c_min * r0 / v
+    values[inside] = c_min * (phi[inside] + r0) / v
+    values = _spread_into_zones(values, free)
     return CostToGo(values, extent, h, time.perf_counter() - t0)
 
 

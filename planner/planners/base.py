@@ -16,8 +16,8 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-__all__ = ["Budget", "PlanResult", "Planner", "Tree", "make_planner", "planner_names", "register",
-           "result_from_controls"]
+__all__ = ["BUDGET_USES", "Budget", "PlanResult", "Planner", "Tree", "budget_use", "make_planner", "planner_names",
+           "register", "result_from_controls"]
 
 
 class Budget:
@@ -80,7 +80,8 @@ class PlanResult:
 
 class Planner(Protocol):
     """What every registered planner provides. ``bit_for_bit`` (default True when absent) is False only for
-    peers that search inside an external library under a wall-clock cap (OMPL)."""
+    peers that search inside an external library under a wall-clock cap (OMPL). ``budget_use`` (see
+    :func:`budget_use`) declares how a run uses its budget."""
 
     name: ClassVar[str]
     params: Any
@@ -113,6 +114,28 @@ def result_from_controls(name: str, params: Any, scenario, controls: np.ndarray,
         tree=tree,
         extras=extras or {},
     )
+
+
+# How a planner uses its budget, which decides how a benchmark may run it honestly at several budgets:
+# "stops": the budget only stops a run, and a stopped run is never a success; under the deadline protocol
+#     run k is the same at any budget, so one trial at the longest budget gives every shorter one
+#     (ProtocolResult.best_at);
+# "anytime": one run improves its plan until the budget and reports its best-so-far curve in
+#     stats["anytime"] ([t_s, J] pairs, t_s the smallest budget with which the run would have returned a plan
+#     of cost J); the plan at time t does not depend on the total budget, so one run at the longest budget
+#     gives every shorter one;
+# "schedules": the run plans its work with the budget (e.g. refinement with the rest of it): one run per
+#     budget. The default for a planner that declares nothing.
+BUDGET_USES = ("stops", "anytime", "schedules")
+
+
+def budget_use(planner) -> str:
+    """The planner's declared ``budget_use`` (one of :data:`BUDGET_USES`), "schedules" when undeclared."""
+    use = getattr(planner, "budget_use", "schedules")
+    if use not in BUDGET_USES:
+        raise ValueError(f"planner {getattr(planner, 'name', planner)!r}: budget_use must be one of "
+                         f"{', '.join(BUDGET_USES)}, got {use!r}")
+    return use
 
 
 _REGISTRY: dict[str, tuple[type, type]] = {}

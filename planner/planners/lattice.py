@@ -155,6 +155,12 @@ class LatticeAStar:
         self.params = params if params is not None else LatticeParams()
         self.heuristic = heuristic
 
+    @property
+    def budget_use(self) -> str:
+        """A search stopped by the budget returns no plan ("stops"); refining spends the rest of the budget
+        ("schedules"). See planner.planners.base.BUDGET_USES."""
+        return "schedules" if self.params.refine else "stops"
+
     def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
         from planner.reference import cost_to_go
 

@@ -64,6 +64,7 @@ class RefinedPlanner:
     """Run the inner planner, then refine its plan with what is left of the budget."""
 
     name: ClassVar[str]
+    budget_use: ClassVar[str] = "schedules"  # refinement takes the rest of the budget (planner.planners.base)
     inner_cls: ClassVar[type]
     inner_params_cls: ClassVar[type]
     inner_overrides: ClassVar[dict[str, Any]] = {}

@@ -170,6 +170,7 @@ class RRTBase:
     """The RRT loop shared by B-RRT, CA-RRT and CE-RRT; subclasses override sampling, selection, extension."""
 
     name = "rrt"
+    budget_use = "stops"  # a run stopped by its budget returns no path to the goal (planner.planners.base)
 
     def __init__(self, params) -> None:
         self.params = params

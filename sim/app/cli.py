@@ -535,6 +535,51 @@ def cmd_bench_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_anytime(args: argparse.Namespace) -> int:
+    from planner.planners import planner_names
+    from planner.scenario import builtin_scenarios, scenario_sets
+    from sim.app.bench.anytime import BUDGETS, DEFAULT_PLANNERS, bench_anytime, make_report
+
+    if args.report_only:
+        if not (Path(args.out) / "results.jsonl").is_file():
+            raise UsageError(f"--out {args.out}: no results.jsonl to report")
+        made = make_report(args.out)
+        print(f"wrote {made['table']} and {len(made['plots'])} plots ({made['rows']} rows)")
+        return 0
+    budgets = _csv(args.budgets, "--budgets", float) or list(BUDGETS)
+    if any(not (0 < b < 3600) for b in budgets):
+        raise UsageError(f"--budgets: expected seconds in (0, 3600), got {args.budgets}")
+    for flag, value in (("--seeds", args.seeds), ("--workers", args.workers)):
+        if value < 1:
+            raise UsageError(f"{flag}: expected a positive integer, got {value}")
+    if args.scenarios:
+        scenarios = _csv(args.scenarios, "--scenarios")
+    elif args.set:
+        scenarios = scenario_sets().get(args.set)
+        if not scenarios:
+            raise UsageError(f"--set: no built-in set named {args.set!r}")
+    else:
+        scenarios = list(builtin_scenarios())
+    for name in scenarios:
+        _load(name)  # a bad name or file: one line, exit 2
+    known = set(planner_names())
+    planners = _csv(args.planners, "--planners") or [p for p in DEFAULT_PLANNERS if p in known]
+    unknown = [p for p in planners if p not in known]
+    if unknown:
+        raise UsageError(f"--planners: unknown planner {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    try:
+        summary = bench_anytime(args.out, scenarios, planners, budgets, range(args.seed, args.seed + args.seeds),
+                                workers=args.workers, resume=args.resume,
+                                progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    except (ValueError, FileExistsError) as exc:
+        raise UsageError(str(exc)) from None
+    print(f"anytime: {summary['ran']} tasks run, {summary['skipped']} already done, {len(summary['errors'])} "
+          f"errors, {summary['wall_s']:.1f} s; {summary.get('table')}")
+    for err in summary["errors"]:
+        print(f"  error: {err}", file=sys.stderr)
+    return 0 if not summary["errors"] else 1
+
+
 # ------------------------------------------------------------------------------------------- main
 def _add_plan_options(a: argparse.ArgumentParser) -> None:
     a.add_argument("--planner", help=f"planner name (default: the scenario's, else {DEFAULT_PLANNER})")
@@ -636,6 +681,19 @@ def build_parser() -> argparse.ArgumentParser:
     a = bs.add_parser("report", help="Markdown tables and PNG figures of a sweep, plus OMPL benchmark files")
     a.add_argument("dir")
     a.set_defaults(func=cmd_bench_report)
+    a = bs.add_parser("anytime", help="J / lower bound per planner, scenario and budget over seeds (table, plots)")
+    a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (default: every built-in)")
+    a.add_argument("--set", help="a built-in scenario set instead of --scenarios")
+    a.add_argument("--planners", help="comma-separated registered planners (default: the refined planners and "
+                   "every OMPL peer)")
+    a.add_argument("--budgets", help="comma-separated budgets in s (default: 0.5,1,2,5,10)")
+    a.add_argument("--seeds", type=int, default=5, help="number of trial seeds (default: 5)")
+    a.add_argument("--seed", type=int, default=0, help="first trial seed (default: 0)")
+    a.add_argument("--workers", type=int, default=1, help="worker processes (default: 1)")
+    a.add_argument("--out", default="results/anytime", help="results folder (default: results/anytime)")
+    a.add_argument("--resume", action="store_true", help="skip the tasks the results file already holds")
+    a.add_argument("--report-only", action="store_true", help="only rewrite the table and plots from --out")
+    a.set_defaults(func=cmd_bench_anytime)
     return p
 
 

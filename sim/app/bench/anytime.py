@@ -1,0 +1,487 @@
+"""Anytime benchmark (``costaware bench anytime``): J / fast-marching lower bound per (planner, scenario,
+budget), over seeds, for any registered planners; success counts; routes; a JSON summary, a Markdown table
+and plots of J / lower bound against the budget.
+
+Honest budgets. How a planner is run follows its declared ``budget_use`` (:data:`planner.planners.base.
+BUDGET_USES`), never a guess from its name:
+
+- "schedules" (the default: the planner plans its work with the budget, e.g. refinement with the rest of
+  it): one deadline-protocol trial (:func:`planner.protocol.run_until`) per budget;
+- "stops" (the budget only stops a run): one trial at the longest budget; the result at budget t is the
+  best run that ended by t (``ProtocolResult.best_at``), which is what a trial with deadline t returns,
+  because run k is the same in both;
+- "anytime" (one run improves its plan and reports its best-so-far curve): one run with the longest
+  budget; the result at t is the curve's value at t (``stats["anytime"]``).
+
+The test suite checks both shortcuts against separate runs where they are claimed. Every task is one
+(scenario, planner, seed) run or trial -- one per budget for "schedules" -- and is timed at normal
+priority in its own worker process (BLAS and numba threads pinned to 1). The lower bound
+(:func:`planner.reference.lower_bound_estimate`) is computed once per scenario, before any task, cached in
+the output folder, and counted in no planner's budget; so are warm-ups that are not part of planning (the
+cost map and distance caches of the scenario, the OMPL peers' forkserver).
+
+Output folder: ``bounds.json`` (lower bounds), ``results.jsonl`` (one line per finished task, written as
+it finishes, so an interrupted campaign resumes with ``--resume``), and, made from them,
+``summary.json``, ``table.md`` and ``plots/`` (one PNG per scenario and an overview). Every row records
+the load average at its start.
+
+Route statistics: each row holds the route signature (which side of each obstacle,
+:func:`sim.app.bench.refine_perf.route_signature`) of the plan it reports; the summary counts, per planner
+and budget, how often a plan follows the best route known for its scenario (the route of the cheapest
+plan of the whole campaign) and how many distinct routes the seeds found.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["BUDGETS", "DEFAULT_PLANNERS", "Task", "bench_anytime", "estimate_wall_s", "make_report", "plan_tasks",
+           "run_task", "summarize"]
+
+BUDGETS = (0.5, 1.0, 2.0, 5.0, 10.0)
+SEEDS = 5
+# the comparison of the anytime issue: our refined planners against every OMPL peer (when installed)
+DEFAULT_PLANNERS = ("ce-rrt-refined", "lattice-astar-refined", "ompl-rrtstar", "ompl-informedrrtstar",
+                    "ompl-sorrtstar", "ompl-bitstar", "ompl-aorrtc", "ompl-fmt", "ompl-bfmt")
+RESULTS = "results.jsonl"
+BOUNDS = "bounds.json"
+PINNED = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+TASK_OVERHEAD_S = 1.5  # measured per task: scenario and planner set-up, OMPL process start, scoring
+
+
+@dataclass(frozen=True)
+class Task:
+    """One timed unit of work: ``planner`` on ``scenario`` with trial seed ``seed``, reported at ``budgets``
+    (one budget when the planner schedules its work with the budget)."""
+
+    scenario: str
+    planner: str
+    seed: int
+    budgets: tuple[float, ...]
+    budget_use: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.scenario}|{self.planner}|{self.seed}|{','.join(f'{b:g}' for b in self.budgets)}"
+
+
+def plan_tasks(scenarios: Iterable[str], planners: Iterable[str], budgets: Iterable[float],
+               seeds: Iterable[int]) -> list[Task]:
+    """The tasks of a campaign: per (scenario, planner, seed) one task, or one per budget when the planner's
+    ``budget_use`` is "schedules". Raises ValueError naming an unknown planner."""
+    from planner.planners import make_planner
+    from planner.planners.base import budget_use
+
+    budgets = tuple(sorted(float(b) for b in budgets))
+    uses = {name: budget_use(make_planner(name)) for name in planners}
+    tasks = []
+    for sc in scenarios:
+        for name, use in uses.items():
+            for seed in seeds:
+                if use == "schedules":
+                    tasks.extend(Task(sc, name, int(seed), (b,), use) for b in budgets)
+                else:
+                    tasks.append(Task(sc, name, int(seed), budgets, use))
+    return tasks
+
+
+def estimate_wall_s(tasks: list[Task], workers: int = 1) -> float:
+    """Expected wall time (s) of ``tasks`` on ``workers`` processes: the longest budget of each task plus
+    a measured per-task overhead, shared out evenly (bounds excluded)."""
+    return sum(max(t.budgets) + TASK_OVERHEAD_S for t in tasks) / max(1, workers)
+
+
+# ------------------------------------------------------------------------------------------- one task
+_SCENARIOS: dict[str, Any] = {}
+
+
+def _scenario(name: str):
+    """The scenario, loaded once per worker process with its map and distance caches warm."""
+    sc = _SCENARIOS.get(name)
+    if sc is None:
+        from planner.scenario import load_scenario
+
+        sc = load_scenario(name)
+        sc.objective.evaluate(np.array(sc.start), np.zeros((1, 2)))  # build the map and distance caches
+        _SCENARIOS[name] = sc
+    return sc
+
+
+class _Recorder:
+    """A planner that keeps each run's states (for route signatures, computed after the trial, untimed)."""
+
+    def __init__(self, planner) -> None:
+        self.planner = planner
+        self.name = planner.name
+        self.params = planner.params
+        self.states: list[np.ndarray | None] = []
+
+    def plan(self, scenario, rng, budget=None):
+        result = self.planner.plan(scenario, rng, budget)
+        self.states.append(result.states if result.success else None)
+        return result
+
+
+def _route(scenario, states) -> str | None:
+    from sim.app.bench.refine_perf import route_signature
+
+    return None if states is None else str(route_signature(scenario, states))
+
+
+def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
+    """Run one task and return its rows, one per budget: J (cost x s), J / ``bound``, success, runs and
+    successes by then, wall time (s), the route of the reported plan and the load average at the start."""
+    from planner.planners import Budget, make_planner
+    from planner.protocol import run_generator, run_until
+
+    sc = _scenario(task.scenario)
+    planner = make_planner(task.planner)
+    warm_up = getattr(planner, "warm_up", None)
+    if warm_up is not None:
+        warm_up(sc)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    base = {"scenario": task.scenario, "planner": task.planner, "seed": task.seed, "budget_use": task.budget_use,
+            "lower_bound": bound, "load_avg_1min": load, "task": task.key}
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    try:
+        if task.budget_use == "anytime":
+            result = planner.plan(sc, run_generator(task.seed, 0), Budget(max(task.budgets)))
+            wall = time.perf_counter() - t0
+            curve = result.stats.get("anytime", [])
+            controls = result.extras.get("anytime_controls")
+            for b in task.budgets:
+                upto = [i for i, (t, _) in enumerate(curve) if t <= b]
+                cost = float(curve[upto[-1]][1]) if upto else None
+                states = None
+                if upto and controls is not None:
+                    states = sc.car.rollout(np.array(sc.start), np.asarray(controls[upto[-1]]))[0]
+                elif upto and upto[-1] == len(curve) - 1 and result.success:
+                    states = result.states
+                rows.append({**base, "budget_s": b, "cost": cost, "success": cost is not None, "runs": 1,
+                             "successes": int(cost is not None), "wall_time_s": wall, "route": _route(sc, states),
+                             "note": result.stats.get("error")})
+        else:
+            rec = _Recorder(planner)
+            res = run_until(rec, sc, task.seed, deadline_s=max(task.budgets))
+            wall = time.perf_counter() - t0
+            for b in task.budgets:
+                done = [r for r in res.runs if r.end_s <= b]
+                good = [r for r in done if r.success]
+                best = min(good, key=lambda r: r.cost) if good else None
+                rows.append({**base, "budget_s": b, "cost": None if best is None else float(best.cost),
+                             "success": best is not None, "runs": len(done), "successes": len(good),
+                             "wall_time_s": wall,
+                             "route": None if best is None else _route(sc, rec.states[best.index]), "note": None})
+    except Exception as exc:  # a planner failing must not stop the campaign
+        rows = [{**base, "budget_s": b, "cost": None, "success": False, "runs": 0, "successes": 0,
+                 "wall_time_s": time.perf_counter() - t0, "route": None, "note": f"{type(exc).__name__}: {exc}"}
+                for b in task.budgets]
+    for row in rows:
+        row["ratio"] = None if row["cost"] is None else row["cost"] / bound
+    return rows
+
+
+def _bound(name: str) -> dict[str, Any]:
+    from planner.reference import lower_bound_estimate
+
+    sc = _scenario(name)
+    t0 = time.perf_counter()
+    est = lower_bound_estimate(sc, check=False)[0]
+    return {"scenario": name, "lower_bound": float(est.chosen), "rule": est.rule,
+            "wall_time_s": time.perf_counter() - t0}
+
+
+def _init_worker() -> None:
+    for var in PINNED:
+        os.environ[var] = "1"
+
+
+# ------------------------------------------------------------------------------------------- campaign
+def _read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The rows of a results file; a line cut off by an interruption is dropped."""
+    rows = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return rows
+
+
+def bench_anytime(out: str | Path, scenarios: list[str], planners: list[str], budgets: Iterable[float] = BUDGETS,
+                  seeds: Iterable[int] = range(SEEDS), workers: int = 1, resume: bool = False,
+                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the campaign into the folder ``out`` (see the module docstring) and write its report.
+
+    Raises FileExistsError when ``out`` already holds results and ``resume`` is False, ValueError for an
+    unknown planner.
+    """
+    out = Path(out)
+    results = out / RESULTS
+    if results.exists() and not resume:
+        raise FileExistsError(f"{out}: already holds {RESULTS} (use --resume to continue, or another --out)")
+    tasks = plan_tasks(scenarios, planners, budgets, seeds)
+    out.mkdir(parents=True, exist_ok=True)
+    done = {row["task"] for row in _read_jsonl(results)}
+    todo = [t for t in tasks if t.key not in done]
+    say = progress or (lambda _msg: None)
+    for var in PINNED:  # inherited by the worker processes (and theirs)
+        os.environ.setdefault(var, "1")
+    bounds_path = out / BOUNDS
+    bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
+    missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
+    say(f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
+        f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
+        + (f" after {len(missing)} lower bounds" if missing else ""))
+    t0 = time.perf_counter()
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    errors: list[str] = []
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+        for info in pool.map(_bound, missing):
+            bounds[info["scenario"]] = info
+            bounds_path.write_text(json.dumps(bounds, indent=1))
+            say(f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
+                f"{info['wall_time_s']:.1f} s)")
+        pending = {}
+        queue = list(todo)
+        with results.open("a") as fh:
+            while queue or pending:
+                while queue and len(pending) < workers:
+                    task = queue.pop(0)
+                    pending[pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])] = task
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    task = pending.pop(fut)
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
+                        errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
+                        continue
+                    for row in rows:
+                        fh.write(json.dumps(row) + "\n")
+                    fh.flush()
+                    best = [r["ratio"] for r in rows if r["ratio"] is not None]
+                    say(f"{task.key}: " + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
+                        + f" ({rows[0]['wall_time_s']:.1f} s)")
+    report = make_report(out)
+    return {"tasks": len(tasks), "ran": len(todo) - len(errors), "skipped": len(tasks) - len(todo),
+            "errors": errors, "wall_s": time.perf_counter() - t0, **report}
+
+
+# ------------------------------------------------------------------------------------------- report
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregate rows per (planner, scenario, budget): seeds, successes, median / mean / worst J / lower
+    bound over the successful seeds, best-route hits and distinct routes; plus, per planner and budget, the
+    worst median over the scenarios where every seed succeeded."""
+    best_route: dict[str, tuple[float, str]] = {}
+    for r in rows:
+        if r["cost"] is not None and r["route"] is not None:
+            cur = best_route.get(r["scenario"])
+            if cur is None or r["cost"] < cur[0]:
+                best_route[r["scenario"]] = (r["cost"], r["route"])
+    cells: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        cells.setdefault((r["planner"], r["scenario"], float(r["budget_s"])), []).append(r)
+    out = []
+    for (planner, scenario, budget), rs in sorted(cells.items()):
+        ratios = sorted(r["ratio"] for r in rs if r["ratio"] is not None)
+        routes = [r["route"] for r in rs if r["route"] is not None]
+        best = best_route.get(scenario, (None, None))[1]
+        out.append({"planner": planner, "scenario": scenario, "budget_s": budget, "seeds": len(rs),
+                    "successes": len(ratios), "median_ratio": float(np.median(ratios)) if ratios else None,
+                    "mean_ratio": float(np.mean(ratios)) if ratios else None,
+                    "worst_ratio": ratios[-1] if ratios else None, "best_ratio": ratios[0] if ratios else None,
+                    "best_route": best, "best_route_hits": sum(rt == best for rt in routes) if best else None,
+                    "distinct_routes": len(set(routes)),
+                    "load_avg_1min": [min(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None),
+                                      max(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None)]
+                    if any(r["load_avg_1min"] is not None for r in rs) else None})
+    overall: dict[str, dict[str, Any]] = {}
+    for c in out:
+        d = overall.setdefault(c["planner"], {}).setdefault(f"{c['budget_s']:g}", {"scenarios": 0, "all_seeds": 0,
+                                                                                  "worst_median": None})
+        d["scenarios"] += 1
+        if c["successes"] == c["seeds"] and c["median_ratio"] is not None:
+            d["all_seeds"] += 1
+            d["worst_median"] = max(d["worst_median"] or 0.0, c["median_ratio"])
+    return {"cells": out, "planners": overall}
+
+
+def _fmt(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.4f}" if x < 1.1 else f"{x:.3f}"
+
+
+def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    cells = summary["cells"]
+    planners = list(dict.fromkeys(c["planner"] for c in cells))
+    scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
+    budgets = sorted({c["budget_s"] for c in cells})
+    get = {(c["planner"], c["scenario"], c["budget_s"]): c for c in cells}
+    loads = [r["load_avg_1min"] for r in rows if r.get("load_avg_1min") is not None]
+    lines = ["# Anytime benchmark: J / fast-marching lower bound", "",
+             "Median J / lower bound over the seeds that found a plan, with successes / seeds; **bold**: the best "
+             "median of the row. Produced by `costaware bench anytime` (sim/app/bench/anytime.py), which also "
+             "writes `summary.json` (mean, worst, routes) and the plots.", ""]
+    if loads:
+        lines += [f"Load average (1 min) at the start of the tasks: {min(loads):.2f}-{max(loads):.2f}.", ""]
+    lines += ["| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |",
+              "|---|" + "---|" * len(budgets)]
+    for p in planners:
+        d = summary["planners"][p]
+        lines.append(f"| {p} | " + " | ".join(
+            f"{_fmt(d[f'{b:g}']['worst_median'])} ({d[f'{b:g}']['all_seeds']}/{d[f'{b:g}']['scenarios']})"
+            for b in budgets) + " |")
+    lines += ["", "Above: per planner, the worst median over the scenarios where every seed succeeded (in "
+              "parentheses: on how many of the scenarios every seed succeeded).", ""]
+    for b in budgets:
+        lines += [f"## Budget {b:g} s", "", "| scenario | lower bound | " + " | ".join(planners) + " |",
+                  "|---|---|" + "---|" * len(planners)]
+        for s in scenarios:
+            meds = [get.get((p, s, b), {}).get("median_ratio") for p in planners]
+            top = min((m for m in meds if m is not None), default=None)
+            cols = []
+            for p, m in zip(planners, meds, strict=True):
+                c = get.get((p, s, b))
+                if c is None:
+                    cols.append("")
+                    continue
+                txt = _fmt(m)
+                if m is not None and m == top:
+                    txt = f"**{txt}**"
+                cols.append(f"{txt} ({c['successes']}/{c['seeds']})")
+            lb = bounds.get(s, {}).get("lower_bound")
+            lines.append(f"| {s} | {lb:.3f} | " if lb is not None else f"| {s} | - | ")
+            lines[-1] += " | ".join(cols) + " |"
+        lines.append("")
+    routes = [c for c in cells if c["best_route"] not in (None, "()")]
+    if routes:
+        lines += ["## Routes (scenarios with obstacles)", "",
+                  "Seeds whose plan follows the best route known for the scenario (that of the campaign's "
+                  "cheapest plan), of the seeds that found a plan; distinct routes among them.", "",
+                  "| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
+        for p in planners:
+            cols = []
+            for b in budgets:
+                cs = [c for c in routes if c["planner"] == p and c["budget_s"] == b]
+                hits = sum(c["best_route_hits"] or 0 for c in cs)
+                found = sum(c["successes"] for c in cs)
+                cols.append(f"{hits}/{found}")
+            lines.append(f"| {p} | " + " | ".join(cols) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
+    """One PNG per scenario and an overview: median J / lower bound (min-max band over seeds) against the
+    budget, log x, one line per planner. Needs matplotlib (the bench extra)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = summary["cells"]
+    planners = list(dict.fromkeys(c["planner"] for c in cells))
+    scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
+    colours = {p: plt.get_cmap("tab10")(i % 10) for i, p in enumerate(planners)}
+    folder.mkdir(parents=True, exist_ok=True)
+    made = []
+
+    def draw(ax, scenario: str) -> None:
+        for p in planners:
+            cs = sorted((c for c in cells if c["planner"] == p and c["scenario"] == scenario),
+                        key=lambda c: c["budget_s"])
+            xs = [c["budget_s"] for c in cs if c["median_ratio"] is not None]
+            if not xs:
+                continue
+            med = [c["median_ratio"] for c in cs if c["median_ratio"] is not None]
+            lo = [c["best_ratio"] for c in cs if c["median_ratio"] is not None]
+            hi = [c["worst_ratio"] for c in cs if c["median_ratio"] is not None]
+            style = "--" if p.startswith("ompl-") else "-"  # OMPL peers dashed
+            ax.plot(xs, med, style, marker="o", ms=3, lw=1.2, color=colours[p], label=p)
+            ax.fill_between(xs, lo, hi, color=colours[p], alpha=0.12, lw=0)
+        ax.set_xscale("log")
+        ax.axhline(1.0, color="k", lw=0.6)
+        ax.set_title(scenario, fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", lw=0.3, alpha=0.5)
+
+    for s in scenarios:
+        fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=90)
+        draw(ax, s)
+        ax.set_xlabel("budget (s)", fontsize=8)
+        ax.set_ylabel("J / lower bound", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, ncol=2, loc="upper right")
+        fig.tight_layout()
+        path = folder / f"{s}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        made.append(str(path))
+    n = len(scenarios)
+    cols = min(4, n)
+    rows_ = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows_, cols, figsize=(3.2 * cols, 2.4 * rows_ + 0.6), dpi=80, squeeze=False)
+    for ax, s in zip(axes.ravel(), scenarios, strict=False):
+        draw(ax, s)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    handles, labels = {}, []
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    labels = list(handles)
+    if labels:
+        fig.legend([handles[lab] for lab in labels], labels, loc="lower center", ncol=min(5, len(labels)), fontsize=7)
+    fig.supxlabel("budget (s), log scale", fontsize=8, y=0.06)
+    fig.supylabel("J / lower bound (median, band: min-max over seeds)", fontsize=8)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    path = folder / "overview.png"
+    fig.savefig(path)
+    plt.close(fig)
+    made.append(str(path))
+    return made
+
+
+def make_report(out: str | Path) -> dict[str, Any]:
+    """``summary.json``, ``table.md`` and ``plots/`` from the folder's results (plots need matplotlib)."""
+    out = Path(out)
+    rows = _read_jsonl(out / RESULTS)
+    if not rows:
+        return {"rows": 0}
+    bounds = json.loads((out / BOUNDS).read_text()) if (out / BOUNDS).is_file() else {}
+    summary = summarize(rows)
+    (out / "summary.json").write_text(json.dumps({"bounds": bounds, **summary}, indent=1))
+    (out / "table.md").write_text(_table(summary, bounds, rows))
+    try:
+        plots = _plots(summary, out / "plots")
+    except ImportError:
+        plots = []
+    return {"rows": len(rows), "table": str(out / "table.md"), "plots": plots}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim.app.bench.anytime`` is ``costaware bench anytime``."""
+    from sim.app.cli import main as cli
+
+    return cli(["bench", "anytime", *(argv if argv is not None else __import__("sys").argv[1:])])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+

@@ -1,0 +1,133 @@
+"""The anytime benchmark: how tasks follow each planner's declared budget use, the shortcut for planners
+whose budget only stops them (checked against separate trials on a deterministic clock), the report, and
+the command line (bad input, resume)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scenario_helpers import scenario_dict
+
+from planner.planners import make_planner, planner_names
+from planner.planners.base import BUDGET_USES, budget_use
+from planner.protocol import run_until
+from sim.app.bench.anytime import Task, estimate_wall_s, plan_tasks, run_task, summarize
+from sim.app.cli import main
+
+
+@pytest.fixture(scope="module")
+def tiny_toml(tmp_path_factory):
+    """A 20 m workspace with one obstacle: a lower bound in a fraction of a second."""
+    from planner.scenario import parse_scenario
+
+    sc = parse_scenario(scenario_dict(name="tiny"), "tiny")
+    path = tmp_path_factory.mktemp("tiny") / "tiny.toml"
+    path.write_text(sc.to_toml())
+    return str(path)
+
+
+class FakeClock:
+    """Advances 1 ms at every reading: timing that depends only on what the planner does."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        self.t += 1e-3
+        return self.t
+
+
+def test_every_registered_planner_declares_a_known_budget_use():
+    for name in planner_names():
+        assert budget_use(make_planner(name)) in BUDGET_USES
+    assert budget_use(make_planner("ce-rrt-refined")) == "schedules"
+    assert budget_use(make_planner("lattice-astar")) == "stops"
+    assert budget_use(make_planner("lattice-astar", refine=True)) == "schedules"
+
+
+def test_tasks_follow_the_declared_budget_use():
+    tasks = plan_tasks(["smooth-1"], ["ce-rrt", "ce-rrt-refined"], [2, 0.5, 1], [0, 1])
+    by = {}
+    for t in tasks:
+        by.setdefault(t.planner, []).append(t)
+    assert [t.budgets for t in by["ce-rrt"]] == [(0.5, 1.0, 2.0)] * 2  # one trial serves every budget
+    assert sorted(t.budgets for t in by["ce-rrt-refined"]) == [(0.5,), (0.5,), (1.0,), (1.0,), (2.0,), (2.0,)]
+    assert len({t.key for t in tasks}) == len(tasks)
+    assert estimate_wall_s(tasks, workers=2) > 0
+    with pytest.raises(ValueError, match="unknown planner"):
+        plan_tasks(["smooth-1"], ["no-such-planner"], [1], [0])
+
+
+@pytest.mark.parametrize("name", sorted(n for n in planner_names()
+                                        if budget_use(make_planner(n)) == "stops"))
+def test_stops_shortcut_equals_a_separate_trial(name):
+    """For "stops" planners, the best run ended by t in a long trial is what a trial with deadline t returns."""
+    from planner.scenario import parse_scenario
+
+    tiny = parse_scenario(scenario_dict(name="tiny"), "tiny")
+    runs = 2 if name.startswith("lattice") else 3
+    long = run_until(make_planner(name), tiny, 7, deadline_s=1e9, runs=runs, clock=FakeClock())
+    ends = [r.end_s for r in long.runs]
+    for b in (ends[0] - 1e-4, (ends[0] + ends[1]) / 2, ends[-1] + 1e-4):
+        short = run_until(make_planner(name), tiny, 7, deadline_s=b, clock=FakeClock())
+        expect = long.best_at(b)
+        got = short.best.cost if short.best is not None else float("nan")
+        assert (np.isnan(expect) and np.isnan(got)) or got == expect, (b, ends)
+        assert [r.success for r in short.runs if r.end_s <= b] == [r.success for r in long.runs if r.end_s <= b]
+
+
+def test_summary_counts_successes_and_routes():
+    rows = []
+    for seed, (cost, route) in enumerate([(10.0, "(1,)"), (11.0, "(0,)"), (None, None)]):
+        rows.append({"scenario": "s", "planner": "p", "seed": seed, "budget_s": 1.0, "cost": cost,
+                     "ratio": None if cost is None else cost / 9.0, "route": route, "load_avg_1min": 1.0})
+    rows.append({"scenario": "s", "planner": "q", "seed": 0, "budget_s": 1.0, "cost": 10.5, "ratio": 10.5 / 9,
+                 "route": "(1,)", "load_avg_1min": 1.5})
+    summary = summarize(rows)
+    cell = {c["planner"]: c for c in summary["cells"]}
+    assert cell["p"]["successes"] == 2 and cell["p"]["seeds"] == 3
+    assert cell["p"]["median_ratio"] == pytest.approx(10.5 / 9)
+    assert cell["p"]["best_route"] == "(1,)" and cell["p"]["best_route_hits"] == 1
+    assert cell["p"]["distinct_routes"] == 2 and cell["q"]["best_route_hits"] == 1
+    assert summary["planners"]["p"]["1"]["all_seeds"] == 0 and summary["planners"]["q"]["1"]["all_seeds"] == 1
+
+
+def test_run_task_rows_per_budget(tiny_toml):
+    rows = run_task(Task(tiny_toml, "ce-rrt", 0, (0.3, 1.0), "stops"), bound=1.0)
+    assert [r["budget_s"] for r in rows] == [0.3, 1.0]
+    assert rows[0]["runs"] <= rows[1]["runs"]
+    if rows[0]["cost"] is not None:
+        assert rows[1]["cost"] <= rows[0]["cost"]
+    for r in rows:
+        assert (r["cost"] is None) == (r["ratio"] is None) and r["load_avg_1min"] is not None
+
+
+def test_run_task_anytime_peer_uses_its_curve(tiny_toml):
+    pytest.importorskip("ompl", reason="ompl not installed (the peers extra)")
+    rows = run_task(Task(tiny_toml, "ompl-rrtstar", 0, (0.8, 2.0), "anytime"), bound=1.0)
+    assert [r["runs"] for r in rows] == [1, 1]
+    costs = [r["cost"] for r in rows]
+    if costs[0] is not None:
+        assert costs[1] <= costs[0] and rows[0]["route"] is not None
+
+
+def test_cli_campaign_resume_and_bad_input(tiny_toml, tmp_path, capsys):
+    out = tmp_path / "any"
+    args = ["bench", "anytime", "--scenarios", tiny_toml, "--planners", "ce-rrt,ce-rrt-refined",
+            "--budgets", "0.3,0.6", "--seeds", "1", "--out", str(out)]
+    assert main(args) == 0
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and {r["planner"] for r in rows} == {"ce-rrt", "ce-rrt-refined"}
+    table = (out / "table.md").read_text()
+    assert "ce-rrt-refined" in table and "Budget 0.6 s" in table
+    assert (out / "summary.json").is_file() and (out / "plots" / "overview.png").is_file()
+    assert main([*args, "--resume"]) == 0
+    assert "0 tasks run, 3 already done" in capsys.readouterr().out
+    for bad, word in ((["--planners", "nope"], "--planners"), (["--budgets", "0,-1"], "--budgets"),
+                      (["--seeds", "0"], "--seeds"), ([], "already holds")):
+        capsys.readouterr()
+        assert main([*args, *bad]) == 2
+        err = capsys.readouterr().err
+        assert word in err and len(err.strip().splitlines()) == 1
