@@ -37,13 +37,19 @@ What each planner calls (OMPL 2.0.1 source, and counted by instrumenting the obj
   (= k T_goal(x), the goal samples lie in the disk where T_goal = 0) and h(x, y) for edges: it orders and
   prunes with both fields.
 - FMT*, BFMT* (``setHeuristics(True)``): h(x, goal sample), h(x, start) for BFMT*'s reverse tree.
+  BFMT* checks and costs its reverse tree's edges from parent to child (``checkMotion(xMin, x)`` in
+  either tree, OMPL 2.0.1), while its path runs them the other way: on the asymmetric Dubins space its
+  solutions can leave the free space, and a converted plan that clips a zone is a failed solution.
 - Informed RRT*, SORRT*: informed (rejection) sampling keeps x when h(start, x) + costToGo(x) < c_best,
   i.e. with the cost-to-come field only, since costToGo is zero; SORRT* orders its batches by the same
   value. Their tree pruning uses ``motionCost(start, x)`` (OMPL's "admissible cost-to-come", a lower
   bound only for path length; for a cost integral it is not one), as OMPL does.
 - RRT*: OMPL's defaults use no heuristic.
 - AORRTC: optimises path length (its cost bound is ``path->length()``, its trees grow by
-  ``si->distance``) whatever the objective; it is a length-optimal peer, scored by our J.
+  ``si->distance``) whatever the objective; it is a length-optimal peer, scored by our J. It is unstable
+  in 2.0.1: it segfaults inside ``AOXRRTConnect::solve`` (also on a bare Dubins problem without
+  obstacles, in 3 of 6 seeds of a 3 s run) or loops without checking its termination condition; the
+  watchdog turns both into failed runs, and solutions streamed before a crash still count.
 
 ``heuristic="goal"`` drops T_start, ``"euclidean"`` both fields (the former c_min x distance / v
 heuristic). The fields are computed in the child, inside the budget, like lattice A*'s.
@@ -318,6 +324,11 @@ class OmplPeer:
                                     stats=stats, extras={"anytime_controls": curve_controls})
 
 
+# AORRTC (OMPL 2.0.1) segfaults or loops without checking its termination condition in a share of runs,
+# on some seeds and not others (measured): its runs are not reliably reproducible
+_NOT_REPRODUCIBLE = ("ompl-aorrtc",)
+
 if OMPL_AVAILABLE:
     for _name in OMPL_PLANNERS:
-        register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), {}))
+        _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
+        register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs))

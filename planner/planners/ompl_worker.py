@@ -25,8 +25,11 @@ The test suite checks with the deterministic work clock that a run stopped at N 
 up to N (same solutions, same costs), i.e. the solution at t does not depend on the total budget.
 
 FMT* and BFMT* are not anytime: a run takes a fixed number of samples. Budget policy: runs with
-``fmt_samples`` x 2^k samples (k = 0, 1, ...), each a fresh planner, until the deadline; the best solution by
-our J is kept, and a run still going at the deadline is stopped and lost. The schedule does not depend on
+``fmt_samples`` x 2^k samples (k = 0, 1, ...), each a fresh planner (OMPL's "extended FMT*", which adds
+samples without bound until the goal is reached, is off), until the deadline; the best solution by our J
+is kept, and a run still going at the deadline is stopped and lost. A run costs about a thousand Python
+callbacks per sample (k-nearest neighbourhoods, edge costs recomputed): 100 samples take 2-4 s on the
+built-in scenarios on this project's loaded 2-core machine, 400 samples 26 s. The schedule does not depend on
 the budget, so the solution at time t does not depend on it either.
 
 Clocks: wall time (``time.time()``, shared with the parent) under a budget; otherwise a work clock that
@@ -262,6 +265,9 @@ def _solve(payload: tuple[str, Any], planner: str, deadline_wall: float | None, 
         pl = getattr(og, cls_name)(si)
         if kind == "batch":
             pl.setHeuristics(True)  # order the wavefront by cost-to-come + heuristic (FMT*'s A* variant)
+            # no "extended FMT*" (more samples, unboundedly, until the goal is reached): the doubling
+            # schedule below is the extension, and it keeps a run's length predictable
+            pl.setExtendedFMT(False)
         if kind == "improves":
             pl.setStopOnSolnImprovement(True)  # solve() returns at each better solution
         return pl

@@ -20,10 +20,10 @@ priority in its own worker process (BLAS and numba threads pinned to 1). The low
 the output folder, and counted in no planner's budget; so are warm-ups that are not part of planning (the
 cost map and distance caches of the scenario, the OMPL peers' forkserver).
 
-Output folder: ``bounds.json`` (lower bounds), ``results.jsonl`` (one line per finished task, written as
-it finishes, so an interrupted campaign resumes with ``--resume``), and, made from them,
-``summary.json``, ``table.md`` and ``plots/`` (one PNG per scenario and an overview). Every row records
-the load average at its start.
+Output folder: ``config.json`` (each invocation's settings), ``bounds.json`` (lower bounds),
+``results.jsonl`` (one line per finished task, written as it finishes, so an interrupted campaign resumes
+with ``--resume``), and, made from them, ``summary.json``, ``table.md`` and ``plots/`` (one PNG per
+scenario and an overview). Every row records the load average at its start.
 
 Route statistics: each row holds the route signature (which side of each obstacle,
 :func:`sim.app.bench.refine_perf.route_signature`) of the plan it reports; the summary counts, per planner
@@ -55,6 +55,7 @@ DEFAULT_PLANNERS = ("ce-rrt-refined", "lattice-astar-refined", "ompl-rrtstar", "
                     "ompl-sorrtstar", "ompl-bitstar", "ompl-aorrtc", "ompl-fmt", "ompl-bfmt")
 RESULTS = "results.jsonl"
 BOUNDS = "bounds.json"
+CONFIG = "config.json"  # every invocation's scenarios, planners, budgets, seeds and workers
 PINNED = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 TASK_OVERHEAD_S = 1.5  # measured per task: scenario and planner set-up, OMPL process start, scoring
 
@@ -232,8 +233,15 @@ def bench_anytime(out: str | Path, scenarios: list[str], planners: list[str], bu
     results = out / RESULTS
     if results.exists() and not resume:
         raise FileExistsError(f"{out}: already holds {RESULTS} (use --resume to continue, or another --out)")
+    seeds = [int(x) for x in seeds]
+    budgets = sorted(float(b) for b in budgets)
     tasks = plan_tasks(scenarios, planners, budgets, seeds)
     out.mkdir(parents=True, exist_ok=True)
+    config = {"scenarios": list(scenarios), "planners": list(planners), "budgets_s": budgets, "seeds": seeds,
+              "workers": workers}
+    runs = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
+    (out / CONFIG).write_text(json.dumps([*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}],
+                                         indent=1))
     done = {row["task"] for row in _read_jsonl(results)}
     todo = [t for t in tasks if t.key not in done]
     say = progress or (lambda _msg: None)
@@ -327,7 +335,8 @@ def _fmt(x: float | None) -> str:
     return f"{x:.4f}" if x < 1.1 else f"{x:.3f}"
 
 
-def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str, Any]],
+           config: list[dict[str, Any]]) -> str:
     cells = summary["cells"]
     planners = list(dict.fromkeys(c["planner"] for c in cells))
     scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
@@ -338,6 +347,10 @@ def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str,
              "Median J / lower bound over the seeds that found a plan, with successes / seeds; **bold**: the best "
              "median of the row. Produced by `costaware bench anytime` (sim/app/bench/anytime.py), which also "
              "writes `summary.json` (mean, worst, routes) and the plots.", ""]
+    for cfg in config:
+        lines += [f"Campaign started {cfg.get('started', '?')}: {len(cfg['scenarios'])} scenarios x "
+                  f"{len(cfg['seeds'])} seeds x budgets {', '.join(f'{b:g}' for b in cfg['budgets_s'])} s, "
+                  f"{len(cfg['planners'])} planners, {cfg['workers']} worker(s).", ""]
     if loads:
         lines += [f"Load average (1 min) at the start of the tasks: {min(loads):.2f}-{max(loads):.2f}.", ""]
     lines += ["| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |",
@@ -372,8 +385,9 @@ def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str,
     routes = [c for c in cells if c["best_route"] not in (None, "()")]
     if routes:
         lines += ["## Routes (scenarios with obstacles)", "",
-                  "Seeds whose plan follows the best route known for the scenario (that of the campaign's "
-                  "cheapest plan), of the seeds that found a plan; distinct routes among them.", "",
+                  "Plans that follow the best route known for their scenario (that of the campaign's cheapest "
+                  "plan), of the plans found, summed over the scenarios with obstacles; `summary.json` has the "
+                  "counts per scenario and the number of distinct routes.", "",
                   "| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
         for p in planners:
             cols = []
@@ -398,7 +412,9 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
     cells = summary["cells"]
     planners = list(dict.fromkeys(c["planner"] for c in cells))
     scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
-    colours = {p: plt.get_cmap("tab10")(i % 10) for i, p in enumerate(planners)}
+    cmap = plt.get_cmap("tab10" if len(planners) <= 10 else "tab20")
+    colours = {p: cmap(i % cmap.N) for i, p in enumerate(planners)}
+    budgets = sorted({c["budget_s"] for c in cells})
     folder.mkdir(parents=True, exist_ok=True)
     made = []
 
@@ -416,6 +432,9 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             ax.plot(xs, med, style, marker="o", ms=3, lw=1.2, color=colours[p], label=p)
             ax.fill_between(xs, lo, hi, color=colours[p], alpha=0.12, lw=0)
         ax.set_xscale("log")
+        ax.set_xlim(budgets[0] / 1.3, budgets[-1] * 1.3)
+        ax.set_xticks(budgets, [f"{b:g}" for b in budgets])
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.axhline(1.0, color="k", lw=0.6)
         ax.set_title(scenario, fontsize=9)
         ax.tick_params(labelsize=7)
@@ -436,7 +455,7 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
     n = len(scenarios)
     cols = min(4, n)
     rows_ = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows_, cols, figsize=(3.2 * cols, 2.4 * rows_ + 0.6), dpi=80, squeeze=False)
+    fig, axes = plt.subplots(rows_, cols, figsize=(3.2 * cols, 2.4 * rows_ + 1.0), dpi=80, squeeze=False)
     for ax, s in zip(axes.ravel(), scenarios, strict=False):
         draw(ax, s)
     for ax in axes.ravel()[n:]:
@@ -447,10 +466,11 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             handles.setdefault(lab, h)
     labels = list(handles)
     if labels:
-        fig.legend([handles[lab] for lab in labels], labels, loc="lower center", ncol=min(5, len(labels)), fontsize=7)
-    fig.supxlabel("budget (s), log scale", fontsize=8, y=0.06)
-    fig.supylabel("J / lower bound (median, band: min-max over seeds)", fontsize=8)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+        fig.legend([handles[lab] for lab in labels], labels, loc="lower center", ncol=min(5, len(labels)), fontsize=7,
+                   frameon=False)
+    fig.suptitle("J / lower bound against the budget (s, log scale): median over seeds, band min-max",
+                 fontsize=9)
+    fig.tight_layout(rect=(0, 0.13 if rows_ == 1 else 0.07, 1, 1))
     path = folder / "overview.png"
     fig.savefig(path)
     plt.close(fig)
@@ -467,7 +487,8 @@ def make_report(out: str | Path) -> dict[str, Any]:
     bounds = json.loads((out / BOUNDS).read_text()) if (out / BOUNDS).is_file() else {}
     summary = summarize(rows)
     (out / "summary.json").write_text(json.dumps({"bounds": bounds, **summary}, indent=1))
-    (out / "table.md").write_text(_table(summary, bounds, rows))
+    config = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
+    (out / "table.md").write_text(_table(summary, bounds, rows, config))
     try:
         plots = _plots(summary, out / "plots")
     except ImportError:

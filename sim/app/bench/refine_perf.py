@@ -1,12 +1,12 @@
 """Refinement benchmark (issue 8): J and J / lower bound per planner, scenario and deadline, all scored by
 our own evaluator; refinement time per plan; how often restarts find the best route.
 
-Deadline costs come from one trial per (planner, scenario, seed) run to the longest budget: run k of a
-trial is the same whatever the deadline (:mod:`planner.protocol`), so the best J at a shorter budget t is
-the best over the runs that ended by t (``ProtocolResult.best_at``). For refined planners this is slightly
-pessimistic: a separate trial with deadline t would still refine its last run partially before t.
-Planners in ``PER_BUDGET`` (``lattice-astar-refined``, whose fine pass uses the budget) get one trial per
-budget; anytime peers (``ompl-*``) one run with ``Budget(t)`` per budget, rescored by our evaluator.
+How a planner is run follows its declared ``budget_use`` (:data:`planner.planners.base.BUDGET_USES`):
+"stops" -- one trial per (planner, scenario, seed) run to the longest budget, the best J at a shorter
+budget t being the best over the runs that ended by t (``ProtocolResult.best_at``: run k of a trial is the
+same whatever the deadline); "schedules" (the refined planners) -- one trial per budget; "anytime" (the OMPL
+peers) -- one run with ``Budget(t)`` per budget, rescored by our evaluator. The campaign benchmark over
+every scenario, many seeds and workers is :mod:`sim.app.bench.anytime`.
 
 Run: ``python -m sim.app.bench.refine_perf --budgets 2 5 10 --json out.json`` (see ``--help``). Measured,
 never asserted.
@@ -23,15 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from planner.planners import make_planner, planner_names
+from planner.planners import Budget, make_planner, planner_names
+from planner.planners.base import budget_use
 from planner.protocol import run_generator, run_until
 from planner.reference import lower_bound_estimate
 from planner.scenario import load_scenario, scenario_sets
 
 __all__ = ["PLANNERS", "refinement_benchmark", "refinement_timing", "route_signature", "route_statistics"]
 
-ANYTIME = ("ompl-",)  # planners that use their whole budget: one run per budget, timed, not the protocol
-PER_BUDGET = ("lattice-astar-refined",)  # its fine pass uses the budget: one protocol trial per budget
 PLANNERS = ("ce-rrt", "ce-rrt-refined", "lattice-astar", "lattice-astar-refined", "ompl-bitstar",
             "ompl-rrtstar")
 
@@ -58,7 +57,8 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
         bound = float(lower_bound_estimate(sc, check=False)[0].chosen)
         bound_s = time.perf_counter() - t0
         for planner in planners:
-            if planner.startswith(ANYTIME):
+            use = budget_use(make_planner(planner))
+            if use == "anytime":
                 for seed in seeds:
                     for b in budgets:
                         rows.append(_anytime_row(sc, planner, int(seed), float(b), bound, bound_s))
@@ -69,7 +69,7 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
                 trials: dict[float, Any] = {}
                 error = None
                 try:
-                    if planner in PER_BUDGET:
+                    if use == "schedules":
                         for b in budgets:
                             trials[b] = run_until(make_planner(planner), sc, int(seed), deadline_s=float(b))
                     else:
@@ -99,8 +99,6 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
 def _anytime_row(sc, planner: str, seed: int, budget: float, bound: float, bound_s: float) -> dict[str, Any]:
     """An anytime peer (it plans until its budget): one run with Budget(budget), rescored by our evaluator;
     its wall time is reported (it may overrun the budget slightly)."""
-    from planner.planners import Budget
-
     row: dict[str, Any] = {"scenario": sc.name, "planner": planner, "seed": seed, "budget_s": budget,
                            "lower_bound": bound, "lower_bound_time_s": bound_s}
     try:
@@ -161,25 +159,27 @@ def route_signature(scenario, states: np.ndarray) -> tuple[int, ...]:
 
 
 def route_statistics(scenario_name: str, planner: str = "ce-rrt-refined", n_runs: int = 12,
-                     trial_seed: int = 0) -> dict[str, Any]:
-    """Run ``n_runs`` independent runs (the protocol's run generators) and count distinct routes, how often
-    the best run's route is found, and the costs per route."""
+                     trial_seed: int = 0, budget_s: float | None = None) -> dict[str, Any]:
+    """Run ``n_runs`` independent runs (the protocol's run generators), each with ``budget_s`` (s; None: no
+    budget, as the planner's own stopping rule decides) and count distinct routes, how often the best
+    run's route is found, and the costs per route. Any registered planner."""
     sc = load_scenario(scenario_name)
     pl = make_planner(planner)
     runs = []
     for k in range(n_runs):
-        r = pl.plan(sc, run_generator(trial_seed, k))
+        r = pl.plan(sc, run_generator(trial_seed, k), Budget(budget_s))
         if r.success:
             runs.append((route_signature(sc, r.states), float(r.cost), float(r.stats.get("wall_time_s", 0))))
     if not runs:
-        return {"scenario": scenario_name, "planner": planner, "runs": n_runs, "successes": 0}
+        return {"scenario": scenario_name, "planner": planner, "budget_s": budget_s, "runs": n_runs, "successes": 0}
     best_sig = min(runs, key=lambda t: t[1])[0]
     routes: dict[str, dict[str, Any]] = {}
     for sig, cost, _ in runs:
         d = routes.setdefault(str(sig), {"count": 0, "best_cost": math.inf})
         d["count"] += 1
         d["best_cost"] = min(d["best_cost"], cost)
-    return {"scenario": scenario_name, "planner": planner, "runs": n_runs, "successes": len(runs),
+    return {"scenario": scenario_name, "planner": planner, "budget_s": budget_s, "runs": n_runs,
+            "successes": len(runs),
             "distinct_routes": len(routes), "best_route": str(best_sig),
             "best_route_hits": sum(s == best_sig for s, _, _ in runs),
             "mean_run_time_s": float(np.mean([t for _, _, t in runs])), "routes": routes}
@@ -193,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--json", default=None, help="write the rows to this file")
     ap.add_argument("--routes", type=int, default=0, help="also run route statistics with this many runs")
+    ap.add_argument("--route-planners", nargs="+", default=["ce-rrt-refined"], help="planners of --routes")
+    ap.add_argument("--route-budget", type=float, default=None, help="budget (s) of each --routes run")
     args = ap.parse_args(argv)
 
     def show(row: dict[str, Any]) -> None:
@@ -207,8 +209,9 @@ def main(argv: list[str] | None = None) -> int:
                                 progress=show)
     out: dict[str, Any] = {"rows": rows}
     if args.routes:
-        out["routes"] = [route_statistics(s, n_runs=args.routes) for s in (args.scenarios or ["paper-2-obstacles"])
-                         if load_scenario(s).has_obstacles]
+        out["routes"] = [route_statistics(s, planner, n_runs=args.routes, budget_s=args.route_budget)
+                         for s in (args.scenarios or ["paper-2-obstacles"]) if load_scenario(s).has_obstacles
+                         for planner in args.route_planners]
         print(json.dumps(out["routes"], indent=1), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
