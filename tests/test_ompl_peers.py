@@ -134,6 +134,14 @@ def test_solution_at_t_does_not_depend_on_the_total_budget(name, small):
     assert len(log_b) == len(log_a) or log_b[len(log_a)][0] > n
     if a.success:
         assert a.cost == min(j for _, j, ok in log_a if ok)
+    # what the module docstring says each planner asks of the heuristic (instrumented in the child)
+    calls = b.stats["callbacks"]
+    expect = {"ompl-rrtstar": calls["heuristic"] == 0,
+              "ompl-informedrrtstar": calls["heuristic_from_start"] > 0,
+              "ompl-sorrtstar": calls["heuristic_from_start"] > 0,
+              "ompl-bitstar": calls["heuristic_from_start"] > 0 and calls["heuristic_to_goal"] > 0,
+              "ompl-fmt": calls["heuristic_to_goal"] > 0, "ompl-bfmt": calls["heuristic_to_goal"] > 0}
+    assert expect[name], calls
 
 
 @needs_ompl

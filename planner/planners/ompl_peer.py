@@ -109,6 +109,7 @@ def _ompl_installed() -> bool:
 OMPL_AVAILABLE = _ompl_installed()
 OMPL_PLANNERS = tuple(PLANNERS)
 HEURISTICS = ("fmm", "goal", "euclidean")
+MIN_SOLVE_S = 0.05  # s: a budget with less than this left after reserve_s is not worth a process
 # imported once by the forkserver, so that a child starts with them loaded
 _PRELOAD = ["numpy", "planner.scenario", "planner.reference", "planner.planners.ompl_peer",
             "planner.planners.ompl_worker", "ompl.base", "ompl.geometric", "ompl.util"]
@@ -263,6 +264,10 @@ class OmplPeer:
         total = max(0.0, budget.seconds - budget.elapsed()) if timed else p.time_s
         deadline_wall = t0_wall + total - p.reserve_s if timed else None
         seed = int(rng.integers(0, 2**31 - 1))
+        if timed and total - p.reserve_s < MIN_SOLVE_S:  # e.g. the protocol's last sliver of a deadline
+            return self._fail(scenario, {"seed": seed, "unfinished": True, "anytime": [], "improvements": 0,
+                                         "error": f"budget {total:.3f} s too short to start a run",
+                                         "wall_time_s": time.perf_counter() - t0})
         payload = _payload(scenario)
         ctx = _context()
         recv, send = ctx.Pipe(duplex=False)
