@@ -17,16 +17,21 @@ import numpy as np
 import pytest
 
 from planner.planners.base import Tree, result_from_controls
+from planner.protocol import ProtocolResult, RunRecord
 from planner.scenario import load_scenario
+from sim.app.cli import main
 from sim.execution.control import wrap_angle
 from sim.execution.execute import execute, plan_cost, reference_rollout
 from sim.recording import logs
 from sim.recording.record import (
+    FORMAT_VERSION,
     MAX_CE_ELITES,
     MAX_CE_SAMPLES,
     MAX_CE_STEPS,
     RecordingWriteError,
     default_recording_path,
+    nice_ticks,
+    summary_markdown,
     write_recording,
 )
 
@@ -34,14 +39,13 @@ N_NODES = 120
 N_CE = 40
 
 
-class _Protocol:
-    """Duck-typed stand-in for planner.protocol.ProtocolResult."""
-
-    def __init__(self) -> None:
-        self.runs = [{"start_s": 0.0, "end_s": 1.0, "success": True, "J": 40.0},
-                     {"start_s": 1.0, "end_s": 2.0, "success": False, "J": None},
-                     {"start_s": 2.0, "end_s": 3.0, "success": True, "J": 35.0}]
-        self.best_so_far = [(1.0, 40.0), (3.0, 35.0)]
+def _protocol(plan) -> ProtocolResult:
+    """Three runs: a success, a failure, a better success; the protocol stops at 3.5 s."""
+    runs = [RunRecord(0, (7, 0), 0.0, 1.0, True, 40.0, 0.8, False),
+            RunRecord(1, (7, 1), 1.0, 2.0, False, math.inf, math.inf, False),
+            RunRecord(2, (7, 2), 2.0, 3.0, True, 35.0, 0.7, False)]
+    return ProtocolResult(planner="test-planner", trial_seed=7, key="cost", best=plan, best_index=2, runs=runs,
+                          best_so_far=[(1.0, 40.0), (3.0, 35.0)], deadline_s=3.5, elapsed_s=3.5)
 
 
 def _pursuit_controls(sc, start, target, n_max: int) -> np.ndarray:
@@ -82,7 +86,7 @@ def run(tmp_path_factory):
                "tracking": {"final_position_error_m": sim.final_position_error_m}}
     path = tmp_path_factory.mktemp("rec") / "run.rrd"
     t0 = time.perf_counter()
-    out = write_recording(path, sc, plan=plan, protocol=_Protocol(), sim=sim, summary=summary, running_cost=rc,
+    out = write_recording(path, sc, plan=plan, protocol=_protocol(plan), sim=sim, summary=summary, running_cost=rc,
                           params={"planner": "test-planner", "seed": 7, "mode": "closed"}, reference=plan)
     write_s = time.perf_counter() - t0
     return {"path": out, "sc": sc, "plan": plan, "sim": sim, "summary": summary, "rc": rc, "write_s": write_s,
@@ -91,11 +95,14 @@ def run(tmp_path_factory):
 
 EXPECTED = [
     "/info/meta", "/info/scenario", "/info/planner", "/info/params", "/info/robot", "/info/summary",
-    "/info/costmap_legend", "/world", "/world/costmap", "/world/workspace", "/world/obstacles/circles",
-    "/world/obstacles/zones", "/world/start", "/world/goal", "/world/plan/tree/edges", "/world/plan/tree/nodes",
+    "/info/summary_text", "/info/legend", "/world", "/world/costmap", "/world/hover_plane",
+    "/world/legend/colorbar", "/world/legend/colorbar_ticks", "/world/legend/axes", "/world/workspace",
+    "/world/obstacles/circles", "/world/obstacles/zones", "/world/start", "/world/goal", "/world/labels",
+    "/world/plan/tree/edges", "/world/plan/tree/nodes",
     "/world/plan/ce/samples", "/world/plan/ce/elites", "/world/plan/path", "/world/reference/test-planner/path",
     "/world/robot", "/world/robot/geometry/boxes", "/world/robot/geometry/wheels",
-    "/world/robot/geometry/casters", "/world/sim/trail", "/world/sim/reference", "/world/sim/path",
+    "/world/robot/geometry/casters", "/world/robot/geometry/footprint", "/world/robot/marker",
+    "/world/sim/trail", "/world/sim/reference", "/world/sim/path",
     "/plan/protocol/best_cost", "/plan/protocol/run_cost", "/plan/protocol/run_success",
     "/sim/tracking/position_error_m", "/sim/tracking/heading_error_rad", "/sim/tracking/cross_track_error_m",
     "/sim/wheels/cmd/left", "/sim/wheels/cmd/right", "/sim/wheels/meas/left", "/sim/wheels/meas/right",
@@ -110,6 +117,7 @@ def test_expected_entities_and_timelines(run):
     assert set(info["timelines"]) == {"plan_step", "plan_time", "sim_time"}
     assert info["timelines"]["sim_time"][1] == pytest.approx(run["sim"].time_s[-1], abs=1e-9)
     assert info["meta"]["scenario"] == "smooth-1" and info["meta"]["seed"] == 7
+    assert info["meta"]["format_version"] == FORMAT_VERSION == 2
     assert info["meta"]["result"] == "success" and info["summary"] == run["summary"]
     assert "[workspace]" in logs.read_text(run["store"], "/info/scenario")
     assert info["blueprint"] is True
@@ -127,6 +135,7 @@ def test_costmap_dimensions_and_value_range(run):
     cmap = run["sc"].costmap
     g = logs.read_grid_map(run["store"])
     assert (g["height"], g["width"]) == cmap.grid.shape == g["data"].shape
+    assert g["data"].dtype == np.float32 and g["format"]["color_model"] is not None
     assert g["cell_size"] == pytest.approx(cmap.hx, rel=1e-6)
     assert g["translation"][:2] == pytest.approx([cmap.extent[0] - cmap.hx / 2, cmap.extent[2] - cmap.hy / 2],
                                                  abs=1e-5)
@@ -134,9 +143,25 @@ def test_costmap_dimensions_and_value_range(run):
     assert (av["value_min"], av["value_max"]) == cmap.value_range
     assert (av["nx"], av["ny"]) == (cmap.nx, cmap.ny)
     assert av["extent"] == pytest.approx(list(cmap.extent))
-    lo, hi = cmap.value_range
-    decoded = lo + g["data"].astype(float) / 255.0 * (hi - lo)
-    assert np.max(np.abs(decoded - cmap.grid)) <= 0.5 / 255 * (hi - lo) + 1e-12
+    # the viewer draws data row 0 at the top: the rows are stored top-down, as C_map itself (it lies in [0, 1])
+    assert av["rows"] == "top_down" and av["display"] == "raw"
+    np.testing.assert_allclose(g["data"][::-1], cmap.grid, atol=1e-6)
+    decoded = logs.read_costmap(run["store"])
+    np.testing.assert_allclose(decoded["grid"], cmap.grid, atol=1e-6)
+    assert decoded["extent"] == pytest.approx(cmap.extent)
+    ny = cmap.ny  # a point near the top-left corner is in the first data row, the last grid row
+    assert g["data"][0, 0] == pytest.approx(cmap.grid[ny - 1, 0], abs=1e-6)
+
+
+def test_costmap_outside_unit_range_is_normalised_for_display(run, tmp_path):
+    sc = run["sc"]
+    scaled = dataclasses.replace(sc)
+    scaled.__dict__["costmap"] = type(sc.costmap)(3.0 * sc.costmap.grid + 1.0, sc.costmap.extent)
+    out = write_recording(tmp_path / "scaled.rrd", scaled)
+    g = logs.read_grid_map(out)
+    assert logs.read_any_values(out, "/world/costmap")["display"] == "normalised"
+    assert float(g["data"].min()) == pytest.approx(0.0, abs=1e-6) and float(g["data"].max()) == pytest.approx(1.0)
+    np.testing.assert_allclose(logs.read_costmap(out)["grid"], scaled.costmap.grid, rtol=1e-6)
 
 
 def test_pose_series_one_row_per_tick(run):
@@ -197,10 +222,14 @@ def test_tree_ce_and_protocol(run):
     _, el = logs.read_line_strips(store, "/world/plan/ce/elites", "plan_step")
     assert all(len(row) == MAX_CE_ELITES for row in el)
     tb, best = logs.read_scalars(store, "/plan/protocol/best_cost", "plan_time")
-    np.testing.assert_allclose(tb, [1.0, 3.0])
-    np.testing.assert_allclose(best, [40.0, 35.0])
-    _, ok = logs.read_scalars(store, "/plan/protocol/run_success", "plan_time")
+    np.testing.assert_allclose(tb, [1.0, 3.0, 3.5])  # each improvement, then held to the protocol's end
+    np.testing.assert_allclose(best, [40.0, 35.0, 35.0])
+    t_ok, ok = logs.read_scalars(store, "/plan/protocol/run_success", "plan_time")
+    np.testing.assert_allclose(t_ok, [1.0, 2.0, 3.0])
     np.testing.assert_array_equal(ok, [1.0, 0.0, 1.0])
+    t_j, j = logs.read_scalars(store, "/plan/protocol/run_cost", "plan_time")  # successful runs only
+    np.testing.assert_allclose(t_j, [1.0, 3.0])
+    np.testing.assert_allclose(j, [40.0, 35.0])
     _, path = logs.read_line_strips(store, "/world/plan/path")
     np.testing.assert_allclose(path[-1][0][:, :2], run["plan"].states[:, :2], atol=1e-4)
 
@@ -261,8 +290,144 @@ def test_plan_only_recording(run, tmp_path):
     out = write_recording(tmp_path / "plan.rrd", run["sc"], plan=run["plan"], params={"planner": "p", "seed": 0})
     info = logs.show_recording(out)
     names = {e["entity"] for e in info["entities"]}
-    assert "/world/plan/tree/edges" in names and "/world/robot" not in names
+    assert "/world/plan/tree/edges" in names
+    assert not [n for n in names if n.startswith(("/world/robot", "/world/sim", "/sim/"))]  # no robot without a sim
     assert info["meta"]["has_sim"] is False
+    path = next(e for e in info["entities"] if e["entity"] == "/world/plan/path")
+    assert set(path["timelines"]) == {"plan_step"} and path["timelines"]["plan_step"] == [N_NODES - 1] * 2
+
+
+def test_robot_and_final_paths_exist_only_where_they_happened(run):
+    """No robot on the planning timelines (it has no pose there), no final path before the planner found it."""
+    ents = {e["entity"]: e for e in logs.show_recording(run["path"])["entities"]}
+    robot = [n for n in ents if n.startswith("/world/robot") or n.startswith("/world/sim/")]
+    assert len(robot) >= 8
+    geometry = ("positions", "strips", "translation", "centers", "vectors", "half_sizes")
+    for name in robot:
+        assert set(ents[name]["timelines"]) == {"sim_time"}, name
+        for comp in ents[name]["components"]:
+            if comp.split(":")[-1] in geometry:  # static rows may only style it (colours, radii)
+                every, on_sim = (logs.read_component(run["store"], name, comp, tl)[1] for tl in (None, "sim_time"))
+                assert len(every) == len(on_sim) > 0, (name, comp)
+    for name in ("/world/plan/path", "/world/reference/test-planner/path"):
+        e = ents[name]
+        assert not e["static"], name
+        assert e["timelines"]["plan_step"] == [N_NODES - 1] * 2  # the tree's last step
+        assert e["timelines"]["plan_time"] == [3.0, 3.0]  # the end of the best run
+        assert e["timelines"]["sim_time"] == [0.0, 0.0]
+    assert ents["/world/robot/marker"]["timelines"]["sim_time"] == [0.0, 0.0]
+
+
+def _radii(store, entity: str, component: str) -> np.ndarray:
+    _, rows = logs.read_component(store, entity, component)
+    return np.concatenate([np.atleast_1d(np.asarray(r, dtype=float)) for r in rows if r is not None])
+
+
+def test_lines_and_markers_keep_their_size_on_screen(run):
+    """Radii in UI points (stored negative) for what must stay visible at any zoom, in m for true sizes."""
+    store = run["store"]
+    for entity, archetype in (("/world/plan/tree/edges", "LineStrips3D"), ("/world/plan/tree/nodes", "Points3D"),
+                              ("/world/plan/ce/samples", "LineStrips3D"), ("/world/plan/path", "LineStrips3D"),
+                              ("/world/sim/trail", "Points3D"), ("/world/sim/path", "LineStrips3D"),
+                              ("/world/start", "Points3D"), ("/world/start", "Arrows3D"),
+                              ("/world/goal", "LineStrips3D"), ("/world/obstacles/zones", "LineStrips3D"),
+                              ("/world/robot/marker", "Points3D"), ("/world/robot/marker", "Arrows3D")):
+        r = _radii(store, entity, f"{archetype}:radii")
+        assert np.all(r < 0), (entity, archetype, r)
+    assert np.all(_radii(store, "/world/robot/geometry/wheels", "Cylinders3D:radii") > 0)
+    assert np.all(_radii(store, "/world/obstacles/circles", "Cylinders3D:radii") > 0)
+    # the goal circle has the goal's true radius
+    _, ring = logs.read_line_strips(store, "/world/goal")
+    gx, gy = run["sc"].goal
+    np.testing.assert_allclose(np.hypot(ring[0][0][:, 0] - gx, ring[0][0][:, 1] - gy), run["sc"].goal_radius,
+                               atol=1e-5)
+
+
+def test_labels_beside_markers_and_axis_ticks(run):
+    store, sc = run["store"], run["sc"]
+    _, rows = logs.read_component(store, "/world/labels", "Points3D:labels")
+    assert rows[-1] == ["start", "goal"]
+    _, pos = logs.read_points(store, "/world/labels", None)
+    size = max(sc.workspace.size)
+    assert pos[-1][0][1] < sc.start[1] - 0.02 * size and pos[-1][1][1] < sc.goal[1] - 0.02 * size  # below
+    _, ticks = logs.read_component(store, "/world/legend/axes", "Points3D:labels")
+    assert {"-40", "-20", "0", "20", "40", "x (m)", "y (m)"} <= set(ticks[-1])
+    _, bar = logs.read_component(store, "/world/legend/colorbar_ticks", "Points3D:labels")
+    assert bar[-1][0] == "0" and bar[-1][-2] == "1" and bar[-1][-1] == "C_map"
+
+
+def test_summary_text_and_legend_are_readable(run):
+    text = logs.read_text(run["store"], "/info/summary_text")
+    assert "| J_sim | " + f"{run['sim'].cost:.4g}" + " |" in text
+    assert "reached the goal" not in text or "no collision" in text
+    assert not [w for w in text.replace("|", " ").split() if len(w.split(".")[-1]) > 6 and w[0].isdigit()]
+    legend = logs.read_text(run["store"], "/info/legend")
+    assert "colour bar" in legend and "Hover" in legend and "magenta" in legend
+    md = summary_markdown({"scenario": "s", "reached_goal": True, "collided": False, "J_plan": 1.0, "J_sim": 1.01,
+                           "J_rel_diff": 0.01, "max_position_error_m": 0.0123, "rms_position_error_m": 0.004,
+                           "collision": {"time_s": 1.23456789}})
+    assert "J_plan 1, J_sim 1.01 (+1.00 %)" in md and "12.3 mm" in md and "| collision.time_s | 1.235 |" in md
+
+
+def test_nice_ticks():
+    np.testing.assert_allclose(nice_ticks(-45, 45), [-40, -20, 0, 20, 40])
+    np.testing.assert_allclose(nice_ticks(0, 1), [0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose(nice_ticks(-20, 20), [-20, -10, 0, 10, 20])
+    assert nice_ticks(3.0, 3.0).tolist() == [3.0]
+
+
+def test_running_cost_defaults_to_the_scenarios(run, tmp_path):
+    out = write_recording(tmp_path / "d.rrd", run["sc"], plan=run["plan"], sim=run["sim"])
+    _, j_sim = logs.read_scalars(out, "/sim/cost/J_sim")
+    assert j_sim[-1] == pytest.approx(run["sim"].cost, rel=1e-9)
+
+
+def test_logs_plot_draws_the_run_from_the_recording(run, tmp_path, capsys):
+    from PIL import Image
+
+    out = tmp_path / "run.png"
+    assert main(["logs", "plot", str(run["path"]), "--out", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size[0] > 1000 and im.size[1] > 600
+    from sim.recording.plot import read_run
+
+    got = read_run(run["path"])
+    np.testing.assert_allclose(got["costmap"]["grid"], run["sc"].costmap.grid, atol=1e-6)
+    assert len(got["tree"]) == N_NODES - 1 and len(got["plan"]) == 1 and len(got["executed"]) == 1
+    np.testing.assert_allclose(got["start"], run["sc"].start[:2], atol=1e-5)
+    assert got["start_heading"] == pytest.approx(run["sc"].start[2], abs=1e-5)
+    assert got["goal_radius"] == pytest.approx(run["sc"].goal_radius, rel=1e-3)
+    np.testing.assert_allclose(got["series"]["position_error_m"][1], run["sim"].position_error_m, atol=1e-12)
+    assert main(["logs", "plot", str(run["path"]), "--out", str(tmp_path / "run.pdf")]) == 0
+
+
+def test_logs_plot_bad_input_is_one_line_and_exit_2(run, tmp_path, capsys):
+    import rerun as rr
+
+    junk = tmp_path / "junk.rrd"
+    junk.write_text("not a recording\n")
+    foreign = tmp_path / "foreign.rrd"  # a Rerun recording, but not one of ours
+    rec = rr.RecordingStream("someone-else", make_default=False)
+    rec.save(foreign)
+    rec.log("/points", rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
+    rec.flush()
+    rec.disconnect()
+    (tmp_path / "adir.png").mkdir()
+    good = str(run["path"])
+    cases = [([str(tmp_path / "missing.rrd"), "--out", str(tmp_path / "a.png")], "no such file"),
+             ([str(junk), "--out", str(tmp_path / "a.png")], "junk.rrd"),
+             ([str(foreign), "--out", str(tmp_path / "a.png")], "not a costaware recording"),
+             ([good, "--out", str(tmp_path / "nofolder" / "a.png")], "does not exist"),
+             ([good, "--out", str(tmp_path / "adir.png")], "is a folder"),
+             ([good, "--out", str(tmp_path / "a.jpeg")], "unknown picture format")]
+    for argv, text in cases:
+        capsys.readouterr()
+        assert main(["logs", "plot", *argv]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and text in err and err.startswith("costaware: error: "), (argv, err)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["adir.png", "foreign.rrd", "junk.rrd"]
 
 
 def test_default_recording_path():

@@ -4,8 +4,9 @@ Functions behind ``costaware logs list [DIR]`` (:func:`list_recordings`, :func:`
 ``costaware logs show FILE [--json]`` (:func:`show_recording`, :func:`format_show`), and helper readers
 that return the logged data of one entity (:func:`read_scalars`, :func:`read_transforms`,
 :func:`read_points`, :func:`read_text`, :func:`read_json`, :func:`read_any_values`,
-:func:`read_grid_map`, :func:`read_line_strips`); the entity hierarchy is documented in
-:mod:`sim.recording.record`. Only this module and :mod:`sim.recording.record` import ``rerun``.
+:func:`read_grid_map`, :func:`read_costmap`, :func:`read_line_strips`, :func:`read_component`); the entity
+hierarchy is documented in :mod:`sim.recording.record`. Only this module and :mod:`sim.recording.record`
+import ``rerun``.
 
 A file that is missing, not a Rerun recording, or truncated (no footer / manifest) raises
 :class:`RecordingReadError`, a ValueError with a one-line message.
@@ -27,6 +28,8 @@ __all__ = [
     "list_recordings",
     "open_store",
     "read_any_values",
+    "read_component",
+    "read_costmap",
     "read_grid_map",
     "read_json",
     "read_line_strips",
@@ -207,6 +210,36 @@ def read_grid_map(src, entity: str = "/world/costmap") -> dict[str, Any]:
     arr = np.frombuffer(bytes(blob), dtype=np_type).reshape(int(f["height"]), int(f["width"]))
     return {"width": int(f["width"]), "height": int(f["height"]), "cell_size": float(cell[-1][0]),
             "translation": list(trans[-1][0]), "data": arr, "format": f}
+
+
+def read_costmap(src, entity: str = "/world/costmap") -> dict[str, Any]:
+    """The cost map as the planner sees it: {"grid" (ny, nx) C_map with grid[iy, ix] and iy = 0 at y_min,
+    "extent" (xmin, xmax, ymin, ymax) of the nodes in m, "value_range" (min, max), "hx", "hy" (m)}.
+
+    Reads both layouts: format 2 (F32 cells, rows top-down, C_map itself or normalised to [0, 1]) and format 1
+    (U8 cells scaled over the value range, rows bottom-up).
+    """
+    store = _store(src)
+    g = read_grid_map(store, entity)
+    av = read_any_values(store, entity)
+    lo, hi = float(av["value_min"]), float(av["value_max"])
+    data = g["data"].astype(float)
+    if av.get("rows") == "top_down":
+        data = data[::-1]
+    if g["data"].dtype == np.uint8:
+        grid = lo + data / 255.0 * (hi - lo)
+    elif av.get("display") == "normalised":
+        grid = lo + data * (hi - lo)
+    else:
+        grid = data
+    return {"grid": grid, "extent": tuple(float(v) for v in av["extent"]), "value_range": (lo, hi),
+            "hx": float(av["hx"]), "hy": float(av["hy"])}
+
+
+def read_component(src, entity: str, component: str, timeline: str | None = None) -> tuple[np.ndarray | None, list]:
+    """(times or None, rows) of one component (e.g. ``"Cylinders3D:radii"``) of ``entity``; each row is the
+    list of that row's values. ``timeline`` None: every row, static or not; else the rows on that timeline."""
+    return _component_rows(src, entity, component, timeline)
 
 
 def _first_component(store, entity: str, names: tuple[str, ...]) -> str:

@@ -1,48 +1,71 @@
-"""Write one Rerun recording (``.rrd``) per planning / simulation run.
+"""Write one Rerun recording (``.rrd``) per planning / simulation run, with a blueprint that reads right.
 
 Only this module and :mod:`sim.recording.logs` import ``rerun``. A recording is written to a temporary name in the
 target folder and renamed once it is complete and re-readable, so a failure or Ctrl-C never leaves a
 truncated file under the final name.
 
 Entity hierarchy (all lengths in m, angles in rad, times in s; ``[S]`` = static, logged once;
-``[plan_step]`` / ``[plan_time]`` / ``[sim_time]`` = the timeline the data is on)::
+``[plan_step]`` / ``[plan_time]`` / ``[sim_time]`` = the timeline the data is on; a row on several timelines
+exists only on those, so nothing of the robot or of the final paths shows on a timeline before it exists)::
 
-    /info/meta                      [S] TextDocument, JSON: format, scenario, planner, seed, created_utc,
-                                        result ("success" / "failure" / "planned" / "unknown"), mode
+    /info/meta                      [S] TextDocument, JSON: format, format_version, scenario, planner, seed,
+                                        created_utc, result ("success" / "failure" / "unknown"),
+                                        mode, has_plan, has_sim, has_protocol
     /info/scenario                  [S] TextDocument, the scenario as TOML (Scenario.to_toml())
     /info/planner                   [S] TextDocument, JSON: planner name, parameters, stats
     /info/params                    [S] TextDocument, JSON: the run parameters passed in (CLI options)
     /info/robot                     [S] TextDocument, JSON: robot parameters from models/diffdrive.xml
-    /info/costmap_legend            [S] TextDocument: colormap and the value range of the cost map
+    /info/legend                    [S] TextDocument, Markdown: colours of the map view, the colour scale,
+                                        what hovering shows
     /info/summary                   [S] TextDocument, JSON: the summary dict (what ``--json`` prints)
+    /info/summary_text              [S] TextDocument, Markdown: the same summary, rounded, for reading
     /world                          [S] ViewCoordinates RIGHT_HAND_Z_UP (x east, y north, z up)
-    /world/costmap                  [S] GridMap, U8 "L" with Viridis colormap: 0 -> value min, 255 -> max;
-                                        one cell per cost-map node (cell centred on the node), plus
-                                        AnyValues value_min, value_max, nx, ny, hx, hy, extent
+    /world/costmap                  [S] GridMap, F32 "L", Viridis over [0, 1]: one cell per cost-map node
+                                        (cell centred on the node); data row 0 is the top row (y = y_max),
+                                        as the viewer draws it; the values are C_map itself when it lies in
+                                        [0, 1] (AnyValues display = "raw"), else (C_map - value_min) /
+                                        (value_max - value_min) (display = "normalised"); plus AnyValues
+                                        value_min, value_max, nx, ny, hx, hy, extent, rows = "top_down"
+    /world/hover_plane              [S] Boxes3D, fully transparent, over the workspace: hovering the map shows
+                                        the position in m beside the cost map's value
+    /world/legend/colorbar          [S] GridMap, the colour scale right of the map: the same colormap from
+                                        0 (bottom) to 1 (top) of the cells' scale
+    /world/legend/colorbar_ticks    [S] LineStrips3D tick marks + Points3D labels, in C_map
+    /world/legend/axes              [S] LineStrips3D tick marks + Points3D labels, x and y in m
     /world/workspace                [S] LineStrips3D, the workspace rectangle
     /world/obstacles/circles        [S] Cylinders3D (0.5 m high)
     /world/obstacles/rectangles     [S] Boxes3D
     /world/obstacles/zones          [S] LineStrips3D, soft-obstacle zone outlines (obstacle grown by r)
-    /world/start                    [S] Arrows3D + Points3D, start pose
-    /world/goal                     [S] LineStrips3D (goal circle) + Points3D (centre)
+    /world/start                    [S] Points3D marker + Arrows3D heading, start pose
+    /world/goal                     [S] LineStrips3D (goal circle, true radius) + Points3D (centre)
+    /world/labels                   [S] Points3D, the "start" and "goal" labels, placed beside the markers
     /world/plan/tree/edges          [plan_step] LineStrips3D, one row per node: the edge into node i at
                                         plan_step = i (the blueprint accumulates them: the tree grows)
-    /world/plan/tree/nodes          [plan_step] Points3D, node i at plan_step = i
-    /world/plan/ce/samples          [plan_step] LineStrips3D, subsampled CE samples of an extension
+    /world/plan/tree/nodes          [plan_step] Points3D, node i at plan_step = i (accumulated)
+    /world/plan/ce/samples          [plan_step] LineStrips3D, subsampled CE samples of an extension (shown
+                                        until the next recorded extension)
     /world/plan/ce/elites           [plan_step] LineStrips3D, its elites
-    /world/plan/path                [S] LineStrips3D, the planner's best path (PlanResult.states)
-    /world/reference/<name>/path    [S] LineStrips3D, a reference planner's path (e.g. the lattice)
+    /world/plan/path                [plan_step = last tree step (0 without a tree), plan_time = end of the
+                                        best run (with a protocol), sim_time = 0 (with a sim)] LineStrips3D,
+                                        the planner's best path (PlanResult.states)
+    /world/reference/<name>/path    [same times as /world/plan/path] LineStrips3D, a reference planner's
+                                        path (e.g. the lattice)
     /world/robot                    [sim_time] Transform3D (translation x, y, 0; quaternion yaw), every
                                         control tick: the chassis pose
-    /world/robot/geometry/*         [S] Boxes3D / Cylinders3D / Ellipsoids3D: visual geoms of the MJCF
-                                        model in the chassis frame; footprint: LineStrips3D circle
-    /world/sim/trail                [sim_time] Points3D, chassis position every tick (accumulated)
+    /world/robot/geometry/*         [sim_time = 0] Boxes3D / Cylinders3D / Ellipsoids3D: visual geoms of the
+                                        MJCF model in the chassis frame, true size; footprint: LineStrips3D
+                                        circle
+    /world/robot/marker             [sim_time = 0] Points3D + Arrows3D: a marker and a heading arrow that
+                                        stay visible at any zoom
+    /world/sim/trail                [sim_time] Points3D, chassis position every tick (accumulated: the
+                                        path driven so far)
     /world/sim/reference            [sim_time] Transform3D of the planned reference pose, every tick,
-                                        plus a static Arrows3D
-    /world/sim/path                 [S] LineStrips3D, the whole simulated chassis path
-    /plan/protocol/best_cost        [plan_time] Scalars, best cost so far of the deadline protocol
-    /plan/protocol/run_cost         [plan_time] Scalars, J of each run at its end time
-    /plan/protocol/run_success      [plan_time] Scalars, 1 / 0 for each run at its end time
+                                        plus an Arrows3D at sim_time = 0
+    /world/sim/path                 [sim_time = 0] LineStrips3D, the whole simulated chassis path
+    /plan/protocol/best_cost        [plan_time] Scalars, best J so far of the deadline protocol at each
+                                        improvement, and once more at the protocol's end (a step line)
+    /plan/protocol/run_cost         [plan_time] Scalars, J of each successful run at its end time (points)
+    /plan/protocol/run_success      [plan_time] Scalars, 1 / 0 for each run at its end time (points)
     /sim/tracking/position_error_m      [sim_time] Scalars (SimResult.position_error_m)
     /sim/tracking/heading_error_rad     [sim_time] Scalars (SimResult.heading_error_rad)
     /sim/tracking/cross_track_error_m   [sim_time] Scalars
@@ -58,15 +81,21 @@ Entity hierarchy (all lengths in m, angles in rad, times in s; ``[S]`` = static,
                                         numeric (or boolean) entry of the summary dict, nested keys
                                         joined with "/"
 
+The Scalars under /sim and /plan also carry a static SeriesLines or SeriesPoints (name, colour); the blueprint
+groups them by unit, over the whole run. Lines and markers have radii in UI points (they keep their size on
+screen at any zoom); the robot's geometry, the obstacles, the goal circle and the cost map are drawn at their
+true size in m.
+
 CE samples are read from ``PlanResult.extras["ce_samples"]``: a list of dicts
 ``{"step": int, "samples": (S, L, 2 or 3) array, "elites": (E, L, 2 or 3) array}``; ``step`` is the
 plan_step (tree node index) of the extension. At most :data:`MAX_CE_STEPS` entries (evenly spread),
 :data:`MAX_CE_SAMPLES` samples and :data:`MAX_CE_ELITES` elites each, :data:`MAX_TRAJ_POINTS` points per
 trajectory are written.
 
-The protocol result is duck-typed: ``protocol.runs`` (objects or dicts with a start time, an end time,
-``success`` and a cost ``J`` / ``cost``) and a best-so-far curve ``protocol.best_so_far`` (or
-``best_curve`` / ``curve``) as (time s, cost) pairs.
+What Rerun 0.41 cannot show directly, and what stands in: it has no colour-bar widget, so /world/legend/colorbar
+is a labelled scale strip in the scene; a grid map's tooltip gives the cell's value (C_map, since the cells are
+F32) and its column and row (row 0 at the top), not a position in m, so the invisible /world/hover_plane adds a
+"Hover position" in m to the same tooltip, and tick labels in m run along the map's edges.
 """
 
 from __future__ import annotations
@@ -79,7 +108,7 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -88,22 +117,65 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from planner.costmap import CostMap
+from planner.planners.base import PlanResult, Tree
+from planner.protocol import ProtocolResult
+from planner.scenario import Scenario
+from planner.world import CircleObstacle, RectObstacle
+from sim.execution.execute import SimResult
+
 __all__ = [
     "APPLICATION_ID",
+    "COLORS",
     "FORMAT_VERSION",
     "RecordingWriteError",
+    "blueprint",
     "default_recording_path",
+    "map_view",
     "write_recording",
 ]
 
 APPLICATION_ID = "costaware"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: cost map as F32 with rows top-down; robot and final paths off the planning timelines
 MAX_CE_STEPS = 25
 MAX_CE_SAMPLES = 24
 MAX_CE_ELITES = 8
 MAX_TRAJ_POINTS = 60
-TRAIL_Z, PATH_Z, TREE_Z, ZONE_Z = 0.03, 0.02, 0.01, 0.005
 OBSTACLE_HEIGHT_M = 0.5
+COLORBAR_ROWS = 128
+
+# Heights (m) that layer the top-down view: later items are drawn over earlier ones.
+Z = {"zone": 0.02, "tree": 0.04, "ce": 0.05, "reference": 0.06, "plan": 0.07, "sim": 0.08, "trail": 0.09,
+     "marker": 0.6}
+
+# One colour per kind of item (RGB or RGBA), shared with ``costaware logs plot``; chosen to stand out on Viridis.
+COLORS: dict[str, tuple[int, ...]] = {
+    "workspace": (210, 210, 210), "obstacle": (125, 75, 45), "zone": (255, 150, 0),
+    "start": (30, 110, 255), "goal": (255, 35, 35), "tree": (235, 235, 235, 170),
+    "ce_sample": (160, 200, 255, 120), "ce_elite": (255, 60, 210), "plan": (255, 255, 255),
+    "reference": (0, 225, 225), "sim_path": (15, 15, 15), "trail": (255, 135, 0), "robot": (235, 0, 255),
+    "sim_reference": (255, 255, 255), "axes": (200, 200, 200),
+    "start_label": (150, 190, 255), "goal_label": (255, 150, 150),
+}
+
+# What the legend calls each colour of the map view, and what it shows.
+LEGEND = {
+    "start": ("blue", "start pose: marker and heading arrow"), "goal": ("red", "goal disk (true radius) and centre"),
+    "obstacle": ("brown", "obstacles (0.5 m high)"),
+    "zone": ("orange outline", "soft-obstacle zones (obstacle grown by r)"),
+    "tree": ("light grey", "search tree (plan_step: grows with the cursor)"),
+    "ce_sample": ("pale blue", "CE samples of the latest recorded extension"), "ce_elite": ("pink", "their elites"),
+    "plan": ("white", "planned path (shown once the planner has found it)"),
+    "reference": ("cyan", "reference planner's path"),
+    "trail": ("orange", "path driven so far (sim_time)"), "sim_path": ("black, thin", "whole executed path (sim_time)"),
+    "robot": ("magenta", "robot marker and heading arrow (its true footprint: white circle)"),
+    "sim_reference": ("white arrow", "reference pose the controller tracks"),
+}
+
+# Sizes in UI points (a point is a pixel at 100 % scale): lines are given by their half width.
+UI = {"workspace": 1.0, "zone": 1.0, "marker": 6.0, "goal_centre": 3.5, "start_arrow": 1.6, "goal": 1.6,
+      "tree_edge": 0.6, "tree_node": 1.5, "ce_sample": 0.5, "ce_elite": 0.9, "plan": 1.6, "reference": 1.2,
+      "sim_path": 0.6, "trail": 1.8, "robot": 5.0, "robot_arrow": 1.4, "sim_reference": 0.8, "tick": 0.7}
 
 RunningCost = Callable[[np.ndarray], np.ndarray]
 
@@ -126,6 +198,10 @@ def default_recording_path(scenario_name: str, planner: str, seed: int, logs_dir
 
 
 # ------------------------------------------------------------------------------------------- helpers
+def _ui(name: str) -> float:
+    return rr.Radius.ui_points(UI[name])
+
+
 def _jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return _jsonable(dataclasses.asdict(obj))
@@ -148,26 +224,9 @@ def _json_text(obj: Any) -> rr.TextDocument:
     return rr.TextDocument(json.dumps(_jsonable(obj), indent=2), media_type="text/plain")
 
 
-def _get(obj: Any, *names: str, default: Any = None) -> Any:
-    for n in names:
-        if isinstance(obj, Mapping) and n in obj:
-            return obj[n]
-        if hasattr(obj, n):
-            return getattr(obj, n)
-    return default
-
-
 def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
     xy = np.asarray(xy, dtype=np.float64)
     return np.column_stack([xy[:, 0], xy[:, 1], np.full(len(xy), z)]).astype(np.float32)
-
-
-def _decimate(traj: np.ndarray, n_max: int) -> np.ndarray:
-    traj = np.asarray(traj)
-    if len(traj) <= n_max:
-        return traj
-    idx = np.unique(np.linspace(0, len(traj) - 1, n_max).round().astype(int))
-    return traj[idx]
 
 
 def _circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> np.ndarray:
@@ -175,7 +234,7 @@ def _circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> np.ndarray
     return _xyz(np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]), z)
 
 
-def _rounded_rect(ob: Any, grow: float, z: float, n_arc: int = 12) -> np.ndarray:
+def _rounded_rect(ob: RectObstacle, grow: float, z: float, n_arc: int = 12) -> np.ndarray:
     """Outline of a rotated rectangle grown by ``grow`` (rounded corners)."""
     hx, hy = float(ob.half_x), float(ob.half_y)
     pts = []
@@ -197,17 +256,30 @@ def _strips_arrow_flat(pts: np.ndarray, lengths: np.ndarray | list[int]) -> pa.A
     return pa.ListArray.from_arrays(pa.array(offsets), inner, type=dtype)
 
 
-def _strips_arrow(strips: list[np.ndarray]) -> pa.Array:
-    """Line strips (each (L_i, 3)) as one Arrow LineStrip3D array, built without a Python loop per point."""
-    if not strips:
-        return _strips_arrow_flat(np.zeros((0, 3), np.float32), [])
-    return _strips_arrow_flat(np.concatenate([np.asarray(s, dtype=np.float32).reshape(-1, 3) for s in strips]),
-                              [len(s) for s in strips])
-
-
 def _yaw_quat(theta: np.ndarray) -> np.ndarray:
     th = np.asarray(theta, dtype=np.float64)
     return np.column_stack([np.zeros_like(th), np.zeros_like(th), np.sin(th / 2), np.cos(th / 2)])
+
+
+def nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
+    """Round tick values (multiples of 1, 2, 2.5 or 5 times a power of ten) in [lo, hi], as close to ``n`` of
+    them as those steps allow (the coarser step on a tie)."""
+    span = hi - lo
+    if not (span > 0 and math.isfinite(span)):
+        return np.array([lo])
+    mag = 10.0 ** math.floor(math.log10(span / max(n - 1, 1)))
+    best = None
+    for step in (m * mag for m in (0.5, 1, 2, 2.5, 5, 10, 20)):
+        first = math.ceil(lo / step - 1e-9) * step
+        ticks = np.arange(first, hi + 1e-9 * span, step)
+        score = abs(len(ticks) - n)
+        if best is None or score <= best[0]:
+            best = (score, ticks)
+    return np.round(best[1], 12)
+
+
+def _fmt_tick(v: float) -> str:
+    return f"{v:.10g}" if abs(v) >= 1e-12 else "0"
 
 
 def cumulative_cost(running_cost: RunningCost, t: np.ndarray, xy: np.ndarray,
@@ -243,72 +315,203 @@ def cumulative_cost(running_cost: RunningCost, t: np.ndarray, xy: np.ndarray,
     return np.concatenate([[0.0], np.cumsum(inc)])
 
 
+# ------------------------------------------------------------------------------------------- layout
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Where the map, the colour scale and the axis labels go in the scene (m), from the workspace alone."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+    @property
+    def size(self) -> float:
+        return max(self.xmax - self.xmin, self.ymax - self.ymin)
+
+    @property
+    def bar_x(self) -> tuple[float, float]:
+        x0 = self.xmax + 0.05 * self.size
+        return x0, x0 + 0.035 * self.size
+
+    @property
+    def label_offset(self) -> float:
+        """How far below a marker its label is anchored (clear of the marker at the default zoom)."""
+        return 0.03 * self.size
+
+    @property
+    def arrow_length(self) -> float:
+        return 0.045 * self.size
+
+    def camera(self) -> tuple[list[float], list[float]]:
+        """(eye position, look target): straight above the scene, looking down, far enough to frame it."""
+        left = self.xmin - 0.09 * self.size  # the y-axis labels
+        right = self.bar_x[1] + 0.09 * self.size  # the colour scale and its labels
+        bottom = self.ymin - 0.08 * self.size
+        top = self.ymax + 0.04 * self.size
+        cx, cy = (left + right) / 2, (bottom + top) / 2
+        return [cx, cy, 1.25 * max(right - left, top - bottom)], [cx, cy, 0.0]
+
+
+def _layout(scenario: Scenario) -> _Layout:
+    ws = scenario.workspace
+    return _Layout(float(ws.xmin), float(ws.xmax), float(ws.ymin), float(ws.ymax))
+
+
 # ------------------------------------------------------------------------------------------- static
-def _log_static_world(rec: rr.RecordingStream, scenario: Any) -> None:
+def _log_static_world(rec: rr.RecordingStream, scenario: Scenario, lay: _Layout) -> None:
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     ws = scenario.workspace
     rect = np.array([[ws.xmin, ws.ymin], [ws.xmax, ws.ymin], [ws.xmax, ws.ymax], [ws.xmin, ws.ymax],
                      [ws.xmin, ws.ymin]])
-    rec.log("/world/workspace", rr.LineStrips3D([_xyz(rect, ZONE_Z)], colors=[200, 200, 200], radii=0.05),
-            static=True)
+    rec.log("/world/workspace", rr.LineStrips3D([_xyz(rect, Z["zone"])], colors=[COLORS["workspace"]],
+                                                radii=_ui("workspace")), static=True)
 
-    circles = [o for o in scenario.world.obstacles if hasattr(o, "radius")]
-    rects = [o for o in scenario.world.obstacles if not hasattr(o, "radius")]
+    circles = [o for o in scenario.world.obstacles if isinstance(o, CircleObstacle)]
+    rects = [o for o in scenario.world.obstacles if isinstance(o, RectObstacle)]
     zr = float(scenario.world.zone_radius)
     if circles:
         rec.log("/world/obstacles/circles", rr.Cylinders3D(
             lengths=[OBSTACLE_HEIGHT_M] * len(circles), radii=[o.radius for o in circles],
-            centers=[[o.cx, o.cy, OBSTACLE_HEIGHT_M / 2] for o in circles], colors=[120, 70, 40],
+            centers=[[o.cx, o.cy, OBSTACLE_HEIGHT_M / 2] for o in circles], colors=[COLORS["obstacle"]],
             fill_mode="solid"), static=True)
     if rects:
         rec.log("/world/obstacles/rectangles", rr.Boxes3D(
             half_sizes=[[o.half_x, o.half_y, OBSTACLE_HEIGHT_M / 2] for o in rects],
             centers=[[o.cx, o.cy, OBSTACLE_HEIGHT_M / 2] for o in rects],
-            quaternions=_yaw_quat(np.array([o.angle for o in rects])), colors=[120, 70, 40],
+            quaternions=_yaw_quat(np.array([o.angle for o in rects])), colors=[COLORS["obstacle"]],
             fill_mode="solid"), static=True)
-    zones = [_circle(o.cx, o.cy, o.radius + zr, ZONE_Z) for o in circles]
-    zones += [_rounded_rect(o, zr, ZONE_Z) for o in rects]
+    zones = [_circle(o.cx, o.cy, o.radius + zr, Z["zone"]) for o in circles]
+    zones += [_rounded_rect(o, zr, Z["zone"]) for o in rects]
     if zones:
-        rec.log("/world/obstacles/zones", rr.LineStrips3D(zones, colors=[255, 150, 0], radii=0.04), static=True)
+        rec.log("/world/obstacles/zones", rr.LineStrips3D(zones, colors=[COLORS["zone"]], radii=_ui("zone")),
+                static=True)
 
     sx, sy, sth = (float(v) for v in scenario.start)
-    rec.log("/world/start", rr.Arrows3D(origins=[[sx, sy, PATH_Z]], vectors=[[math.cos(sth), math.sin(sth), 0.0]],
-                                        colors=[0, 120, 255], radii=0.06), static=True)
-    rec.log("/world/start", rr.Points3D([[sx, sy, PATH_Z]], colors=[0, 120, 255], radii=0.15, labels=["start"]),
-            static=True)
+    zm = Z["marker"]
+    rec.log("/world/start", rr.Points3D([[sx, sy, zm]], colors=[COLORS["start"]], radii=_ui("marker")),
+            rr.Arrows3D(origins=[[sx, sy, zm]], vectors=[[lay.arrow_length * math.cos(sth),
+                                                          lay.arrow_length * math.sin(sth), 0.0]],
+                        colors=[COLORS["start"]], radii=_ui("start_arrow")), static=True)
     gx, gy = (float(v) for v in scenario.goal)
-    rec.log("/world/goal", rr.LineStrips3D([_circle(gx, gy, float(scenario.goal_radius), PATH_Z)],
-                                           colors=[0, 200, 0], radii=0.05), static=True)
-    rec.log("/world/goal", rr.Points3D([[gx, gy, PATH_Z]], colors=[0, 200, 0], radii=0.15, labels=["goal"]),
+    rec.log("/world/goal", rr.LineStrips3D([_circle(gx, gy, float(scenario.goal_radius), zm)],
+                                           colors=[COLORS["goal"]], radii=_ui("goal")),
+            rr.Points3D([[gx, gy, zm]], colors=[COLORS["goal"]], radii=_ui("goal_centre")), static=True)
+    # Labels sit below their markers (the viewer draws a label under its anchor point), not on them.
+    d = lay.label_offset
+    rec.log("/world/labels", rr.Points3D([[sx, sy - d, zm], [gx, gy - d, zm]],
+                                         colors=[COLORS["start_label"], COLORS["goal_label"]], radii=0.0,
+                                         labels=["start", "goal"], show_labels=True), static=True)
+
+
+def _axes(rec: rr.RecordingStream, lay: _Layout) -> None:
+    """Tick marks and labels in m along the bottom (x) and left (y) edges of the workspace."""
+    tick = 0.012 * lay.size
+    strips, anchors, labels = [], [], []
+    for x in nice_ticks(lay.xmin, lay.xmax):
+        strips.append(_xyz(np.array([[x, lay.ymin], [x, lay.ymin - tick]]), Z["zone"]))
+        anchors.append([x, lay.ymin - 1.6 * tick, Z["zone"]])
+        labels.append(_fmt_tick(x))
+    for y in nice_ticks(lay.ymin, lay.ymax):
+        strips.append(_xyz(np.array([[lay.xmin, y], [lay.xmin - tick, y]]), Z["zone"]))
+        anchors.append([lay.xmin - 4.5 * tick, y + 0.9 * tick, Z["zone"]])
+        labels.append(_fmt_tick(y))
+    anchors.append([(lay.xmin + lay.xmax) / 2, lay.ymin - 5.5 * tick, Z["zone"]])
+    labels.append("x (m)")
+    anchors.append([lay.xmin - 4.5 * tick, lay.ymax + 3.0 * tick, Z["zone"]])
+    labels.append("y (m)")
+    rec.log("/world/legend/axes", rr.LineStrips3D(strips, colors=[COLORS["axes"]], radii=_ui("tick")),
+            rr.Points3D(anchors, colors=[COLORS["axes"]], radii=0.0, labels=labels, show_labels=True),
             static=True)
 
 
-def _log_costmap(rec: rr.RecordingStream, cmap: Any) -> None:
+def _display_grid(cmap: CostMap) -> tuple[np.ndarray, float, float]:
+    """The map on square cells (the GridMap's): (grid[iy, ix] with iy = 0 at y_min, h_x, h_y)."""
     grid = np.asarray(cmap.grid, dtype=float)
     ny, nx = grid.shape
     xmin, xmax, ymin, ymax = cmap.extent
     hx, hy = (xmax - xmin) / (nx - 1), (ymax - ymin) / (ny - 1)
-    lo, hi = float(grid.min()), float(grid.max())
     if abs(hx - hy) > 1e-3 * max(hx, hy):  # GridMap cells are square: resample on the finer spacing
         h = min(hx, hy)
         xs = np.linspace(xmin, xmax, int(round((xmax - xmin) / h)) + 1)
         ys = np.linspace(ymin, ymax, int(round((ymax - ymin) / h)) + 1)
         gx, gy = np.meshgrid(xs, ys)
         grid = np.asarray(cmap.values_xy(gx, gy), dtype=float)
-        ny, nx = grid.shape
         hx = hy = h
+    return grid, hx, hy
+
+
+def _log_costmap(rec: rr.RecordingStream, cmap: CostMap, lay: _Layout) -> dict[str, Any]:
+    """The cost map and its colour scale; returns what the legend says about them."""
+    grid, hx, hy = _display_grid(cmap)
+    ny, nx = grid.shape
+    xmin, xmax, ymin, ymax = cmap.extent
+    lo, hi = float(grid.min()), float(grid.max())
+    # The viewer maps F32 cells through the colormap over [0, 1] and shows the cell value on hover: log C_map
+    # itself when it fits, so hovering reads the cost; otherwise stretch the range to [0, 1].
+    raw = lo >= 0.0 and hi <= 1.0
     span = hi - lo if hi > lo else 1.0
-    u8 = ((grid - lo) * (255.0 / span) + 0.5).astype(np.uint8)  # grid values lie in [lo, hi]
+    shown = grid if raw else (grid - lo) / span
+    d_lo, d_hi = (0.0, 1.0) if raw else (lo, hi)
     rec.log("/world/costmap", rr.GridMap(
-        data=np.ascontiguousarray(u8).tobytes(),
-        format=rr.components.ImageFormat(width=nx, height=ny, color_model="L", channel_datatype="U8"),
+        data=np.ascontiguousarray(shown[::-1], dtype=np.float32).tobytes(),  # row 0 is drawn at the top
+        format=rr.components.ImageFormat(width=nx, height=ny, color_model="L", channel_datatype="F32"),
         cell_size=hx, translation=[xmin - hx / 2, ymin - hy / 2, 0.0], colormap="Viridis"), static=True)
     rec.log("/world/costmap", rr.AnyValues(value_min=lo, value_max=hi, nx=nx, ny=ny, hx=hx, hy=hy,
-                                           extent=np.array([xmin, xmax, ymin, ymax])), static=True)
-    rec.log("/info/costmap_legend", rr.TextDocument(
-        f"# Cost map\n\nColormap Viridis, linear: dark = {lo:.6g}, bright = {hi:.6g} (map units).\n\n"
-        f"{nx} x {ny} nodes, spacing {hx:.4g} m x {hy:.4g} m, extent x [{xmin:g}, {xmax:g}], "
-        f"y [{ymin:g}, {ymax:g}] m.", media_type="text/markdown"), static=True)
+                                           extent=np.array([xmin, xmax, ymin, ymax]),
+                                           display="raw" if raw else "normalised", rows="top_down"),
+            static=True)
+
+    # An invisible plane over the map: hovering the map then also shows the position in m (the GridMap's own
+    # tooltip gives the cell's column and row).
+    rec.log("/world/hover_plane", rr.Boxes3D(centers=[[(xmin + xmax) / 2, (ymin + ymax) / 2, 0.005]],
+                                             half_sizes=[[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.001]],
+                                             colors=[[0, 0, 0, 0]], fill_mode="solid"), static=True)
+
+    # Colour scale: a strip of the same colormap, bottom = d_lo, top = d_hi, with labelled ticks.
+    x0, x1 = lay.bar_x
+    height = ymax - ymin
+    cell = height / COLORBAR_ROWS
+    ncol = max(1, int(round((x1 - x0) / cell)))
+    frac = np.linspace(0.0, 1.0, COLORBAR_ROWS)[::-1]  # top row first
+    strip = np.repeat(frac[:, None], ncol, axis=1).astype(np.float32)
+    rec.log("/world/legend/colorbar", rr.GridMap(
+        data=np.ascontiguousarray(strip).tobytes(),
+        format=rr.components.ImageFormat(width=ncol, height=COLORBAR_ROWS, color_model="L", channel_datatype="F32"),
+        cell_size=cell, translation=[x0, ymin, 0.0], colormap="Viridis"), static=True)
+    right = x0 + ncol * cell
+    tick = 0.012 * lay.size
+    ticks = nice_ticks(d_lo, d_hi)
+    strips, anchors, labels = [], [], []
+    for v in ticks:
+        f = (v - d_lo) / (d_hi - d_lo) if d_hi > d_lo else 0.0
+        y = ymin + 0.5 * cell + f * (height - cell)  # row centres run from ymin + cell/2 to ymax - cell/2
+        strips.append(_xyz(np.array([[right, y], [right + tick, y]]), Z["zone"]))
+        anchors.append([right + 3.2 * tick, y + 0.9 * tick, Z["zone"]])
+        labels.append(f"{v:.3g}")
+    anchors.append([(x0 + right) / 2, ymax + 3.0 * tick, Z["zone"]])
+    labels.append("C_map")
+    rec.log("/world/legend/colorbar_ticks", rr.LineStrips3D(strips, colors=[COLORS["axes"]], radii=_ui("tick")),
+            rr.Points3D(anchors, colors=[COLORS["axes"]], radii=0.0, labels=labels, show_labels=True),
+            static=True)
+    return {"lo": lo, "hi": hi, "raw": raw, "nx": nx, "ny": ny, "hx": hx, "hy": hy,
+            "extent": (xmin, xmax, ymin, ymax)}
+
+
+def _legend_text(info: Mapping[str, Any]) -> str:
+    xmin, xmax, ymin, ymax = info["extent"]
+    lo, hi = info["lo"], info["hi"]
+    value = ("the cell value is C_map itself" if info["raw"] else
+             f"the cell value is (C_map - {lo:.4g}) / ({hi:.4g} - {lo:.4g}); the scale is labelled in C_map")
+    rows = "\n".join(f"| {colour} | {text} |" for colour, text in LEGEND.values())
+    return (f"# Map legend\n\n"
+            f"**Cost map** (Viridis, dark = cheap, yellow = expensive): C_map from {lo:.4g} to {hi:.4g}; the "
+            f"scale strip right of the map is its colour bar. {info['nx']} x {info['ny']} cells of "
+            f"{info['hx']:.4g} m, x [{xmin:g}, {xmax:g}] m, y [{ymin:g}, {ymax:g}] m, +x right, +y up.\n\n"
+            f"**Hover** the map: {value}; *Position* is the cell's column, row (row 0 at y = {ymax:g} m): "
+            f"x = {xmin:g} + column x {info['hx']:.4g} m, y = {ymax:g} - row x {info['hy']:.4g} m; *Hover "
+            f"position* is the point under the pointer in m (x, y, z).\n\n"
+            f"| colour | item |\n|---|---|\n{rows}\n")
 
 
 @functools.cache
@@ -344,26 +547,36 @@ def _robot_geometry() -> tuple[list, list, list]:
     return boxes, cyls, spheres
 
 
-def _log_robot_geometry(rec: rr.RecordingStream) -> dict[str, Any]:
+def _robot_info() -> dict[str, Any]:
+    from sim.execution.arena import nominal_robot_params
+
+    return dataclasses.asdict(nominal_robot_params())
+
+
+def _log_robot(rec: rr.RecordingStream, lay: _Layout) -> None:
+    """The robot in its chassis frame, on sim_time only (it has no pose on the planning timelines)."""
     from sim.execution.arena import nominal_robot_params
 
     boxes, cyls, spheres = _robot_geometry()
     if boxes:
         rec.log("/world/robot/geometry/boxes", rr.Boxes3D(
             half_sizes=[e[3] for e in boxes], centers=[e[0] for e in boxes], quaternions=[e[1] for e in boxes],
-            colors=[e[2] for e in boxes], fill_mode="solid"), static=True)
+            colors=[e[2] for e in boxes], fill_mode="solid"))
     if cyls:
         rec.log("/world/robot/geometry/wheels", rr.Cylinders3D(
             lengths=[2 * e[3][1] for e in cyls], radii=[e[3][0] for e in cyls], centers=[e[0] for e in cyls],
-            quaternions=[e[1] for e in cyls], colors=[e[2] for e in cyls], fill_mode="solid"), static=True)
+            quaternions=[e[1] for e in cyls], colors=[e[2] for e in cyls], fill_mode="solid"))
     if spheres:
         rec.log("/world/robot/geometry/casters", rr.Ellipsoids3D(
             half_sizes=[[e[3][0]] * 3 for e in spheres], centers=[e[0] for e in spheres],
-            colors=[e[2] for e in spheres], fill_mode="solid"), static=True)
-    params = nominal_robot_params()
+            colors=[e[2] for e in spheres], fill_mode="solid"))
+    footprint = nominal_robot_params().footprint_radius_m
     rec.log("/world/robot/geometry/footprint", rr.LineStrips3D(
-        [_circle(0.0, 0.0, params.footprint_radius_m, TRAIL_Z)], colors=[255, 255, 255], radii=0.01), static=True)
-    return dataclasses.asdict(params)
+        [_circle(0.0, 0.0, footprint, Z["trail"] + 0.01)], colors=[[255, 255, 255]], radii=0.01))
+    zm = Z["marker"] + 0.02
+    rec.log("/world/robot/marker", rr.Points3D([[0.0, 0.0, zm]], colors=[COLORS["robot"]], radii=_ui("robot")),
+            rr.Arrows3D(origins=[[0.0, 0.0, zm]], vectors=[[lay.arrow_length, 0.0, 0.0]], colors=[COLORS["robot"]],
+                        radii=_ui("robot_arrow")))
 
 
 # ------------------------------------------------------------------------------------------- planner
@@ -372,30 +585,33 @@ def _strip(states: np.ndarray, z: float) -> np.ndarray:
     return _xyz(s[:, :2], z) if len(s) else np.zeros((0, 3), np.float32)
 
 
-def _log_tree(rec: rr.RecordingStream, tree: Any) -> None:
+def _log_tree(rec: rr.RecordingStream, tree: Tree) -> int:
+    """The tree, node i at plan_step = i; returns the last step (0 for an empty tree)."""
     nodes = np.asarray(tree.nodes, dtype=float)
     m = len(nodes)
     if m == 0:
-        return
+        return 0
     edges = list(tree.edges)
     first = 0 if len(edges) == m else 1  # edges[i] is the edge into node i + first
     steps = np.arange(m)
     idx = rr.TimeColumn("plan_step", sequence=steps)
     rec.send_columns("/world/plan/tree/nodes", indexes=[idx],
-                     columns=rr.Points3D.columns(positions=_xyz(nodes[:, :2], TREE_Z)))
+                     columns=rr.Points3D.columns(positions=_xyz(nodes[:, :2], Z["tree"])))
     keep = [(i + first, np.asarray(e, dtype=float)) for i, e in enumerate(edges)]
     keep = [(i, e) for i, e in keep if e.ndim == 2 and len(e) >= 2]
     if keep:
         flat = np.concatenate([e[:, :2] for _, e in keep])
         pts = np.empty((len(flat), 3), dtype=np.float32)
         pts[:, :2] = flat
-        pts[:, 2] = TREE_Z
+        pts[:, 2] = Z["tree"]
         rec.send_columns("/world/plan/tree/edges",
                          indexes=[rr.TimeColumn("plan_step", sequence=[i for i, _ in keep])],
                          columns=rr.LineStrips3D.columns(strips=_strips_arrow_flat(pts, [len(e) for _, e in keep])))
-        rec.log("/world/plan/tree/edges", rr.LineStrips3D.from_fields(colors=[150, 150, 150], radii=0.02),
-                static=True)
-    rec.log("/world/plan/tree/nodes", rr.Points3D.from_fields(colors=[110, 110, 110], radii=0.04), static=True)
+        rec.log("/world/plan/tree/edges", rr.LineStrips3D.from_fields(colors=[COLORS["tree"]],
+                                                                      radii=_ui("tree_edge")), static=True)
+    rec.log("/world/plan/tree/nodes", rr.Points3D.from_fields(colors=[COLORS["tree"]], radii=_ui("tree_node")),
+            static=True)
+    return m - 1
 
 
 def _log_ce(rec: rr.RecordingStream, entries: Any) -> int:
@@ -405,8 +621,8 @@ def _log_ce(rec: rr.RecordingStream, entries: Any) -> int:
     if len(entries) > MAX_CE_STEPS:
         keep = np.unique(np.linspace(0, len(entries) - 1, MAX_CE_STEPS).round().astype(int))
         entries = [entries[i] for i in keep]
-    for key, n_max, color in (("samples", MAX_CE_SAMPLES, [120, 170, 255, 110]),
-                              ("elites", MAX_CE_ELITES, [255, 60, 200, 255])):
+    for key, n_max, color, radius in (("samples", MAX_CE_SAMPLES, COLORS["ce_sample"], _ui("ce_sample")),
+                                      ("elites", MAX_CE_ELITES, COLORS["ce_elite"], _ui("ce_elite"))):
         steps, pts_all, lengths, per_row = [], [], [], []
         for e in entries:
             arr = e.get(key)
@@ -421,7 +637,7 @@ def _log_ce(rec: rr.RecordingStream, entries: Any) -> int:
                 arr = arr[:, np.unique(np.linspace(0, arr.shape[1] - 1, MAX_TRAJ_POINTS).round().astype(int))]
             pts = np.empty(arr.shape[:2] + (3,), dtype=np.float32)
             pts[..., :2] = arr[..., :2]
-            pts[..., 2] = TREE_Z + 0.002
+            pts[..., 2] = Z["ce"] + (0.002 if key == "elites" else 0.0)
             steps.append(int(e["step"]))
             pts_all.append(pts.reshape(-1, 3))
             lengths += [pts.shape[1]] * pts.shape[0]
@@ -431,78 +647,123 @@ def _log_ce(rec: rr.RecordingStream, entries: Any) -> int:
         strips = _strips_arrow_flat(np.concatenate(pts_all), lengths)
         rec.send_columns(f"/world/plan/ce/{key}", indexes=[rr.TimeColumn("plan_step", sequence=steps)],
                          columns=rr.LineStrips3D.columns(strips=strips).partition(per_row))
-        rec.log(f"/world/plan/ce/{key}", rr.LineStrips3D.from_fields(colors=np.array(color, np.uint8), radii=0.015),
-                static=True)
+        rec.log(f"/world/plan/ce/{key}", rr.LineStrips3D.from_fields(colors=[color], radii=radius), static=True)
     return len(entries)
 
 
-def _plan_info(plan: Any) -> dict[str, Any]:
-    return {"planner": _get(plan, "planner"), "params": _get(plan, "params", default={}),
-            "success": _get(plan, "success"), "cost": _get(plan, "cost"), "mean_cost": _get(plan, "mean_cost"),
-            "length": _get(plan, "length"), "duration": _get(plan, "duration"),
-            "feasible": _get(plan, "feasible"), "stats": _get(plan, "stats", default={}),
-            "tree_size": getattr(_get(plan, "tree"), "size", None)}
+def _plan_info(plan: PlanResult) -> dict[str, Any]:
+    return {"planner": plan.planner, "params": plan.params, "success": plan.success, "cost": plan.cost,
+            "mean_cost": plan.mean_cost, "length": plan.length, "duration": plan.duration,
+            "feasible": plan.feasible, "stats": plan.stats,
+            "tree_size": plan.tree.size if plan.tree is not None else None}
 
 
-def _log_protocol(rec: rr.RecordingStream, protocol: Any) -> None:
-    curve = _get(protocol, "best_so_far", "best_curve", "curve", "best_cost_curve", default=None)
-    if curve is not None and len(curve):
-        c = np.asarray([(float(t), float(j)) for t, j in curve], dtype=float)
-        ok = np.isfinite(c[:, 1])
+def _log_path(rec: rr.RecordingStream, entity: str, states: np.ndarray, times: Mapping[str, float | int],
+              z: float, color: Sequence[int], radius: float) -> None:
+    """A final path, on the given timelines only (it does not exist before the planner has found it)."""
+    for name, value in times.items():
+        if name == "plan_step":
+            rec.set_time(name, sequence=int(value))
+        else:
+            rec.set_time(name, duration=float(value))
+    rec.log(entity, rr.LineStrips3D([_strip(states, z)], colors=[color], radii=radius))
+    rec.reset_time()
+
+
+def _log_protocol(rec: rr.RecordingStream, protocol: ProtocolResult) -> None:
+    curve = [(float(t), float(j)) for t, j in protocol.best_so_far if math.isfinite(float(j))]
+    if curve:
+        end = max(float(protocol.elapsed_s), curve[-1][0])
+        if end > curve[-1][0]:
+            curve.append((end, curve[-1][1]))  # the best so far holds until the protocol stops
+        c = np.asarray(curve, dtype=float)
+        rec.send_columns("/plan/protocol/best_cost", indexes=[rr.TimeColumn("plan_time", duration=c[:, 0])],
+                         columns=rr.Scalars.columns(scalars=c[:, 1]))
+        rec.log("/plan/protocol/best_cost", rr.SeriesLines(colors=[[255, 200, 60]], names=["best J so far"],
+                                                           widths=[2.0], interpolation_mode="StepAfter"),
+                static=True)
+    runs = list(protocol.runs)
+    if runs:
+        t_end = np.array([r.end_s for r in runs], dtype=float)
+        succ = np.array([1.0 if r.success else 0.0 for r in runs])
+        cost = np.array([r.cost if r.success else math.nan for r in runs], dtype=float)
+        rec.send_columns("/plan/protocol/run_success", indexes=[rr.TimeColumn("plan_time", duration=t_end)],
+                         columns=rr.Scalars.columns(scalars=succ))
+        rec.log("/plan/protocol/run_success", rr.SeriesPoints(colors=[[120, 200, 255]],
+                                                              names=["run outcome (1 = success)"],
+                                                              markers=["circle"], marker_sizes=[3.0]), static=True)
+        ok = np.isfinite(cost)
         if ok.any():
-            rec.send_columns("/plan/protocol/best_cost",
-                             indexes=[rr.TimeColumn("plan_time", duration=c[ok, 0])],
-                             columns=rr.Scalars.columns(scalars=c[ok, 1]))
-    runs = _get(protocol, "runs", default=None) or []
-    t_end, cost, succ = [], [], []
-    for r in runs:
-        te = _get(r, "end_s", "end_time_s", "end", "t_end", "end_time", "finished_s")
-        j = _get(r, "J", "cost", "j")
-        if te is None:
-            continue
-        t_end.append(float(te))
-        cost.append(float(j) if j is not None else math.nan)
-        succ.append(1.0 if _get(r, "success", default=False) else 0.0)
-    if t_end:
-        idx = [rr.TimeColumn("plan_time", duration=t_end)]
-        rec.send_columns("/plan/protocol/run_success", indexes=idx, columns=rr.Scalars.columns(scalars=succ))
-        cost_arr = np.asarray(cost)
-        ok = np.isfinite(cost_arr)
-        if ok.any():
-            rec.send_columns("/plan/protocol/run_cost",
-                             indexes=[rr.TimeColumn("plan_time", duration=np.asarray(t_end)[ok])],
-                             columns=rr.Scalars.columns(scalars=cost_arr[ok]))
+            rec.send_columns("/plan/protocol/run_cost", indexes=[rr.TimeColumn("plan_time", duration=t_end[ok])],
+                             columns=rr.Scalars.columns(scalars=cost[ok]))
+            rec.log("/plan/protocol/run_cost", rr.SeriesPoints(colors=[[120, 200, 255]],
+                                                               names=["J of a successful run"],
+                                                               markers=["circle"], marker_sizes=[3.0]),
+                    static=True)
 
 
 # ------------------------------------------------------------------------------------------- sim
+SERIES = {  # entity: (legend name, colour)
+    "/sim/tracking/position_error_m": ("position error (m)", (255, 140, 0)),
+    "/sim/tracking/cross_track_error_m": ("cross-track error (m)", (80, 170, 255)),
+    "/sim/tracking/heading_error_rad": ("heading error (rad)", (230, 90, 230)),
+    "/sim/cost/running": ("running cost C (cost/s)", (120, 220, 120)),
+    "/sim/cost/J_sim": ("J_sim (simulated)", (255, 140, 0)),
+    "/sim/cost/J_plan": ("J_plan (reference)", (230, 230, 230)),
+    "/sim/wheels/cmd/left": ("left, commanded", (80, 170, 255)),
+    "/sim/wheels/meas/left": ("left, measured", (20, 80, 200)),
+    "/sim/wheels/cmd/right": ("right, commanded", (255, 170, 80)),
+    "/sim/wheels/meas/right": ("right, measured", (210, 90, 0)),
+    "/sim/wheels/saturated": ("saturated (1 = at the torque limit)", (255, 70, 70)),
+}
+
+
 def _scalars(rec: rr.RecordingStream, path: str, idx: list, values: np.ndarray) -> None:
     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
+    if path in SERIES:
+        name, color = SERIES[path]
+        rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[1.5]), static=True)
 
 
-def _log_sim(rec: rr.RecordingStream, scenario: Any, sim: Any, running_cost: RunningCost | None) -> None:
+def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, running_cost: RunningCost | None,
+             lay: _Layout) -> dict[str, tuple[float, float]]:
+    """The execution on sim_time; returns the value range of each plot (for the blueprint's axes)."""
     t = np.asarray(sim.time_s, dtype=float)
     pose = np.asarray(sim.pose, dtype=float)
     ref = np.asarray(sim.ref_pose, dtype=float)
     idx = [rr.TimeColumn("sim_time", duration=t)]
     rec.send_columns("/world/robot", indexes=idx, columns=rr.Transform3D.columns(
         translation=np.column_stack([pose[:, 0], pose[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(pose[:, 2])))
-    rec.send_columns("/world/sim/trail", indexes=idx, columns=rr.Points3D.columns(positions=_xyz(pose, TRAIL_Z)))
-    rec.log("/world/sim/trail", rr.Points3D.from_fields(colors=[30, 144, 255], radii=0.03), static=True)
+    rec.send_columns("/world/sim/trail", indexes=idx,
+                     columns=rr.Points3D.columns(positions=_xyz(pose, Z["trail"])))
+    rec.log("/world/sim/trail", rr.Points3D.from_fields(colors=[COLORS["trail"]], radii=_ui("trail")), static=True)
     rec.send_columns("/world/sim/reference", indexes=idx, columns=rr.Transform3D.columns(
         translation=np.column_stack([ref[:, 0], ref[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(ref[:, 2])))
-    rec.log("/world/sim/reference", rr.Arrows3D(origins=[[0, 0, PATH_Z]], vectors=[[0.4, 0, 0]],
-                                                colors=[255, 80, 80], radii=0.03), static=True)
-    rec.log("/world/sim/path", rr.LineStrips3D([_xyz(pose, TRAIL_Z)], colors=[30, 144, 255], radii=0.02),
-            static=True)
+    t0 = float(t[0]) if len(t) else 0.0
+    rec.set_time("sim_time", duration=t0)
+    _log_robot(rec, lay)
+    rec.log("/world/sim/reference", rr.Arrows3D(origins=[[0, 0, Z["marker"]]], vectors=[[0.8 * lay.arrow_length, 0, 0]],
+                                                colors=[COLORS["sim_reference"]], radii=_ui("sim_reference")))
+    rec.log("/world/sim/path", rr.LineStrips3D([_xyz(pose, Z["sim"])], colors=[COLORS["sim_path"]],
+                                               radii=_ui("sim_path")))
+    rec.reset_time()
 
-    _scalars(rec, "/sim/tracking/position_error_m", idx, sim.position_error_m)
-    _scalars(rec, "/sim/tracking/heading_error_rad", idx, sim.heading_error_rad)
-    _scalars(rec, "/sim/tracking/cross_track_error_m", idx, sim.cross_track_error_m)
+    ranges: dict[str, tuple[float, float]] = {}
+    cte = np.asarray(sim.cross_track_error_m, dtype=float)
+    pos = np.asarray(sim.position_error_m, dtype=float)
+    head = np.asarray(sim.heading_error_rad, dtype=float)
+    _scalars(rec, "/sim/tracking/position_error_m", idx, pos)
+    _scalars(rec, "/sim/tracking/heading_error_rad", idx, head)
+    _scalars(rec, "/sim/tracking/cross_track_error_m", idx, cte)
+    ranges["tracking"] = _axis_range(np.concatenate([pos, cte]))
+    ranges["heading"] = _axis_range(head, symmetric=True)
     cmd = np.asarray(sim.wheel_cmd_rad_s, dtype=float)
     meas = np.asarray(sim.wheel_meas_rad_s, dtype=float)
     for k, side in enumerate(("left", "right")):
         _scalars(rec, f"/sim/wheels/cmd/{side}", idx, cmd[:, k])
         _scalars(rec, f"/sim/wheels/meas/{side}", idx, meas[:, k])
+    # the last tick's command is 0 by convention (no interval follows it): leave it out of the axis range
+    ranges["wheels"] = _axis_range(np.concatenate([cmd[:-1].ravel(), meas.ravel()]), zero=False)
     _scalars(rec, "/sim/wheels/saturated", idx, np.asarray(sim.saturated, dtype=float))
 
     if running_cost is not None:
@@ -511,8 +772,28 @@ def _log_sim(rec: rr.RecordingStream, scenario: Any, sim: Any, running_cost: Run
         goal = tuple(float(v) for v in scenario.goal)
         gr = float(scenario.goal_radius)
         j_sim = cumulative_cost(running_cost, t, pose[:, :2], goal if sim.reached_goal else None, gr, c_pose)
+        j_plan = cumulative_cost(running_cost, t, ref[:, :2], goal, gr)
         _scalars(rec, "/sim/cost/J_sim", idx, j_sim)
-        _scalars(rec, "/sim/cost/J_plan", idx, cumulative_cost(running_cost, t, ref[:, :2], goal, gr))
+        _scalars(rec, "/sim/cost/J_plan", idx, j_plan)
+        ranges["running"] = _axis_range(c_pose)
+        ranges["J"] = _axis_range(np.concatenate([j_sim, j_plan]))
+    return ranges
+
+
+def _axis_range(values: np.ndarray, symmetric: bool = False, zero: bool = True) -> tuple[float, float]:
+    """A y-axis range that shows every value with a margin (and 0 when ``zero``)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return (-1.0, 1.0)
+    lo, hi = float(v.min()), float(v.max())
+    if symmetric:
+        m = max(abs(lo), abs(hi))
+        lo, hi = -m, m
+    if zero:
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.5
+    return (lo - pad if lo < 0 or not zero else lo, hi + pad)
 
 
 def _flatten_numbers(d: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
@@ -528,58 +809,169 @@ def _flatten_numbers(d: Mapping[str, Any], prefix: str = "") -> dict[str, float]
     return out
 
 
-def _blueprint(scenario: Any, has_sim: bool) -> rrb.Blueprint:
-    ws = scenario.workspace
-    cx, cy = (ws.xmin + ws.xmax) / 2, (ws.ymin + ws.ymax) / 2
-    height = 1.3 * max(ws.xmax - ws.xmin, ws.ymax - ws.ymin)
-    accumulate = [rrb.VisibleTimeRange(tl, start=rrb.TimeRangeBoundary.infinite(),
-                                       end=rrb.TimeRangeBoundary.cursor_relative())
-                  for tl in ("plan_step", "sim_time")]
-    map_view = rrb.Spatial3DView(
-        name="Map (top-down)", origin="/world",
-        eye_controls=rrb.EyeControls3D(position=[cx, cy - 1e-3 * height, height], look_target=[cx, cy, 0.0],
-                                       eye_up=[0.0, 0.0, 1.0]),
-        time_ranges=accumulate)
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name="Tracking error", origin="/sim/tracking"),
-        rrb.TimeSeriesView(name="Cost (running, J_sim, J_plan)", origin="/sim/cost"),
-        rrb.TimeSeriesView(name="Wheel speeds (rad/s)", origin="/sim/wheels"),
-        rrb.TimeSeriesView(name="Protocol: best cost so far", origin="/plan/protocol"),
-    )
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "yes" if v else "no"
+    if isinstance(v, float | np.floating):
+        if not math.isfinite(float(v)):
+            return str(v)
+        return f"{float(v):.4g}" if abs(float(v)) < 1e5 else f"{float(v):.6g}"
+    if isinstance(v, list | tuple):
+        return "(" + ", ".join(_fmt_value(x) for x in v) + ")"
+    if v is None:
+        return "–"
+    return str(v)
+
+
+def summary_markdown(summary: Mapping[str, Any]) -> str:
+    """The summary dict as a Markdown table, numbers to 4 significant digits (nested dicts flattened)."""
+
+    def rows(d: Mapping[str, Any], prefix: str = "") -> list[str]:
+        out = []
+        for k, v in d.items():
+            if isinstance(v, Mapping):
+                out += rows(v, f"{prefix}{k}.")
+            else:
+                out.append(f"| {prefix}{k} | {_fmt_value(v)} |")
+        return out
+
+    head = []
+    if "scenario" in summary:
+        who = ", ".join(f"{k} {summary[k]}" for k in ("planner", "seed", "mode") if summary.get(k) is not None)
+        head.append(f"**{summary['scenario']}**" + (f" ({who})" if who else ""))
+    if "reached_goal" in summary:
+        outcome = ("reached the goal" if summary["reached_goal"] else "missed the goal") + (
+            ", COLLISION" if summary.get("collided") else ", no collision")
+        head.append(outcome)
+    if summary.get("J_plan") is not None and summary.get("J_sim") is not None:
+        rel = summary.get("J_rel_diff")
+        head.append(f"J_plan {_fmt_value(summary['J_plan'])}, J_sim {_fmt_value(summary['J_sim'])}"
+                    + (f" ({100 * rel:+.2f} %)" if isinstance(rel, int | float) else ""))
+    if "max_position_error_m" in summary:
+        head.append(f"tracking error max {1e3 * summary['max_position_error_m']:.1f} mm, "
+                    f"rms {1e3 * summary.get('rms_position_error_m', math.nan):.1f} mm")
+    text = "# Summary\n\n" + ("  \n".join(head) + "\n\n" if head else "")
+    return text + "| key | value |\n|---|---|\n" + "\n".join(rows(summary)) + "\n"
+
+
+# ------------------------------------------------------------------------------------------- blueprint
+def _accumulate(timeline: str) -> rrb.VisibleTimeRanges:
+    return rrb.VisibleTimeRanges(timeline=timeline, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())
+
+
+def map_view(scenario: Scenario, name: str = "Map (top-down, +x right, +y up)") -> rrb.Spatial3DView:
+    """The top-down map view: a camera straight above the scene with +y up; the tree and the trail
+    accumulate up to the time cursor, everything else shows its latest value."""
+    eye, target = _layout(scenario).camera()
+    return rrb.Spatial3DView(
+        name=name, origin="/world",
+        eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=[0.0, 1.0, 0.0]),
+        line_grid=rrb.LineGrid3D(visible=False),
+        overrides={"/world/plan/tree/edges": _accumulate("plan_step"),
+                   "/world/plan/tree/nodes": _accumulate("plan_step"),
+                   "/world/sim/trail": _accumulate("sim_time")})
+
+
+def _plot(name: str, contents: list[str], timeline_s: float | None, y: tuple[float, float] | None,
+          ) -> rrb.TimeSeriesView:
+    """A time-series view over the whole run; the title names the series (a legend box covers small plots)."""
+    axis_x = None
+    if timeline_s is not None and timeline_s > 0:  # the whole run, not a fixed window
+        pad = 0.02 * timeline_s  # so that the first and last points are not cut by the frame
+        axis_x = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=-pad),
+                                                       end=rrb.TimeRangeBoundary.absolute(seconds=timeline_s + pad)))
+    return rrb.TimeSeriesView(
+        name=name, origin="/", contents=contents, axis_x=axis_x,
+        axis_y=rrb.ScalarAxis(range=y) if y is not None else None,
+        plot_legend=rrb.PlotLegend(visible=False))
+
+
+def blueprint(scenario: Scenario, *, sim_end_s: float | None = None, plan_end_s: float | None = None,
+              ranges: Mapping[str, tuple[float, float]] | None = None, has_plan: bool = True,
+              timeline: str | None = None, play_state: str | None = None) -> rrb.Blueprint:
+    """The recording's default layout: the map on the left; plots (by unit, whole run) and texts on the right.
+
+    ``sim_end_s``: the simulation's last time (None: no simulation); ``plan_end_s``: the protocol's end;
+    ``ranges``: y ranges of the simulation plots; ``timeline`` / ``play_state``: the time panel's (default:
+    sim_time when there is a simulation, else plan_step).
+    """
+    ranges = dict(ranges or {})
+    has_sim = sim_end_s is not None
+    # Plots name their series in the title (a legend box would cover the data of a small plot); the ones with
+    # long titles get the full width.
+    sim_plots = rrb.Vertical(
+        _plot("Tracking error (m): position (orange), cross-track (blue)",
+              ["/sim/tracking/position_error_m", "/sim/tracking/cross_track_error_m"], sim_end_s,
+              ranges.get("tracking")),
+        rrb.Horizontal(
+            _plot("Heading error (rad)", ["/sim/tracking/heading_error_rad"], sim_end_s, ranges.get("heading")),
+            _plot("Running cost C at the robot (cost/s)", ["/sim/cost/running"], sim_end_s, ranges.get("running"))),
+        rrb.Horizontal(
+            _plot("J_sim (orange), J_plan (white)", ["/sim/cost/J_sim", "/sim/cost/J_plan"], sim_end_s,
+                  ranges.get("J")),
+            _plot("Actuator saturation (1 = at the limit)", ["/sim/wheels/saturated"], sim_end_s, (-0.1, 1.1))),
+        _plot("Wheel speeds (rad/s): left (blue), right (orange); light = commanded, dark = measured",
+              ["/sim/wheels/cmd/left", "/sim/wheels/meas/left", "/sim/wheels/cmd/right", "/sim/wheels/meas/right"],
+              sim_end_s, ranges.get("wheels")),
+        name="Simulation (sim_time)")
+    plan_plots = rrb.Vertical(
+        _plot("Protocol: best J so far (line), J of each successful run (dots)",
+              ["/plan/protocol/best_cost", "/plan/protocol/run_cost"], plan_end_s, None),
+        _plot("Protocol: run outcome (1 = success, 0 = failure)", ["/plan/protocol/run_success"], plan_end_s,
+              (-0.15, 1.15)),
+        row_shares=[2.0, 1.0], name="Planning (plan_time)")
+    plots = rrb.Tabs(sim_plots, plan_plots, active_tab=0 if has_sim else 1)
     texts = rrb.Tabs(
-        rrb.TextDocumentView(name="Summary", origin="/info/summary"),
+        rrb.TextDocumentView(name="Summary", origin="/info/summary_text"),
+        rrb.TextDocumentView(name="Legend", origin="/info/legend"),
         rrb.TextDocumentView(name="Scenario", origin="/info/scenario"),
         rrb.TextDocumentView(name="Planner", origin="/info/planner"),
         rrb.TextDocumentView(name="Run parameters", origin="/info/params"),
-        rrb.TextDocumentView(name="Cost map legend", origin="/info/costmap_legend"),
         rrb.TextDocumentView(name="Robot", origin="/info/robot"),
+        rrb.TextDocumentView(name="Summary (JSON)", origin="/info/summary"),
     )
+    if timeline is None:
+        timeline = "sim_time" if has_sim else ("plan_step" if has_plan else "plan_time")
     return rrb.Blueprint(
-        rrb.Horizontal(map_view, rrb.Vertical(series, texts, row_shares=[3, 1]), column_shares=[3, 2]),
-        rrb.TimePanel(timeline="sim_time" if has_sim else "plan_step"),
-        collapse_panels=False,
+        rrb.Horizontal(map_view(scenario), rrb.Vertical(plots, texts, row_shares=[2.6, 1.0]),
+                       column_shares=[1.25, 1.0]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=timeline, play_state=play_state),
     )
 
 
 # ------------------------------------------------------------------------------------------- writer
-def _result_label(plan: Any, sim: Any, summary: Mapping[str, Any] | None) -> str:
+def _result_label(plan: PlanResult | None, sim: SimResult | None, summary: Mapping[str, Any] | None) -> str:
     if sim is not None:
         return "success" if (sim.reached_goal and not sim.collided) else "failure"
     if summary is not None and "success" in summary:
         return "success" if summary["success"] else "failure"
     if plan is not None:
-        return "success" if _get(plan, "success") else "failure"
+        return "success" if plan.success else "failure"
     return "unknown"
 
 
-def _log_all(rec: rr.RecordingStream, scenario: Any, plan: Any, protocol: Any, sim: Any,
-             summary: Mapping[str, Any] | None, running_cost: RunningCost | None,
-             params: Mapping[str, Any] | None, reference: Any, created: str) -> None:
+def _final_path_times(tree_step: int | None, protocol: ProtocolResult | None, sim: SimResult | None,
+                      ) -> dict[str, float | int]:
+    """When the best path exists: at the tree's last step, at the end of the best run, from the simulation's start."""
+    times: dict[str, float | int] = {"plan_step": tree_step or 0}
+    if protocol is not None and protocol.best_index is not None and protocol.runs:
+        times["plan_time"] = float(protocol.runs[protocol.best_index].end_s)
+    if sim is not None and len(sim.time_s):
+        times["sim_time"] = float(np.asarray(sim.time_s)[0])
+    return times
+
+
+def _log_all(rec: rr.RecordingStream, scenario: Scenario, plan: PlanResult | None, protocol: ProtocolResult | None,
+             sim: SimResult | None, summary: Mapping[str, Any] | None, running_cost: RunningCost | None,
+             params: Mapping[str, Any] | None, reference: PlanResult | None, created: str) -> None:
     params = dict(params or {})
-    planner_name = params.get("planner") or (_get(plan, "planner") if plan is not None else None)
+    planner_name = params.get("planner") or (plan.planner if plan is not None else None)
     meta = {"format": "costaware-recording", "format_version": FORMAT_VERSION, "scenario": scenario.name,
             "planner": planner_name, "seed": params.get("seed"), "created_utc": created,
-            "result": _result_label(plan, sim, summary), "mode": getattr(sim, "mode", None),
+            "result": _result_label(plan, sim, summary), "mode": sim.mode if sim is not None else None,
             "has_plan": plan is not None, "has_sim": sim is not None, "has_protocol": protocol is not None}
     rec.log("/info/meta", _json_text(meta), static=True)
     try:
@@ -591,31 +983,33 @@ def _log_all(rec: rr.RecordingStream, scenario: Any, plan: Any, protocol: Any, s
     if plan is not None:
         rec.log("/info/planner", _json_text(_plan_info(plan)), static=True)
 
-    _log_static_world(rec, scenario)
-    _log_costmap(rec, scenario.costmap)
-    rec.log("/info/robot", _json_text(_log_robot_geometry(rec)), static=True)
+    lay = _layout(scenario)
+    _log_static_world(rec, scenario, lay)
+    _axes(rec, lay)
+    legend = _log_costmap(rec, scenario.costmap, lay)
+    rec.log("/info/legend", rr.TextDocument(_legend_text(legend), media_type="text/markdown"), static=True)
+    rec.log("/info/robot", _json_text(_robot_info()), static=True)
 
+    tree_step = None
     if plan is not None:
-        tree = _get(plan, "tree")
-        if tree is not None:
-            _log_tree(rec, tree)
-        _log_ce(rec, (_get(plan, "extras", default={}) or {}).get("ce_samples"))
-        states = _get(plan, "states")
-        if states is not None and len(states) >= 2:
-            rec.log("/world/plan/path", rr.LineStrips3D([_strip(states, PATH_Z)], colors=[255, 40, 40], radii=0.06),
-                    static=True)
-    if reference is not None:
-        name = _slug(_get(reference, "planner", default="reference") or "reference")
-        states = _get(reference, "states")
-        if states is not None and len(states) >= 2:
-            rec.log(f"/world/reference/{name}/path",
-                    rr.LineStrips3D([_strip(states, PATH_Z)], colors=[0, 220, 220], radii=0.05), static=True)
+        if plan.tree is not None:
+            tree_step = _log_tree(rec, plan.tree)
+        _log_ce(rec, (plan.extras or {}).get("ce_samples"))
+    times = _final_path_times(tree_step, protocol, sim)
+    if plan is not None and plan.states is not None and len(plan.states) >= 2:
+        _log_path(rec, "/world/plan/path", plan.states, times, Z["plan"], COLORS["plan"], _ui("plan"))
+    if reference is not None and reference.states is not None and len(reference.states) >= 2:
+        _log_path(rec, f"/world/reference/{_slug(reference.planner or 'reference')}/path", reference.states, times,
+                  Z["reference"], COLORS["reference"], _ui("reference"))
     if protocol is not None:
         _log_protocol(rec, protocol)
+    ranges: dict[str, tuple[float, float]] = {}
     if sim is not None:
-        _log_sim(rec, scenario, sim, running_cost)
+        ranges = _log_sim(rec, scenario, sim, running_cost, lay)
     if summary is not None:
         rec.log("/info/summary", _json_text(summary), static=True)
+        rec.log("/info/summary_text", rr.TextDocument(summary_markdown(summary), media_type="text/markdown"),
+                static=True)
         nums = _flatten_numbers(summary)
         if sim is not None and len(sim.time_s):
             rec.set_time("sim_time", duration=float(np.asarray(sim.time_s)[-1]))
@@ -624,30 +1018,37 @@ def _log_all(rec: rr.RecordingStream, scenario: Any, plan: Any, protocol: Any, s
         for key, v in nums.items():
             rec.log(f"/summary/{key}", rr.Scalars(v))
         rec.reset_time()
-    rec.send_blueprint(_blueprint(scenario, sim is not None), make_active=True, make_default=True)
+    sim_end = float(np.asarray(sim.time_s)[-1]) if sim is not None and len(sim.time_s) else None
+    plan_end = float(protocol.elapsed_s) if protocol is not None else None
+    rec.send_blueprint(blueprint(scenario, sim_end_s=sim_end, plan_end_s=plan_end, ranges=ranges,
+                                 has_plan=plan is not None and plan.tree is not None),
+                       make_active=True, make_default=True)
 
 
-def write_recording(path: str | Path, scenario: Any, plan: Any = None, protocol: Any = None, sim: Any = None,
+def write_recording(path: str | Path, scenario: Scenario, plan: PlanResult | None = None,
+                    protocol: ProtocolResult | None = None, sim: SimResult | None = None,
                     summary: Mapping[str, Any] | None = None, running_cost: RunningCost | None = None,
-                    params: Mapping[str, Any] | None = None, reference: Any = None) -> Path:
+                    params: Mapping[str, Any] | None = None, reference: PlanResult | None = None) -> Path:
     """Write the recording of one run to ``path`` (see the module docstring for its contents).
 
     Args:
         path: the ``.rrd`` file to write; its folder must exist.
-        scenario: the :class:`planner.scenario.Scenario`.
-        plan: the :class:`PlanResult` that was executed (tree, CE samples in ``extras``, best path).
-        protocol: the deadline-protocol result (``runs``, ``best_so_far``), duck-typed.
-        sim: the :class:`sim.execution.execute.SimResult`.
+        scenario: the scenario that was planned on and executed.
+        plan: the plan that was executed (its tree, CE samples in ``extras``, best path).
+        protocol: the deadline protocol's result (every run, the best-so-far curve).
+        sim: the MuJoCo execution of ``plan``.
         summary: the numbers ``--json`` prints (JSON-able dict).
-        running_cost: cost per second at points (N, 2) -> (N,), e.g. ``scenario.objective.running_cost``;
-            needed for the running-cost, J_sim and J_plan series.
+        running_cost: cost per second at points (N, 2) -> (N,) for the running-cost, J_sim and J_plan series;
+            default: the scenario's ``objective.running_cost``.
         params: run parameters (planner, seed, mode, ... as given on the command line), logged as text;
             ``params["planner"]`` and ``params["seed"]`` go into the file's metadata.
-        reference: another PlanResult whose path is shown for comparison (e.g. the lattice planner's).
+        reference: another plan whose path is shown for comparison (e.g. the lattice planner's).
 
     Returns the final path. Raises :class:`RecordingWriteError` (one line) if the folder is missing or not
     writable or the written file does not read back; no file is left under ``path`` then, nor on Ctrl-C.
     """
+    if running_cost is None and sim is not None:
+        running_cost = scenario.objective.running_cost
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
