@@ -443,6 +443,28 @@ def cmd_logs_show(args: argparse.Namespace) -> int:
     print(json.dumps(info) if args.json else format_show(info))
     return 0
 
+
+def cmd_logs_plot(args: argparse.Namespace) -> int:
+    from sim.recording.logs import RecordingReadError
+    from sim.recording.plot import PLOT_FORMATS, PlotError, plot_recording
+
+    out = Path(args.out)
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in PLOT_FORMATS:
+        raise UsageError(f"--out {out}: unknown picture format {out.suffix or '(none)'!r} "
+                         f"(use .{', .'.join(PLOT_FORMATS)})")
+    if out.is_dir():
+        raise UsageError(f"--out {out}: is a folder, expected a file name")
+    try:
+        fig = plot_recording(args.file)
+        atomic_write(out, lambda fh: fig.savefig(fh, format=fmt), mode="wb")
+    except (RecordingReadError, PlotError) as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write the picture: {exc.strerror or exc}") from None
+    print(f"wrote {out}")
+    return 0
+
 # ------------------------------------------------------------------------------------------- reference
 def cmd_reference(args: argparse.Namespace) -> int:
     from planner.reference import reference_report
@@ -606,6 +628,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("file")
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=cmd_logs_show)
+    a = lgs.add_parser("plot", help="a picture of one recording (map, tree, paths, tracking error), no viewer")
+    a.add_argument("file")
+    a.add_argument("--out", required=True, help="picture to write (.png, .pdf or .svg)")
+    a.set_defaults(func=cmd_logs_plot)
 
     a = sub.add_parser("reference", help="fast-marching lower bound and lattice A* near-optimal reference")
     a.add_argument("scenario")
