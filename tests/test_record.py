@@ -28,6 +28,7 @@ from sim.recording.record import (
     MAX_CE_ELITES,
     MAX_CE_SAMPLES,
     MAX_CE_STEPS,
+    MAX_MAP_CELLS,
     RecordingWriteError,
     default_recording_path,
     nice_ticks,
@@ -105,8 +106,8 @@ EXPECTED = [
     "/world/sim/trail", "/world/sim/reference", "/world/sim/path",
     "/plan/protocol/best_cost", "/plan/protocol/run_cost", "/plan/protocol/run_success",
     "/sim/tracking/position_error_m", "/sim/tracking/heading_error_rad", "/sim/tracking/cross_track_error_m",
-    "/sim/wheels/cmd/left", "/sim/wheels/cmd/right", "/sim/wheels/meas/left", "/sim/wheels/meas/right",
-    "/sim/wheels/saturated", "/sim/cost/running", "/sim/cost/J_sim", "/sim/cost/J_plan", "/summary/J_sim",
+    "/sim/wheels/cmd", "/sim/wheels/meas", "/sim/wheels/saturated", "/sim/cost/running", "/sim/cost/J_sim",
+    "/sim/cost/J_plan", "/summary",
 ]
 
 
@@ -132,25 +133,40 @@ def test_file_size_and_write_time(run):
 
 
 def test_costmap_dimensions_and_value_range(run):
-    cmap = run["sc"].costmap
+    cmap = run["sc"].costmap  # 901 x 901 nodes at 0.1 m: shown as every 2nd node (at most MAX_MAP_CELLS a side)
     g = logs.read_grid_map(run["store"])
-    assert (g["height"], g["width"]) == cmap.grid.shape == g["data"].shape
-    assert g["data"].dtype == np.float32 and g["format"]["color_model"] is not None
-    assert g["cell_size"] == pytest.approx(cmap.hx, rel=1e-6)
-    assert g["translation"][:2] == pytest.approx([cmap.extent[0] - cmap.hx / 2, cmap.extent[2] - cmap.hy / 2],
-                                                 abs=1e-5)
+    assert cmap.grid.shape == (901, 901) and (g["height"], g["width"]) == g["data"].shape == (451, 451)
+    assert max(g["data"].shape) <= MAX_MAP_CELLS and g["data"].dtype == np.float32
+    assert g["cell_size"] == pytest.approx(2 * cmap.hx, rel=1e-6)
+    h = g["cell_size"]
+    assert g["translation"][:2] == pytest.approx([cmap.extent[0] - h / 2, cmap.extent[2] - h / 2], abs=1e-5)
     av = logs.read_any_values(run["store"], "/world/costmap")
     assert (av["value_min"], av["value_max"]) == cmap.value_range
-    assert (av["nx"], av["ny"]) == (cmap.nx, cmap.ny)
+    assert (av["nx"], av["ny"]) == (451, 451) and av["hx"] == pytest.approx(h)
     assert av["extent"] == pytest.approx(list(cmap.extent))
     # the viewer draws data row 0 at the top: the rows are stored top-down, as C_map itself (it lies in [0, 1])
     assert av["rows"] == "top_down" and av["display"] == "raw"
-    np.testing.assert_allclose(g["data"][::-1], cmap.grid, atol=1e-6)
+    np.testing.assert_allclose(g["data"][::-1], cmap.grid[::2, ::2], atol=1e-6)
+    assert g["data"][0, 0] == pytest.approx(cmap.grid[-1, 0], abs=1e-6)  # top-left cell: x_min, y_max
     decoded = logs.read_costmap(run["store"])
-    np.testing.assert_allclose(decoded["grid"], cmap.grid, atol=1e-6)
-    assert decoded["extent"] == pytest.approx(cmap.extent)
-    ny = cmap.ny  # a point near the top-left corner is in the first data row, the last grid row
-    assert g["data"][0, 0] == pytest.approx(cmap.grid[ny - 1, 0], abs=1e-6)
+    np.testing.assert_allclose(decoded["grid"], cmap.grid[::2, ::2], atol=1e-6)
+    assert decoded["extent"] == pytest.approx(cmap.extent) and decoded["hx"] == pytest.approx(h)
+
+
+def test_costmap_that_does_not_subsample_is_resampled(run, tmp_path):
+    from planner.costmap import CostMap
+
+    sc = run["sc"]
+    odd = dataclasses.replace(sc)  # 1000 x 700 nodes over 90 m x 63 m: no whole stride fits, cells not square
+    xs, ys = np.linspace(-45, 45, 1000), np.linspace(-45, 18, 700)
+    gx, gy = np.meshgrid(xs, ys)
+    odd.__dict__["costmap"] = CostMap(0.5 + 0.5 * np.sin(gx / 7.0) * np.cos(gy / 5.0), (-45.0, 45.0, -45.0, 18.0))
+    out = write_recording(tmp_path / "odd.rrd", odd)
+    got = logs.read_costmap(out)
+    assert max(got["grid"].shape) <= MAX_MAP_CELLS and got["hx"] == pytest.approx(got["hy"], rel=1e-2)
+    ny, nx = got["grid"].shape
+    px, py = np.meshgrid(np.linspace(-45, 45, nx), np.linspace(-45, 18, ny))
+    np.testing.assert_allclose(got["grid"], odd.costmap.values_xy(px, py), atol=1e-6)  # C_map at the cells
 
 
 def test_costmap_outside_unit_range_is_normalised_for_display(run, tmp_path):
@@ -160,8 +176,8 @@ def test_costmap_outside_unit_range_is_normalised_for_display(run, tmp_path):
     out = write_recording(tmp_path / "scaled.rrd", scaled)
     g = logs.read_grid_map(out)
     assert logs.read_any_values(out, "/world/costmap")["display"] == "normalised"
-    assert float(g["data"].min()) == pytest.approx(0.0, abs=1e-6) and float(g["data"].max()) == pytest.approx(1.0)
-    np.testing.assert_allclose(logs.read_costmap(out)["grid"], scaled.costmap.grid, rtol=1e-6)
+    assert 0.0 <= float(g["data"].min()) < 1e-3 and 0.999 < float(g["data"].max()) <= 1.0  # every 2nd node
+    np.testing.assert_allclose(logs.read_costmap(out)["grid"], scaled.costmap.grid[::2, ::2], rtol=1e-6)
 
 
 def test_pose_series_one_row_per_tick(run):
@@ -171,8 +187,15 @@ def test_pose_series_one_row_per_tick(run):
     np.testing.assert_allclose(t, sim.time_s, atol=1e-9)
     np.testing.assert_allclose(trans[:, :2], sim.pose[:, :2], atol=1e-4)  # float32 in the file
     np.testing.assert_allclose(wrap_angle(yaw - sim.pose[:, 2]), 0.0, atol=1e-6)
-    tp, pts = logs.read_points(run["store"], "/world/sim/trail")
-    assert len(tp) == len(sim.time_s)
+    tp, pts = logs.read_points(run["store"], "/world/sim/trail")  # 20 Hz and the last tick
+    np.testing.assert_allclose(tp, np.append(sim.time_s[::5], sim.time_s[-1]) if (len(sim.time_s) - 1) % 5
+                               else sim.time_s[::5], atol=1e-9)
+    np.testing.assert_allclose(pts[-1][0, :2], sim.pose[-1, :2], atol=1e-4)
+    tw, cmd = logs.read_scalars(run["store"], "/sim/wheels/cmd")
+    np.testing.assert_array_equal(tw, t)
+    np.testing.assert_allclose(cmd, sim.wheel_cmd_rad_s, atol=1e-12)  # columns left, right
+    _, meas = logs.read_scalars(run["store"], "/sim/wheels/meas")
+    np.testing.assert_allclose(meas, sim.wheel_meas_rad_s, atol=1e-12)
 
 
 def test_tracking_error_recomputed_from_logged_poses(run):
@@ -196,11 +219,13 @@ def test_costs_in_file_equal_summary(run):
     t, j_sim = logs.read_scalars(store, "/sim/cost/J_sim")
     assert j_sim[-1] == pytest.approx(run["summary"]["J_sim"], rel=1e-9) == sim.cost
     assert np.all(np.diff(j_sim) >= 0) and j_sim[0] == 0.0
-    _, s = logs.read_scalars(store, "/summary/J_sim")
-    assert s[-1] == pytest.approx(sim.cost, rel=1e-9)
+    numbers = logs.read_any_values(store, "/summary")
+    assert numbers["J_sim"] == pytest.approx(sim.cost, rel=1e-9)
+    assert numbers["tracking.final_position_error_m"] == pytest.approx(sim.final_position_error_m, rel=1e-9)
+    assert numbers["success"] == 1.0
     _, running = logs.read_scalars(store, "/sim/cost/running")
-    _, trail = logs.read_points(store, "/world/sim/trail")
-    np.testing.assert_allclose(running, run["rc"](np.array([p[0, :2] for p in trail])), atol=1e-4)
+    _, chassis, _ = logs.read_transforms(store, "/world/robot")
+    np.testing.assert_allclose(running, run["rc"](chassis[:, :2]), atol=1e-4)
     _, j_plan = logs.read_scalars(store, "/sim/cost/J_plan")
     sc = run["sc"]
     expect, _ = plan_cost(run["rc"], sc.start, run["u"], sc.car.ts, sc.car.speed, goal=sc.goal,
@@ -393,7 +418,7 @@ def test_logs_plot_draws_the_run_from_the_recording(run, tmp_path, capsys):
     from sim.recording.plot import read_run
 
     got = read_run(run["path"])
-    np.testing.assert_allclose(got["costmap"]["grid"], run["sc"].costmap.grid, atol=1e-6)
+    np.testing.assert_allclose(got["costmap"]["grid"], run["sc"].costmap.grid[::2, ::2], atol=1e-6)
     assert len(got["tree"]) == N_NODES - 1 and len(got["plan"]) == 1 and len(got["executed"]) == 1
     np.testing.assert_allclose(got["start"], run["sc"].start[:2], atol=1e-5)
     assert got["start_heading"] == pytest.approx(run["sc"].start[2], abs=1e-5)

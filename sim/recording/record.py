@@ -20,12 +20,14 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
     /info/summary                   [S] TextDocument, JSON: the summary dict (what ``--json`` prints)
     /info/summary_text              [S] TextDocument, Markdown: the same summary, rounded, for reading
     /world                          [S] ViewCoordinates RIGHT_HAND_Z_UP (x east, y north, z up)
-    /world/costmap                  [S] GridMap, F32 "L", Viridis over [0, 1]: one cell per cost-map node
-                                        (cell centred on the node); data row 0 is the top row (y = y_max),
+    /world/costmap                  [S] GridMap, F32 "L", Viridis over [0, 1]: one cell per displayed node
+                                        (cell centred on the node; every k-th cost-map node, at most
+                                        MAX_MAP_CELLS a side); data row 0 is the top row (y = y_max),
                                         as the viewer draws it; the values are C_map itself when it lies in
                                         [0, 1] (AnyValues display = "raw"), else (C_map - value_min) /
                                         (value_max - value_min) (display = "normalised"); plus AnyValues
-                                        value_min, value_max, nx, ny, hx, hy, extent, rows = "top_down"
+                                        value_min, value_max (of the whole map), nx, ny, hx, hy (the displayed
+                                        nodes and their spacing), extent, rows = "top_down"
     /world/hover_plane              [S] Boxes3D, fully transparent, over the workspace: hovering the map shows
                                         the position in m beside the cost map's value
     /world/legend/colorbar          [S] GridMap, the colour scale right of the map: the same colormap from
@@ -57,8 +59,8 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
                                         circle
     /world/robot/marker             [sim_time = 0] Points3D + Arrows3D: a marker and a heading arrow that
                                         stay visible at any zoom
-    /world/sim/trail                [sim_time] Points3D, chassis position every tick (accumulated: the
-                                        path driven so far)
+    /world/sim/trail                [sim_time] Points3D, chassis position at TRAIL_RATE_HZ and at the last
+                                        tick (accumulated: the path driven so far)
     /world/sim/reference            [sim_time] Transform3D of the planned reference pose, every tick,
                                         plus an Arrows3D at sim_time = 0
     /world/sim/path                 [sim_time = 0] LineStrips3D, the whole simulated chassis path
@@ -69,17 +71,16 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
     /sim/tracking/position_error_m      [sim_time] Scalars (SimResult.position_error_m)
     /sim/tracking/heading_error_rad     [sim_time] Scalars (SimResult.heading_error_rad)
     /sim/tracking/cross_track_error_m   [sim_time] Scalars
-    /sim/wheels/cmd/left|right          [sim_time] Scalars, commanded wheel speeds (rad/s)
-    /sim/wheels/meas/left|right         [sim_time] Scalars, measured wheel speeds (rad/s)
+    /sim/wheels/cmd                     [sim_time] Scalars (left, right), commanded wheel speeds (rad/s)
+    /sim/wheels/meas                    [sim_time] Scalars (left, right), measured wheel speeds (rad/s)
     /sim/wheels/saturated               [sim_time] Scalars, 1 when the actuators saturated
     /sim/cost/running                   [sim_time] Scalars, running cost at the chassis (cost/s)
     /sim/cost/J_sim                     [sim_time] Scalars, running cost integrated along the chassis
                                         (trapezoid; last interval cut at the goal entry, as sim.execution.execute)
     /sim/cost/J_plan                    [sim_time] Scalars, running cost integrated along the reference
                                         until the reference enters the goal disk
-    /summary/<key>                  [sim_time, at the last tick; plan_time if no sim] Scalars, each
-                                        numeric (or boolean) entry of the summary dict, nested keys
-                                        joined with "/"
+    /summary                        [S] AnyValues, each numeric (or boolean, as 0 / 1) entry of the summary
+                                        dict, nested keys joined with "."
 
 The Scalars under /sim and /plan also carry a static SeriesLines or SeriesPoints (name, colour); the blueprint
 groups them by unit, over the whole run. Lines and markers have radii in UI points (they keep their size on
@@ -143,6 +144,7 @@ MAX_CE_ELITES = 8
 MAX_TRAJ_POINTS = 60
 OBSTACLE_HEIGHT_M = 0.5
 COLORBAR_ROWS = 128
+MAX_MAP_CELLS = 512  # per side of the displayed cost map: finer than the screen, and a bounded file size
 
 # Heights (m) that layer the top-down view: later items are drawn over earlier ones.
 Z = {"zone": 0.02, "tree": 0.04, "ce": 0.05, "reference": 0.06, "plan": 0.07, "sim": 0.08, "trail": 0.09,
@@ -426,19 +428,22 @@ def _axes(rec: rr.RecordingStream, lay: _Layout) -> None:
 
 
 def _display_grid(cmap: CostMap) -> tuple[np.ndarray, float, float]:
-    """The map on square cells (the GridMap's): (grid[iy, ix] with iy = 0 at y_min, h_x, h_y)."""
+    """The map as the GridMap shows it: (grid[iy, ix] with iy = 0 at y_min, h_x, h_y) on square cells, at most
+    :data:`MAX_MAP_CELLS` per side. Every k-th node of the cost map when that fits exactly, else the map's own
+    bilinear interpolation at the display nodes, so a hovered cell value is C_map at that cell's centre."""
     grid = np.asarray(cmap.grid, dtype=float)
     ny, nx = grid.shape
     xmin, xmax, ymin, ymax = cmap.extent
     hx, hy = (xmax - xmin) / (nx - 1), (ymax - ymin) / (ny - 1)
-    if abs(hx - hy) > 1e-3 * max(hx, hy):  # GridMap cells are square: resample on the finer spacing
-        h = min(hx, hy)
-        xs = np.linspace(xmin, xmax, int(round((xmax - xmin) / h)) + 1)
-        ys = np.linspace(ymin, ymax, int(round((ymax - ymin) / h)) + 1)
-        gx, gy = np.meshgrid(xs, ys)
-        grid = np.asarray(cmap.values_xy(gx, gy), dtype=float)
-        hx = hy = h
-    return grid, hx, hy
+    stride = max(1, math.ceil((max(nx, ny) - 1) / (MAX_MAP_CELLS - 1)))
+    if abs(hx - hy) <= 1e-3 * max(hx, hy) and (nx - 1) % stride == 0 and (ny - 1) % stride == 0:
+        return grid[::stride, ::stride], hx * stride, hy * stride
+    h = max(min(hx, hy), max(xmax - xmin, ymax - ymin) / (MAX_MAP_CELLS - 1))
+    xs = np.linspace(xmin, xmax, int(round((xmax - xmin) / h)) + 1)
+    ys = np.linspace(ymin, ymax, int(round((ymax - ymin) / h)) + 1)
+    gx, gy = np.meshgrid(xs, ys)
+    return (np.asarray(cmap.values_xy(gx, gy), dtype=float), (xmax - xmin) / (len(xs) - 1),
+            (ymax - ymin) / (len(ys) - 1))
 
 
 def _log_costmap(rec: rr.RecordingStream, cmap: CostMap, lay: _Layout) -> dict[str, Any]:
@@ -446,7 +451,7 @@ def _log_costmap(rec: rr.RecordingStream, cmap: CostMap, lay: _Layout) -> dict[s
     grid, hx, hy = _display_grid(cmap)
     ny, nx = grid.shape
     xmin, xmax, ymin, ymax = cmap.extent
-    lo, hi = float(grid.min()), float(grid.max())
+    lo, hi = cmap.value_range
     # The viewer maps F32 cells through the colormap over [0, 1] and shows the cell value on hover: log C_map
     # itself when it fits, so hovering reads the cost; otherwise stretch the range to [0, 1].
     raw = lo >= 0.0 and hi <= 1.0
@@ -710,32 +715,37 @@ SERIES = {  # entity: (legend name, colour)
     "/sim/cost/running": ("running cost C (cost/s)", (120, 220, 120)),
     "/sim/cost/J_sim": ("J_sim (simulated)", (255, 140, 0)),
     "/sim/cost/J_plan": ("J_plan (reference)", (230, 230, 230)),
-    "/sim/wheels/cmd/left": ("left, commanded", (80, 170, 255)),
-    "/sim/wheels/meas/left": ("left, measured", (20, 80, 200)),
-    "/sim/wheels/cmd/right": ("right, commanded", (255, 170, 80)),
-    "/sim/wheels/meas/right": ("right, measured", (210, 90, 0)),
+    "/sim/wheels/cmd": (["left, commanded", "right, commanded"], [(80, 170, 255), (255, 170, 80)]),
+    "/sim/wheels/meas": (["left, measured", "right, measured"], [(20, 80, 200), (210, 90, 0)]),
     "/sim/wheels/saturated": ("saturated (1 = at the torque limit)", (255, 70, 70)),
 }
+TRAIL_RATE_HZ = 20.0  # the trail's points: 10 cm apart at 2 m/s, a continuous line at the default zoom
 
 
 def _scalars(rec: rr.RecordingStream, path: str, idx: list, values: np.ndarray) -> None:
-    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
-    if path in SERIES:
-        name, color = SERIES[path]
-        rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[1.5]), static=True)
+    """One Scalars series (N,) or several (N, K) on sim_time, with its names and colours."""
+    values = np.asarray(values, dtype=np.float64)
+    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+    names, colors = SERIES[path]
+    if isinstance(names, str):
+        names, colors = [names], [colors]
+    rec.log(path, rr.SeriesLines(colors=np.array(colors, np.uint8), names=names, widths=[1.5] * len(names)),
+            static=True)
 
 
 def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, running_cost: RunningCost | None,
              lay: _Layout) -> dict[str, tuple[float, float]]:
-    """The execution on sim_time; returns the value range of each plot (for the blueprint's axes)."""
+    """The execution on sim_time; returns the y ranges of the plots the viewer's automatic range gets wrong."""
     t = np.asarray(sim.time_s, dtype=float)
     pose = np.asarray(sim.pose, dtype=float)
     ref = np.asarray(sim.ref_pose, dtype=float)
     idx = [rr.TimeColumn("sim_time", duration=t)]
     rec.send_columns("/world/robot", indexes=idx, columns=rr.Transform3D.columns(
         translation=np.column_stack([pose[:, 0], pose[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(pose[:, 2])))
-    rec.send_columns("/world/sim/trail", indexes=idx,
-                     columns=rr.Points3D.columns(positions=_xyz(pose, Z["trail"])))
+    k = max(1, int(round(float(sim.control_rate_hz) / TRAIL_RATE_HZ)))
+    keep = np.unique(np.append(np.arange(0, len(t), k), len(t) - 1)) if len(t) else np.arange(0)
+    rec.send_columns("/world/sim/trail", indexes=[rr.TimeColumn("sim_time", duration=t[keep])],
+                     columns=rr.Points3D.columns(positions=_xyz(pose[keep], Z["trail"])))
     rec.log("/world/sim/trail", rr.Points3D.from_fields(colors=[COLORS["trail"]], radii=_ui("trail")), static=True)
     rec.send_columns("/world/sim/reference", indexes=idx, columns=rr.Transform3D.columns(
         translation=np.column_stack([ref[:, 0], ref[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(ref[:, 2])))
@@ -755,13 +765,11 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
     _scalars(rec, "/sim/tracking/position_error_m", idx, pos)
     _scalars(rec, "/sim/tracking/heading_error_rad", idx, head)
     _scalars(rec, "/sim/tracking/cross_track_error_m", idx, cte)
-    ranges["tracking"] = _axis_range(np.concatenate([pos, cte]))
-    ranges["heading"] = _axis_range(head, symmetric=True)
+    ranges["heading"] = _axis_range(head, symmetric=True)  # 0 in the middle
     cmd = np.asarray(sim.wheel_cmd_rad_s, dtype=float)
     meas = np.asarray(sim.wheel_meas_rad_s, dtype=float)
-    for k, side in enumerate(("left", "right")):
-        _scalars(rec, f"/sim/wheels/cmd/{side}", idx, cmd[:, k])
-        _scalars(rec, f"/sim/wheels/meas/{side}", idx, meas[:, k])
+    _scalars(rec, "/sim/wheels/cmd", idx, cmd)  # columns left, right
+    _scalars(rec, "/sim/wheels/meas", idx, meas)
     # the last tick's command is 0 by convention (no interval follows it): leave it out of the axis range
     ranges["wheels"] = _axis_range(np.concatenate([cmd[:-1].ravel(), meas.ravel()]), zero=False)
     _scalars(rec, "/sim/wheels/saturated", idx, np.asarray(sim.saturated, dtype=float))
@@ -775,8 +783,6 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
         j_plan = cumulative_cost(running_cost, t, ref[:, :2], goal, gr)
         _scalars(rec, "/sim/cost/J_sim", idx, j_sim)
         _scalars(rec, "/sim/cost/J_plan", idx, j_plan)
-        ranges["running"] = _axis_range(c_pose)
-        ranges["J"] = _axis_range(np.concatenate([j_sim, j_plan]))
     return ranges
 
 
@@ -801,7 +807,7 @@ def _flatten_numbers(d: Mapping[str, Any], prefix: str = "") -> dict[str, float]
     for k, v in d.items():
         key = f"{prefix}{_slug(k)}"
         if isinstance(v, Mapping):
-            out.update(_flatten_numbers(v, key + "/"))
+            out.update(_flatten_numbers(v, key + "."))
         elif isinstance(v, bool | np.bool_):
             out[key] = float(v)
         elif isinstance(v, int | float | np.integer | np.floating) and math.isfinite(float(v)):
@@ -902,17 +908,15 @@ def blueprint(scenario: Scenario, *, sim_end_s: float | None = None, plan_end_s:
     # long titles get the full width.
     sim_plots = rrb.Vertical(
         _plot("Tracking error (m): position (orange), cross-track (blue)",
-              ["/sim/tracking/position_error_m", "/sim/tracking/cross_track_error_m"], sim_end_s,
-              ranges.get("tracking")),
+              ["/sim/tracking/position_error_m", "/sim/tracking/cross_track_error_m"], sim_end_s, None),
         rrb.Horizontal(
             _plot("Heading error (rad)", ["/sim/tracking/heading_error_rad"], sim_end_s, ranges.get("heading")),
-            _plot("Running cost C at the robot (cost/s)", ["/sim/cost/running"], sim_end_s, ranges.get("running"))),
+            _plot("Running cost C at the robot (cost/s)", ["/sim/cost/running"], sim_end_s, None)),
         rrb.Horizontal(
-            _plot("J_sim (orange), J_plan (white)", ["/sim/cost/J_sim", "/sim/cost/J_plan"], sim_end_s,
-                  ranges.get("J")),
+            _plot("J_sim (orange), J_plan (white)", ["/sim/cost/J_sim", "/sim/cost/J_plan"], sim_end_s, None),
             _plot("Actuator saturation (1 = at the limit)", ["/sim/wheels/saturated"], sim_end_s, (-0.1, 1.1))),
         _plot("Wheel speeds (rad/s): left (blue), right (orange); light = commanded, dark = measured",
-              ["/sim/wheels/cmd/left", "/sim/wheels/meas/left", "/sim/wheels/cmd/right", "/sim/wheels/meas/right"],
+              ["/sim/wheels/cmd", "/sim/wheels/meas"],
               sim_end_s, ranges.get("wheels")),
         name="Simulation (sim_time)")
     plan_plots = rrb.Vertical(
@@ -928,9 +932,7 @@ def blueprint(scenario: Scenario, *, sim_end_s: float | None = None, plan_end_s:
         rrb.TextDocumentView(name="Scenario", origin="/info/scenario"),
         rrb.TextDocumentView(name="Planner", origin="/info/planner"),
         rrb.TextDocumentView(name="Run parameters", origin="/info/params"),
-        rrb.TextDocumentView(name="Robot", origin="/info/robot"),
-        rrb.TextDocumentView(name="Summary (JSON)", origin="/info/summary"),
-    )
+    )  # the JSON texts (/info/summary, /info/robot, /info/meta) are in the streams panel
     if timeline is None:
         timeline = "sim_time" if has_sim else ("plan_step" if has_plan else "plan_time")
     return rrb.Blueprint(
@@ -1011,13 +1013,8 @@ def _log_all(rec: rr.RecordingStream, scenario: Scenario, plan: PlanResult | Non
         rec.log("/info/summary_text", rr.TextDocument(summary_markdown(summary), media_type="text/markdown"),
                 static=True)
         nums = _flatten_numbers(summary)
-        if sim is not None and len(sim.time_s):
-            rec.set_time("sim_time", duration=float(np.asarray(sim.time_s)[-1]))
-        else:
-            rec.set_time("plan_time", duration=0.0)
-        for key, v in nums.items():
-            rec.log(f"/summary/{key}", rr.Scalars(v))
-        rec.reset_time()
+        if nums:
+            rec.log("/summary", rr.AnyValues(**nums), static=True)
     sim_end = float(np.asarray(sim.time_s)[-1]) if sim is not None and len(sim.time_s) else None
     plan_end = float(protocol.elapsed_s) if protocol is not None else None
     rec.send_blueprint(blueprint(scenario, sim_end_s=sim_end, plan_end_s=plan_end, ranges=ranges,
