@@ -223,9 +223,12 @@ def test_costs_in_file_equal_summary(run):
     assert numbers["J_sim"] == pytest.approx(sim.cost, rel=1e-9)
     assert numbers["tracking.final_position_error_m"] == pytest.approx(sim.final_position_error_m, rel=1e-9)
     assert numbers["success"] == 1.0
-    _, running = logs.read_scalars(store, "/sim/cost/running")
-    _, chassis, _ = logs.read_transforms(store, "/world/robot")
-    np.testing.assert_allclose(running, run["rc"](chassis[:, :2]), atol=1e-4)
+    t_run, running = logs.read_scalars(store, "/sim/cost/running")  # 20 Hz and the last tick
+    np.testing.assert_allclose(t_run, t)
+    assert t_run[-1] == pytest.approx(sim.time_s[-1]) and np.allclose(np.diff(t_run)[:-1], 0.05)
+    t_pose, chassis, _ = logs.read_transforms(store, "/world/robot")
+    at = np.searchsorted(t_pose, t_run - 1e-9)
+    np.testing.assert_allclose(running, run["rc"](chassis[at, :2]), atol=1e-4)
     _, j_plan = logs.read_scalars(store, "/sim/cost/J_plan")
     sc = run["sc"]
     expect, _ = plan_cost(run["rc"], sc.start, run["u"], sc.car.ts, sc.car.speed, goal=sc.goal,

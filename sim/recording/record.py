@@ -63,7 +63,8 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
                                         tick (accumulated: the path driven so far)
     /world/sim/reference            [sim_time] Transform3D of the planned reference pose, every tick,
                                         plus an Arrows3D at sim_time = 0
-    /world/sim/path                 [sim_time = 0] LineStrips3D, the whole simulated chassis path
+    /world/sim/path                 [sim_time = 0] LineStrips3D, the whole simulated chassis path (TRAIL_RATE_HZ
+                                        samples and the last tick)
     /plan/protocol/best_cost        [plan_time] Scalars, best J so far of the deadline protocol at each
                                         improvement, and once more at the protocol's end (a step line)
     /plan/protocol/run_cost         [plan_time] Scalars, J of each successful run at its end time (points)
@@ -75,10 +76,13 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
     /sim/wheels/meas                    [sim_time] Scalars (left, right), measured wheel speeds (rad/s)
     /sim/wheels/saturated               [sim_time] Scalars, 1 when the actuators saturated
     /sim/cost/running                   [sim_time] Scalars, running cost at the chassis (cost/s)
-    /sim/cost/J_sim                     [sim_time] Scalars, running cost integrated along the chassis
-                                        (trapezoid; last interval cut at the goal entry, as sim.execution.execute)
+    /sim/cost/J_sim                     [sim_time] Scalars, running cost integrated along the chassis at every
+                                        tick (trapezoid; last interval cut at the goal entry, as
+                                        sim.execution.execute)
     /sim/cost/J_plan                    [sim_time] Scalars, running cost integrated along the reference
                                         until the reference enters the goal disk
+                                        (the three /sim/cost series are written at TRAIL_RATE_HZ and the last
+                                        tick; every other /sim series and the two transforms at every tick)
     /summary                        [S] AnyValues, each numeric (or boolean, as 0 / 1) entry of the summary
                                         dict, nested keys joined with "."
 
@@ -719,7 +723,9 @@ SERIES = {  # entity: (legend name, colour)
     "/sim/wheels/meas": (["left, measured", "right, measured"], [(20, 80, 200), (210, 90, 0)]),
     "/sim/wheels/saturated": ("saturated (1 = at the torque limit)", (255, 70, 70)),
 }
-TRAIL_RATE_HZ = 20.0  # the trail's points: 10 cm apart at 2 m/s, a continuous line at the default zoom
+# The trail, the whole executed path and the smooth cost series are drawn from 20 Hz samples (10 cm apart at 2 m/s,
+# a continuous line at any useful zoom) and the last tick; poses, tracking errors and wheel data keep every tick.
+TRAIL_RATE_HZ = 20.0
 
 
 def _scalars(rec: rr.RecordingStream, path: str, idx: list, values: np.ndarray) -> None:
@@ -744,8 +750,9 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
         translation=np.column_stack([pose[:, 0], pose[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(pose[:, 2])))
     k = max(1, int(round(float(sim.control_rate_hz) / TRAIL_RATE_HZ)))
     keep = np.unique(np.append(np.arange(0, len(t), k), len(t) - 1)) if len(t) else np.arange(0)
-    rec.send_columns("/world/sim/trail", indexes=[rr.TimeColumn("sim_time", duration=t[keep])],
-                     columns=rr.Points3D.columns(positions=_xyz(pose[keep], Z["trail"])))
+    idx_20 = [rr.TimeColumn("sim_time", duration=t[keep])]
+    rec.send_columns("/world/sim/trail", indexes=idx_20, columns=rr.Points3D.columns(positions=_xyz(pose[keep],
+                                                                                                      Z["trail"])))
     rec.log("/world/sim/trail", rr.Points3D.from_fields(colors=[COLORS["trail"]], radii=_ui("trail")), static=True)
     rec.send_columns("/world/sim/reference", indexes=idx, columns=rr.Transform3D.columns(
         translation=np.column_stack([ref[:, 0], ref[:, 1], np.zeros(len(t))]), quaternion=_yaw_quat(ref[:, 2])))
@@ -754,7 +761,7 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
     _log_robot(rec, lay)
     rec.log("/world/sim/reference", rr.Arrows3D(origins=[[0, 0, Z["marker"]]], vectors=[[0.8 * lay.arrow_length, 0, 0]],
                                                 colors=[COLORS["sim_reference"]], radii=_ui("sim_reference")))
-    rec.log("/world/sim/path", rr.LineStrips3D([_xyz(pose, Z["sim"])], colors=[COLORS["sim_path"]],
+    rec.log("/world/sim/path", rr.LineStrips3D([_xyz(pose[keep], Z["sim"])], colors=[COLORS["sim_path"]],
                                                radii=_ui("sim_path")))
     rec.reset_time()
 
@@ -776,13 +783,13 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
 
     if running_cost is not None:
         c_pose = np.asarray(running_cost(pose[:, :2]), dtype=float)
-        _scalars(rec, "/sim/cost/running", idx, c_pose)
+        _scalars(rec, "/sim/cost/running", idx_20, c_pose[keep])
         goal = tuple(float(v) for v in scenario.goal)
         gr = float(scenario.goal_radius)
         j_sim = cumulative_cost(running_cost, t, pose[:, :2], goal if sim.reached_goal else None, gr, c_pose)
         j_plan = cumulative_cost(running_cost, t, ref[:, :2], goal, gr)
-        _scalars(rec, "/sim/cost/J_sim", idx, j_sim)
-        _scalars(rec, "/sim/cost/J_plan", idx, j_plan)
+        _scalars(rec, "/sim/cost/J_sim", idx_20, j_sim[keep])  # integrated at every tick, shown at 20 Hz
+        _scalars(rec, "/sim/cost/J_plan", idx_20, j_plan[keep])
     return ranges
 
 
@@ -884,9 +891,10 @@ def _plot(name: str, contents: list[str], timeline_s: float | None, y: tuple[flo
     """A time-series view over the whole run; the title names the series (a legend box covers small plots)."""
     axis_x = None
     if timeline_s is not None and timeline_s > 0:  # the whole run, not a fixed window
-        pad = 0.02 * timeline_s  # so that the first and last points are not cut by the frame
-        axis_x = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=-pad),
-                                                       end=rrb.TimeRangeBoundary.absolute(seconds=timeline_s + pad)))
+        # margins so that the first and the last points (a run's end, the protocol's end) are not cut by the frame
+        axis_x = rrb.TimeAxis(view_range=rrb.TimeRange(
+            start=rrb.TimeRangeBoundary.absolute(seconds=-0.02 * timeline_s),
+            end=rrb.TimeRangeBoundary.absolute(seconds=1.05 * timeline_s)))
     return rrb.TimeSeriesView(
         name=name, origin="/", contents=contents, axis_x=axis_x,
         axis_y=rrb.ScalarAxis(range=y) if y is not None else None,

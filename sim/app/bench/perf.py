@@ -92,7 +92,22 @@ def simulation_speed(scenario_name: str = "smooth-1") -> dict[str, Any]:
         out[mode] = {"sim_time_s": res.sim_time_s, "wall_time_s": res.wall_time_s,
                      "real_time_factor": res.real_time_factor, "max_position_error_m": res.max_position_error_m,
                      "rms_position_error_m": res.rms_position_error_m, "reached_goal": res.reached_goal}
+        if mode == "closed":
+            out["recording"] = recording_cost(sc, plan, res)
     return out
+
+
+def recording_cost(sc, plan, sim, repeats: int = 5) -> dict[str, Any]:
+    """Time to write the run's recording (median of ``repeats``, after one warm-up write), against the
+    simulation's wall time: the cost `costaware sim` adds to every run."""
+    from sim.recording.record import write_recording
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_recording(os.path.join(tmp, "warm.rrd"), sc, plan=plan, sim=sim)
+        t = _best_time(lambda: write_recording(os.path.join(tmp, "run.rrd"), sc, plan=plan, sim=sim), repeats)
+        size = os.path.getsize(os.path.join(tmp, "run.rrd"))
+    return {"write_s": t, "sim_wall_s": sim.wall_time_s, "fraction_of_sim_wall": t / sim.wall_time_s,
+            "size_bytes": size}
 
 
 def reference_figures(names: list[str]) -> list[dict[str, Any]]:
