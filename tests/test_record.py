@@ -193,7 +193,8 @@ def test_pose_series_one_row_per_tick(run):
     np.testing.assert_allclose(pts[-1][0, :2], sim.pose[-1, :2], atol=1e-4)
     tw, cmd = logs.read_scalars(run["store"], "/sim/wheels/cmd")
     np.testing.assert_array_equal(tw, t)
-    np.testing.assert_allclose(cmd, sim.wheel_cmd_rad_s, atol=1e-12)  # columns left, right
+    np.testing.assert_allclose(cmd[:-1], sim.wheel_cmd_rad_s[:-1], atol=1e-12)  # columns left, right
+    assert np.all(np.isnan(cmd[-1]))  # no command after the last tick
     _, meas = logs.read_scalars(run["store"], "/sim/wheels/meas")
     np.testing.assert_allclose(meas, sim.wheel_meas_rad_s, atol=1e-12)
 

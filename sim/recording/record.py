@@ -72,7 +72,8 @@ exists only on those, so nothing of the robot or of the final paths shows on a t
     /sim/tracking/position_error_m      [sim_time] Scalars (SimResult.position_error_m)
     /sim/tracking/heading_error_rad     [sim_time] Scalars (SimResult.heading_error_rad)
     /sim/tracking/cross_track_error_m   [sim_time] Scalars
-    /sim/wheels/cmd                     [sim_time] Scalars (left, right), commanded wheel speeds (rad/s)
+    /sim/wheels/cmd                     [sim_time] Scalars (left, right), commanded wheel speeds (rad/s); NaN
+                                        at the last tick, which no command follows
     /sim/wheels/meas                    [sim_time] Scalars (left, right), measured wheel speeds (rad/s)
     /sim/wheels/saturated               [sim_time] Scalars, 1 when the actuators saturated
     /sim/cost/running                   [sim_time] Scalars, running cost at the chassis (cost/s)
@@ -775,10 +776,12 @@ def _log_sim(rec: rr.RecordingStream, scenario: Scenario, sim: SimResult, runnin
     ranges["heading"] = _axis_range(head, symmetric=True)  # 0 in the middle
     cmd = np.asarray(sim.wheel_cmd_rad_s, dtype=float)
     meas = np.asarray(sim.wheel_meas_rad_s, dtype=float)
+    cmd = cmd.copy()
+    if len(cmd):
+        cmd[-1] = np.nan  # no command follows the last tick (SimResult stores 0 there): a gap, not a drop to 0
     _scalars(rec, "/sim/wheels/cmd", idx, cmd)  # columns left, right
     _scalars(rec, "/sim/wheels/meas", idx, meas)
-    # the last tick's command is 0 by convention (no interval follows it): leave it out of the axis range
-    ranges["wheels"] = _axis_range(np.concatenate([cmd[:-1].ravel(), meas.ravel()]), zero=False)
+    ranges["wheels"] = _axis_range(np.concatenate([cmd.ravel(), meas.ravel()]), zero=False)  # NaN ignored
     _scalars(rec, "/sim/wheels/saturated", idx, np.asarray(sim.saturated, dtype=float))
 
     if running_cost is not None:
