@@ -266,7 +266,10 @@ def test_plan_only_recording(run, tmp_path):
 
 
 def test_default_recording_path():
-    p = default_recording_path("paper-1", "ce-rrt", 3, "logs", now=dt.datetime(2025, 1, 2, 3, 4, 5, tzinfo=dt.UTC))
-    assert p == Path("logs/paper-1__ce-rrt__seed3__20250102T030405Z.rrd")
+    now = dt.datetime(2025, 1, 2, 3, 4, 5, 678901, tzinfo=dt.UTC)
+    p = default_recording_path("paper-1", "ce-rrt", 3, "logs", now=now, suffix="a1b2c3")
+    assert p == Path("logs/paper-1__ce-rrt__seed3__20250102T030405.678901Z-a1b2c3.rrd")
     assert logs._meta_from_name(p) == {"scenario": "paper-1", "planner": "ce-rrt", "seed": 3,
-                                       "created_utc": "20250102T030405Z"}
+                                       "created_utc": "20250102T030405.678901Z"}
+    assert default_recording_path("paper-1", "ce-rrt", 3, now=now) != default_recording_path("paper-1", "ce-rrt", 3,
+                                                                                               now=now)

@@ -278,7 +278,7 @@ def _meta_from_name(path: Path) -> dict[str, Any]:
     parts = path.stem.split("__")
     out: dict[str, Any] = {}
     if len(parts) == 4 and parts[2].startswith("seed"):
-        out = {"scenario": parts[0], "planner": parts[1], "created_utc": parts[3]}
+        out = {"scenario": parts[0], "planner": parts[1], "created_utc": parts[3].split("-")[0]}
         try:
             out["seed"] = int(parts[2][4:])
         except ValueError:
@@ -311,8 +311,9 @@ def list_recordings(directory: str | Path = "logs") -> list[dict[str, Any]]:
             for k in ("scenario", "planner", "seed", "created_utc", "result"):
                 if meta.get(k) is not None:
                     row[k] = meta[k]
+            _chunks(store)  # decode every chunk: a file damaged mid-way is reported, not listed as fine
         except RecordingReadError as exc:
-            row["error"] = str(exc)
+            row["error"] = f"{p}: {exc}" if str(p) not in str(exc) else str(exc)
         rows.append(row)
     return rows
 

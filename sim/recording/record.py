@@ -78,6 +78,7 @@ import json
 import math
 import os
 import re
+import secrets
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -118,11 +119,45 @@ def _slug(text: str) -> str:
 
 
 def default_recording_path(scenario_name: str, planner: str, seed: int, logs_dir: str | Path = "logs",
-                           now: _dt.datetime | None = None) -> Path:
-    """``<logs_dir>/<scenario>__<planner>__seed<N>__<UTC time>.rrd``, UTC time as ``YYYYmmddTHHMMSSZ``."""
+                           now: _dt.datetime | None = None, suffix: str | None = None) -> Path:
+    """``<logs_dir>/<scenario>__<planner>__seed<N>__<UTC time>-<suffix>.rrd``.
+
+    The UTC time is ``YYYYmmddTHHMMSS.ffffffZ`` (microseconds) and ``suffix`` six random hex digits (drawn
+    when not given), so two runs started together get different names; ``write_recording(...,
+    exclusive=True)`` still never replaces an existing file if they collide.
+    """
     now = now or _dt.datetime.now(_dt.UTC)
-    stamp = now.astimezone(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    return Path(logs_dir) / f"{_slug(scenario_name)}__{_slug(planner)}__seed{int(seed)}__{stamp}.rrd"
+    stamp = now.astimezone(_dt.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+    suffix = secrets.token_hex(3) if suffix is None else _slug(suffix)
+    return Path(logs_dir) / f"{_slug(scenario_name)}__{_slug(planner)}__seed{int(seed)}__{stamp}-{suffix}.rrd"
+
+
+def _publish(tmp: Path, path: Path, exclusive: bool) -> Path:
+    """Give the finished file ``tmp`` its final name; returns that name.
+
+    ``exclusive=False`` replaces ``path`` (the caller named it). ``exclusive=True`` never replaces a file
+    this call did not create: the file is hard-linked under the name (which fails if the name exists) and
+    on a collision the next free name ``<stem>-1``, ``<stem>-2``, ... is taken.
+    """
+    if not exclusive:
+        os.replace(tmp, path)
+        return path
+    for k in range(1000):
+        target = path if k == 0 else path.with_name(f"{path.stem}-{k}{path.suffix}")
+        try:
+            os.link(tmp, target)
+        except FileExistsError:
+            continue
+        except OSError:  # a file system without hard links: claim the name exclusively, then replace it
+            try:
+                os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            except FileExistsError:
+                continue
+            os.replace(tmp, target)
+            return target
+        tmp.unlink()
+        return target
+    raise RecordingWriteError(f"{path}: cannot write the recording: 1000 files of that name exist")
 
 
 # ------------------------------------------------------------------------------------------- helpers
@@ -629,7 +664,8 @@ def _log_all(rec: rr.RecordingStream, scenario: Any, plan: Any, protocol: Any, s
 
 def write_recording(path: str | Path, scenario: Any, plan: Any = None, protocol: Any = None, sim: Any = None,
                     summary: Mapping[str, Any] | None = None, running_cost: RunningCost | None = None,
-                    params: Mapping[str, Any] | None = None, reference: Any = None) -> Path:
+                    params: Mapping[str, Any] | None = None, reference: Any = None,
+                    exclusive: bool = False) -> Path:
     """Write the recording of one run to ``path`` (see the module docstring for its contents).
 
     Args:
@@ -644,6 +680,8 @@ def write_recording(path: str | Path, scenario: Any, plan: Any = None, protocol:
         params: run parameters (planner, seed, mode, ... as given on the command line), logged as text;
             ``params["planner"]`` and ``params["seed"]`` go into the file's metadata.
         reference: another PlanResult whose path is shown for comparison (e.g. the lattice planner's).
+        exclusive: never replace an existing file: if ``path`` exists, write ``<stem>-1.rrd`` (and so on)
+            instead (for generated names, see :func:`default_recording_path`); otherwise ``path`` is replaced.
 
     Returns the final path. Raises :class:`RecordingWriteError` (one line) if the folder is missing or not
     writable or the written file does not read back; no file is left under ``path`` then, nor on Ctrl-C.
@@ -672,7 +710,7 @@ def write_recording(path: str | Path, scenario: Any, plan: Any = None, protocol:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; a log file is as readable as any other
-        os.replace(tmp, path)
+        path = _publish(tmp, path, exclusive)
     except BaseException:
         try:
             rec.disconnect()  # type: ignore[possibly-undefined]
