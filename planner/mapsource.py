@@ -10,7 +10,10 @@
 
 Maps are normalised to [0, 1] over the workspace unless the scenario sets ``normalize = false``, and
 cached on disk under a key made of the spec and the data files' bytes, so a later command loads a map in
-milliseconds. The cache directory is ``$COSTAWARE_CACHE_DIR`` or ``~/.cache/costaware``.
+milliseconds. The cache directory is ``$COSTAWARE_CACHE_DIR`` or ``~/.cache/costaware``. Cache policy: a
+map whose entry would exceed ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` (default 256) is not cached; after each
+write the least recently used entries are removed until the cache holds at most ``$COSTAWARE_CACHE_MAX_MB``
+(default 2048; a load counts as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,9 +39,17 @@ from planner.costmap import (
     sample_prior_sites,
 )
 
-__all__ = ["CostMapSpec", "MapSourceError", "build_costmap", "cache_dir"]
+__all__ = ["CacheConfigError", "CostMapSpec", "MapSourceError", "build_costmap", "cache_dir", "cache_entries",
+           "cache_policy", "clear_cache"]
 
 CACHE_FORMAT = 1  # bump when the map-building code changes what it produces
+CACHE_MAX_ENTRY_MB = 256.0  # default per-entry cap: a larger map is rebuilt each time instead of cached
+CACHE_MAX_MB = 2048.0  # default total cap, kept by removing the least recently used entries
+_ENTRY_GLOB = "costmap-*.npz"
+
+
+class CacheConfigError(ValueError):
+    """A cache setting in the environment is unusable; the message is one line naming the variable."""
 
 
 class MapSourceError(ValueError):
@@ -78,6 +90,77 @@ def cache_dir() -> Path:
     return Path(os.environ.get("COSTAWARE_CACHE_DIR", Path.home() / ".cache" / "costaware"))
 
 
+def cache_policy() -> tuple[float, float]:
+    """(largest entry, total size) in bytes, from ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` and ``$COSTAWARE_CACHE_MAX_MB``
+    (MB = 1e6 bytes; 0 turns caching off). Raises :class:`CacheConfigError` for a value that is not a number >= 0."""
+    out = []
+    for var, default in (("COSTAWARE_CACHE_MAX_ENTRY_MB", CACHE_MAX_ENTRY_MB),
+                         ("COSTAWARE_CACHE_MAX_MB", CACHE_MAX_MB)):
+        text = os.environ.get(var)
+        try:
+            value = default if text is None or not text.strip() else float(text)
+        except ValueError:
+            value = float("nan")
+        if not value >= 0 or value == float("inf"):
+            raise CacheConfigError(f"{var}: expected a size in MB (a number >= 0), got {text!r}")
+        out.append(value * 1e6)
+    return out[0], out[1]
+
+
+def cache_entries() -> list[dict[str, Any]]:
+    """The cached maps, most recently used first: path, size (bytes), last use (mtime, s since the epoch) and
+    the map's description (source, resolution, workspace) when the entry records it."""
+    folder = cache_dir()
+    rows = []
+    for path in folder.glob(_ENTRY_GLOB) if folder.is_dir() else []:
+        try:
+            st = path.stat()
+        except OSError:
+            continue
+        rows.append({"path": str(path), "size_bytes": st.st_size, "last_used": st.st_mtime,
+                     "describes": _describe_entry(path)})
+    rows.sort(key=lambda r: r["last_used"], reverse=True)
+    return rows
+
+
+def _describe_entry(path: Path) -> str | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["describes"]) if "describes" in z.files else None
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def clear_cache() -> tuple[int, int]:
+    """Remove every cached map (and leftover temporary files); returns (files removed, bytes freed)."""
+    folder = cache_dir()
+    n = freed = 0
+    for path in [*folder.glob(_ENTRY_GLOB), *folder.glob("*.tmp.npz")] if folder.is_dir() else []:
+        try:
+            size = path.stat().st_size
+            path.unlink()
+        except OSError:
+            continue
+        n, freed = n + 1, freed + size
+    return n, freed
+
+
+def _evict(max_total: float, keep: Path | None = None) -> None:
+    """Remove least recently used entries until the cache holds at most ``max_total`` bytes."""
+    rows = cache_entries()
+    total = sum(r["size_bytes"] for r in rows)
+    for r in reversed(rows):  # oldest first
+        if total <= max_total:
+            break
+        if keep is not None and r["path"] == str(keep):
+            continue
+        try:
+            Path(r["path"]).unlink()
+        except OSError:
+            continue
+        total -= r["size_bytes"]
+
+
 def _cache_key(spec: CostMapSpec, workspace: tuple[float, ...]) -> str:
     h = hashlib.sha256()
     h.update(json.dumps({"format": CACHE_FORMAT, "spec": asdict(spec), "workspace": workspace},
@@ -90,17 +173,34 @@ def _cache_key(spec: CostMapSpec, workspace: tuple[float, ...]) -> str:
 def build_costmap(spec: CostMapSpec, workspace: tuple[float, float, float, float],
                   use_cache: bool = True) -> CostMap:
     """Build (or load from the cache) the cost map of ``spec`` over ``workspace`` (xmin, xmax, ymin, ymax)."""
+    policy = cache_policy() if use_cache else None  # a bad setting is reported before any work
     key = _cache_key(spec, tuple(workspace)) if use_cache else None
     path = cache_dir() / f"costmap-{key}.npz" if key else None
     if path is not None and path.exists():
         try:
-            return _load(path)
-        except (OSError, ValueError, KeyError):
+            cmap = _load(path)
+            try:
+                os.utime(path)  # the least recently used entries are evicted first
+            except OSError:
+                pass
+            return cmap
+        except (OSError, ValueError, KeyError, EOFError):
             pass  # a damaged cache entry is rebuilt
-    cmap = _build(spec, workspace)
+    cmap = _build_interruptibly(spec, workspace)
     if path is not None:
-        _save(cmap, path)
+        _save(cmap, path, policy, describes=f"{spec.source}, {spec.resolution:g} m, workspace {list(workspace)}")
     return cmap
+
+
+def _build_interruptibly(spec: CostMapSpec, workspace: tuple[float, float, float, float]) -> CostMap:
+    """:func:`_build`, in a child process when it takes seconds (see :mod:`planner.interruptible`): the GP
+    solves and eigendecompositions hold the GIL, and Ctrl-C must still act at once."""
+    from planner import limits
+    from planner.interruptible import call_interruptibly
+
+    if limits.is_long(limits.costmap_estimates(spec, workspace, limits.data_shape(spec))):
+        return call_interruptibly(_build, spec, workspace)
+    return _build(spec, workspace)
 
 
 def _node_grid(workspace: tuple[float, float, float, float], resolution: float):
@@ -186,10 +286,22 @@ def read_measurements(path: str) -> np.ndarray:
         raise MapSourceError("costmap.file", f"{path}: cannot read: {exc}") from None
     if len(rows) < 3:
         raise MapSourceError("costmap.file", f"{path}: needs at least 3 measurements, found {len(rows)}")
-    return np.array(rows, dtype=float)
+    data = np.array(rows, dtype=float)
+    if np.ptp(data[:, 0]) == 0 and np.ptp(data[:, 1]) == 0:
+        raise MapSourceError("costmap.file", f"{path}: all {len(rows)} measurements are at the one point "
+                             f"({data[0, 0]:g}, {data[0, 1]:g}); a map needs measurements at distinct places")
+    return data
 
 
 def _read_raster(spec: CostMapSpec, workspace):
+    try:
+        with open(spec.file, "rb") as fh:
+            magic = fh.read(6)
+    except OSError as exc:
+        raise MapSourceError("costmap.file", f"{spec.file}: cannot read: {exc.strerror}") from None
+    if magic != b"\x93NUMPY":
+        raise MapSourceError("costmap.file", f"{spec.file}: not a readable .npy array: no NumPy header (a text "
+                             "file?); save the raster with numpy.save")
     try:
         raster = np.load(spec.file, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -213,9 +325,12 @@ def _raster_model(spec: CostMapSpec, raster: np.ndarray, extent) -> LatticeGauss
     return LatticeGaussianProcess(xs, ys, raster, hyper, prior_mean=float(np.mean(raster)))
 
 
-def _save(cmap: CostMap, path: Path) -> None:
+def _save(cmap: CostMap, path: Path, policy: tuple[float, float], describes: str = "") -> None:
+    """Write a cache entry (atomically, with the user's umask) under ``policy`` (:func:`cache_policy`)."""
+    max_entry, max_total = policy
     model = cmap.model
-    arrays = {"grid": cmap.grid, "extent": np.array(cmap.extent), "affine": np.array([cmap.offset, cmap.scale])}
+    arrays = {"grid": cmap.grid, "extent": np.array(cmap.extent), "affine": np.array([cmap.offset, cmap.scale]),
+              "describes": np.array(describes)}
     if isinstance(model, LatticeGaussianProcess):
         arrays |= {"kind": np.array("lattice"), "xs": model.xs, "ys": model.ys, "values": model.values,
                    "hyper": np.array([model.hyper.sigma_f2, model.hyper.length_scale2, model.hyper.noise_var]),
@@ -226,14 +341,26 @@ def _save(cmap: CostMap, path: Path) -> None:
                    "prior_mean": np.array(model.prior_mean)}
     elif isinstance(model, CostMap):
         arrays |= {"kind": np.array("raster"), "raw_grid": model.grid, "raw_extent": np.array(model.extent)}
+    size = sum(np.asarray(a).nbytes for a in arrays.values())
+    if size > min(max_entry, max_total):
+        return  # too large to keep: rebuilt by each command instead
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        tmp = None
+        _evict(max_total, keep=path)
     except OSError:
         pass  # the cache is an optimisation; an unwritable cache directory only costs rebuild time
+    finally:
+        if tmp is not None:  # a failed write or Ctrl-C leaves no temporary file
+            Path(tmp).unlink(missing_ok=True)
 
 
 def _load(path: Path) -> CostMap:

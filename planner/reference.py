@@ -34,6 +34,9 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
+from planner.interruptible import call_interruptibly
+from planner.limits import LONG_PHASE
+
 __all__ = ["BoundEstimate", "CostToGo", "cost_to_go", "lower_bound", "lower_bound_estimate",
            "reference_report"]
 
@@ -89,8 +92,11 @@ def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
     phi = np.hypot(gx - scenario.goal[0], gy - scenario.goal[1]) - scenario.goal_radius
     free = scenario.world.is_free_xy(gx, gy)
     phi_m = np.ma.MaskedArray(phi, ~free) if not free.all() else phi
-    travel = skfmm.travel_time(phi_m, scenario.car.speed / running, dx=h, order=order)
-    values = np.ma.filled(np.ma.masked_invalid(travel), np.inf).astype(float)
+    speed = scenario.car.speed / running
+    if phi.size >= LONG_PHASE["fmm_nodes"]:  # skfmm holds the GIL for seconds: solve where Ctrl-C can stop it
+        values = call_interruptibly(_travel_time, phi_m, speed, h, order)
+    else:
+        values = _travel_time(phi_m, speed, h, order)
     values[phi <= 0] = 0.0  # free nodes the front never reached (walled-off pockets) stay at inf
     # Zone nodes: the smallest finite value among neighbours, spread two cells into the zone.
     blocked = ~free
@@ -101,6 +107,12 @@ def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
         values = np.where(blocked, np.minimum(values, spread), values)
     extent = (float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1]))
     return CostToGo(values, extent, h, time.perf_counter() - t0)
+
+
+def _travel_time(phi, speed: np.ndarray, h: float, order: int) -> np.ndarray:
+    """skfmm's travel time from the zero level set of ``phi`` (masked nodes and unreached ones: inf)."""
+    travel = skfmm.travel_time(phi, speed, dx=h, order=order)
+    return np.ma.filled(np.ma.masked_invalid(travel), np.inf).astype(float)
 
 
 def lower_bound(scenario, resolution: float, order: int = 2) -> float:

@@ -2,11 +2,12 @@
 
 A scenario holds the workspace, start (x, y, theta) and goal (x, y, radius), obstacles, the soft-obstacle
 zone (radius r, logistic slope nu), the cost-map source, the objective weights (alpha, beta, w_Phi), the
-robot (speed, turn-rate bound, control period) and planner defaults. Data files are referenced by paths
-relative to the TOML file. Every key is checked: unknown keys (typos), missing keys, wrong types, NaN or
-infinite numbers, non-positive radii or length scales, a start or goal outside the workspace or inside a
-soft-obstacle zone, and unusable data files each raise :class:`ScenarioError`, whose message is one line
-naming the file, the key and the problem.
+robot (speed, turn-rate bound, control period), planner defaults and optional size limits. Data files are
+referenced by paths relative to the TOML file. Every key is checked: unknown keys (typos), missing keys, wrong
+types, NaN or infinite numbers, non-positive radii or length scales, negative seeds, unknown planner names, a
+start or goal outside the workspace or inside a soft-obstacle zone, unusable data files, and problems larger
+than a size limit (:mod:`planner.limits`; the ``[limits]`` table raises them) each raise
+:class:`ScenarioError`, whose message is one line naming the file, the key and the problem.
 
 Built-in scenarios live in ``planner/scenarios/<set>/<name>.toml``; sets are the folder names.
 """
@@ -14,6 +15,8 @@ Built-in scenarios live in ``planner/scenarios/<set>/<name>.toml``; sets are the
 from __future__ import annotations
 
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -22,13 +25,14 @@ from typing import Any
 
 import numpy as np
 
+from planner import limits as size_limits
 from planner.costmap import CostMap
 from planner.dubins import DubinsCar
 from planner.mapsource import CostMapSpec, MapSourceError, build_costmap
 from planner.objective import Objective
 from planner.world import CircleObstacle, RectObstacle, Workspace, World
 
-__all__ = ["Scenario", "ScenarioError", "builtin_scenarios", "load_scenario", "scenario_sets",
+__all__ = ["Scenario", "ScenarioError", "builtin_scenarios", "file_problem", "load_scenario", "scenario_sets",
            "DEFAULT_SCENARIO"]
 
 BUILTIN_DIR = Path(__file__).parent / "scenarios"
@@ -41,6 +45,12 @@ class ScenarioError(ValueError):
     def __init__(self, source: str, key: str, problem: str) -> None:
         super().__init__(f"{source}: {key}: {problem}")
         self.source, self.key, self.problem = source, key, problem
+
+    @classmethod
+    def from_message(cls, message: str, source: str, key: str) -> ScenarioError:
+        """An error whose one-line message is already "<source>: <key>: <problem>"."""
+        prefix = f"{source}: {key}: "
+        return cls(source, key, message[len(prefix):] if message.startswith(prefix) else message)
 
 
 @dataclass(frozen=True)
@@ -62,14 +72,24 @@ class Scenario:
     planner: dict[str, Any] = field(default_factory=dict)
     source: str = "<memory>"
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    limits: dict[str, float] = field(default_factory=dict)  # the [limits] table given (planner.limits)
 
     @cached_property
     def costmap(self) -> CostMap:
-        """The scenario's cost map, built on first use (and cached on disk)."""
+        """The scenario's cost map, built on first use (and cached on disk); its size is checked first."""
+        spec = self.costmap_spec
+        self.check_sizes(size_limits.costmap_estimates(spec, self.workspace.extent, size_limits.data_shape(spec)))
         try:
-            return build_costmap(self.costmap_spec, self.workspace.extent)
+            return build_costmap(spec, self.workspace.extent)
         except MapSourceError as exc:
             raise ScenarioError(self.source, exc.key, str(exc)) from None
+
+    def check_sizes(self, estimates) -> None:
+        """Raise :class:`ScenarioError` if an estimate (:mod:`planner.limits`) exceeds this scenario's limits."""
+        try:
+            size_limits.check(estimates, self.limits, self.source)
+        except size_limits.SizeLimitError as exc:
+            raise ScenarioError.from_message(str(exc), self.source, exc.key) from None
 
     @cached_property
     def objective(self) -> Objective:
@@ -105,6 +125,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                 "n_sites": (int, 1500), "restarts": (int, 5), "file": (str, None), "extent": (list, None),
                 "interpolation": (str, "gp")},
     "planner": {"name": (str, None), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
+    "limits": {key: (_NUM, None) for key in size_limits.DEFAULT_LIMITS},
 }
 OBSTACLE_SCHEMA = {
     "circle": {"type": (str, REQUIRED), "x": (_NUM, REQUIRED), "y": (_NUM, REQUIRED), "radius": (_NUM, REQUIRED)},
@@ -113,9 +134,10 @@ OBSTACLE_SCHEMA = {
 }
 POSITIVE = {"goal.radius", "robot.speed", "robot.max_turn_rate", "robot.ts", "zone.radius", "zone.nu",
             "costmap.resolution", "costmap.sigma_f2", "costmap.length_scale2", "costmap.site_spacing",
-            "costmap.n_sites"}
+            "costmap.n_sites", "planner.deadline_s", "planner.runs",
+            *(f"limits.{k}" for k in size_limits.DEFAULT_LIMITS)}
 NON_NEGATIVE = {"objective.alpha", "objective.beta", "objective.phi_weight", "costmap.noise_var",
-                "costmap.restarts"}
+                "costmap.restarts", "costmap.seed", "planner.seed"}
 PRIOR_DEFAULTS = {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 1e-4}
 
 
@@ -186,6 +208,17 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     world = World(workspace, tuple(obstacles), zone["radius"], zone["nu"])
     robot = tables["robot"]
     car = DubinsCar(robot["speed"], robot["max_turn_rate"], robot["ts"])
+    diagonal = math.hypot(ws["xmax"] - ws["xmin"], ws["ymax"] - ws["ymin"])
+    if car.speed * car.ts > diagonal:
+        raise ScenarioError(src, "robot.ts", f"one control period moves the robot v t_s = {car.speed * car.ts:.4g} m, "
+                            f"more than the workspace diagonal ({diagonal:.4g} m): no plan fits; use t_s <= "
+                            f"{diagonal / car.speed:.4g} s")
+    if tables["planner"]["name"] is not None:
+        from planner.planners.base import planner_names
+
+        if tables["planner"]["name"] not in planner_names():
+            raise ScenarioError(src, "planner.name", f"unknown planner {tables['planner']['name']!r} "
+                                f"(known: {', '.join(planner_names())})")
 
     st, gl = tables["start"], tables["goal"]
     for label, x, y in (("start", st["x"], st["y"]), ("goal", gl["x"], gl["y"])):
@@ -199,12 +232,17 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     spec = _parse_costmap(src, tables["costmap"], base_dir, data.get("costmap", {}))
     obj = tables["objective"]
     raw = _canonical(data, tables, spec, obstacles)
-    return Scenario(
+    limits = {k: v for k, v in tables["limits"].items() if v is not None}
+    sc = Scenario(
         name=top["name"], description=top["description"], workspace=workspace,
         start=(st["x"], st["y"], st["theta"]), goal=(gl["x"], gl["y"]), goal_radius=gl["radius"],
         world=world, car=car, alpha=obj["alpha"], beta=obj["beta"], phi_weight=obj["phi_weight"],
-        costmap_spec=spec, planner=tables["planner"], source=src, raw=raw,
+        costmap_spec=spec, planner=tables["planner"], source=src, raw=raw, limits=limits,
     )
+    # sizes the scenario alone implies (the data files' sizes are checked when the map is built)
+    sc.check_sizes(size_limits.costmap_estimates(spec, workspace.extent)
+                   + size_limits.rollout_estimates(car.speed, car.ts, workspace.extent))
+    return sc
 
 
 def _parse_obstacles(src: str, items: Any) -> list[CircleObstacle | RectObstacle]:
@@ -256,8 +294,9 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
         path = Path(cm["file"])
         if not path.is_absolute():
             path = (base_dir or Path.cwd()) / path
-        if not path.is_file():
-            raise ScenarioError(src, "costmap.file", f"no such file: {path}")
+        problem = file_problem(path)
+        if problem:
+            raise ScenarioError(src, "costmap.file", f"{path}: {problem}")
         cm["file"] = str(path.resolve())
     if cm["interpolation"] not in ("gp", "bilinear"):
         raise ScenarioError(src, "costmap.interpolation",
@@ -301,6 +340,9 @@ def _canonical(data, tables, spec: CostMapSpec, obstacles) -> dict[str, Any]:
             cm.pop("extent", None)
     out["costmap"] = {k: v for k, v in cm.items() if v is not None}
     out["planner"] = {k: v for k, v in tables["planner"].items() if v is not None}
+    limits = {k: v for k, v in tables["limits"].items() if v is not None}
+    if limits:
+        out["limits"] = limits
     obs = []
     for o in obstacles:
         if isinstance(o, CircleObstacle):
@@ -354,17 +396,37 @@ def scenario_sets() -> dict[str, list[str]]:
     return sets
 
 
+def file_problem(path: str | Path) -> str | None:
+    """Why ``path`` cannot be read as a data file (one phrase), or None if it is a readable regular file."""
+    path = Path(path)
+    if path.is_symlink() and not path.exists():
+        return f"a broken symbolic link (to {os.readlink(path)})"
+    if not path.exists():
+        return "no such file"
+    if path.is_dir():
+        return "a directory, not a file"
+    if not path.is_file():
+        kind = "a FIFO" if stat.S_ISFIFO(path.stat().st_mode) else "a special file"
+        return f"{kind}, not a regular file"
+    if not os.access(path, os.R_OK):
+        return "not readable (permission denied)"
+    return None
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name, or a scenario TOML file by path; raises :class:`ScenarioError`."""
     builtins = builtin_scenarios()
     text_name = str(name_or_path)
     path = Path(name_or_path)
-    if text_name in builtins and not path.exists():
+    if text_name in builtins and not path.exists() and not path.is_symlink():
         path = builtins[text_name]
-    elif not path.exists():
+    elif not path.exists() and not path.is_symlink():
         raise ScenarioError(text_name, "scenario", "no such file and no built-in scenario of that name "
                             f"(built-in: {', '.join(builtins)})")
     src = str(path) if text_name not in builtins else f"{text_name} ({path.name})"
+    problem = file_problem(path)
+    if problem:
+        raise ScenarioError(src, "file", problem)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
