@@ -9,15 +9,18 @@ except through its budget. Same scenario, parameters and generator state: same r
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+import types
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-__all__ = ["Budget", "PlanResult", "Planner", "Tree", "make_planner", "planner_names", "register",
-           "result_from_controls"]
+__all__ = ["PARAM_RANGES", "Budget", "ParamError", "PlanResult", "Planner", "Range", "Tree", "check_params",
+           "make_planner", "planner_names", "register", "result_from_controls"]
 
 
 class Budget:
@@ -138,18 +141,143 @@ def planner_names() -> list[str]:
     return list(_REGISTRY)
 
 
+class ParamError(ValueError):
+    """A bad planner name or parameter value: ``str(err)`` is "planner <name>: <param>: <problem>" (or
+    "unknown planner ..."); ``param`` is None when the planner name itself is at fault."""
+
+    def __init__(self, planner: str, param: str | None, problem: str) -> None:
+        super().__init__(f"planner {planner}: {param}: {problem}" if param else problem)
+        self.planner, self.param, self.problem = planner, param, problem
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed values of a numeric parameter: ``lo``/``hi`` bounds (None: unbounded), open or closed."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, x: float) -> bool:
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return not (self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi))
+
+    def __str__(self) -> str:
+        if self.hi is None:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        return f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+
+
+POSITIVE = Range(0.0, lo_open=True)
+NON_NEGATIVE = Range(0.0)
+FRACTION = Range(0.0, 1.0)
+
+# The allowed values of planner parameters, by field name (the names mean the same in every planner; the
+# planner modules' docstrings say what each does). Every number not listed must be > 0 (counts, durations,
+# distances, weights); str fields list their choices; tuple fields are checked element by element and, for
+# (lo, hi) pairs, lo <= hi. A parameter class may state its own ``RANGES`` class attribute (same form),
+# which takes precedence.
+PARAM_RANGES: dict[str, Range | tuple[str, ...]] = {
+    "goal_bias": FRACTION, "smoothing": FRACTION, "accept_floor": FRACTION,
+    "rho": Range(0.0, 1.0, lo_open=True), "goal_shrink": Range(0.0, 1.0, lo_open=True),
+    "w_a": NON_NEGATIVE, "w_a_near": NON_NEGATIVE, "eps_b": NON_NEGATIVE, "collapse_std": NON_NEGATIVE,
+    "heuristic_weight": NON_NEGATIVE, "record_samples": NON_NEGATIVE, "heading_bins": Range(4.0),
+    "margin_s": NON_NEGATIVE, "reserve_s": NON_NEGATIVE, "fine_reserve_s": NON_NEGATIVE,
+    "refine_iterations": NON_NEGATIVE, "refine_polish_iterations": NON_NEGATIVE,
+    "refine_zone_weight": NON_NEGATIVE, "refine_goal_weight": NON_NEGATIVE, "refine_bound_weight": NON_NEGATIVE,
+    "refine_zone_margin": NON_NEGATIVE, "refine_goal_margin": NON_NEGATIVE, "refine_bound_margin": NON_NEGATIVE,
+    "elite_key": ("mean_cost", "cost"), "refine_surface": ("grid", "exact"),
+}
+
+
+def _range_of(params_cls: type, name: str) -> Range | tuple[str, ...]:
+    own = getattr(params_cls, "RANGES", None) or {}
+    return own.get(name, PARAM_RANGES.get(name, POSITIVE))
+
+
+def _coerce(name: str, value: Any, hint: Any, allowed: Range | tuple[str, ...], where: str) -> Any:
+    # where: the planner's name, for the message
+    """``value`` checked against the field's type ``hint`` and range, converted (JSON lists -> tuples,
+    integral floats -> int); raises :class:`ParamError` saying what was expected."""
+    def fail(expected: str) -> ParamError:
+        return ParamError(where, name, f"expected {expected}, got {value!r}")
+
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) == 1:
+            return _coerce(name, value, inner[0], allowed, where)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise fail("true or false")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise fail("a string")
+        if isinstance(allowed, tuple) and value not in allowed:
+            raise fail(" or ".join(repr(c) for c in allowed))
+        return value
+    if hint in (int, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if hint is int and ok and isinstance(value, float):
+            ok = value.is_integer()
+            value = int(value) if ok else value
+        rng = allowed if isinstance(allowed, Range) else POSITIVE
+        what = "an integer" if hint is int else "a finite number"
+        if not ok or not rng.contains(value):
+            raise fail(f"{what} {'>= 1' if hint is int and rng == POSITIVE else rng}")
+        return int(value) if hint is int else float(value)
+    if origin is tuple:
+        if not isinstance(value, list | tuple) or not value:
+            raise fail("a list of numbers, e.g. [1, 2]")
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = [_coerce(name, v, args[0], allowed, where) for v in value]
+        elif len(value) != len(args):
+            raise fail(f"a list of {len(args)} numbers")
+        else:
+            items = [_coerce(name, v, a, allowed, where) for v, a in zip(value, args, strict=True)]
+            if len(items) == 2 and items[0] > items[1]:
+                raise fail("a pair [lo, hi] with lo <= hi")
+        return tuple(items)
+    return value  # a type this check does not know: left to the dataclass
+
+
+def check_params(name: str, params_cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Validate ``overrides`` of planner ``name`` against ``params_cls``'s field types and :data:`PARAM_RANGES`;
+    returns them converted (lists to tuples, integral floats to int). Raises :class:`ParamError`."""
+    known = {f.name: f for f in dataclasses.fields(params_cls)}
+    hints = typing.get_type_hints(params_cls)
+    out = {}
+    for key, value in overrides.items():
+        if key not in known:
+            raise ParamError(name, key, f"unknown parameter (known: {', '.join(known)})")
+        out[key] = _coerce(key, value, hints.get(key), _range_of(params_cls, key), name)
+    return out
+
+
 def make_planner(name: str, **overrides: Any):
     """Build the planner ``name`` with its default parameters, overridden by ``overrides``.
 
-    Raises ValueError naming the planner or parameter when either is unknown or a value has the wrong type.
+    Raises :class:`ParamError` (a ValueError) naming the planner or parameter when either is unknown, or a
+    value has the wrong type or is out of its range (:func:`check_params`).
     """
     _load_all()
     if name not in _REGISTRY:
-        raise ValueError(f"unknown planner {name!r} (known: {', '.join(_REGISTRY)})")
+        raise ParamError(name, None, f"unknown planner {name!r} (known: {', '.join(_REGISTRY)})")
     cls, params_cls = _REGISTRY[name]
-    known = {f.name: f for f in dataclasses.fields(params_cls)}
-    for key in overrides:
-        if key not in known:
-            raise ValueError(f"planner {name}: unknown parameter {key!r} (known: {', '.join(known)})")
-    params = params_cls(**overrides)
-    return cls(params)
+    values = check_params(name, params_cls, overrides)
+    try:
+        planner = cls(params_cls(**values))
+        # refined planners build their refinement's parameters (and its checks) only when planning
+        if hasattr(planner, "refine_params"):
+            planner.refine_params()
+    except (TypeError, ValueError) as exc:  # a check of the class itself (e.g. between two fields)
+        param, _, problem = str(exc).partition(": ")
+        if not problem or param not in values:
+            param, problem = ", ".join(values) or "parameters", str(exc)
+        raise ParamError(name, param, problem) from None
+    return planner
