@@ -1,15 +1,18 @@
 """Plan files: the JSON a planner run writes and the simulator executes.
 
-A plan file holds the scenario name, planner and parameters, seed, ``ts`` (s), ``v`` (m/s), ``start``
-(x m, y m, theta rad), the workspace, the control list ``u`` (rad/s, one per t_s), the states, J, the
-mean cost J / T, length (m), duration (s), success and run statistics. :func:`load_plan` validates the
-file's structure; :func:`check_plan_matches` checks that a plan belongs to a scenario (same start,
-workspace, t_s and v) and that its controls respect the scenario's bound. Problems raise
-:class:`PlanFileError`, whose message is one line naming the file, the field and the problem.
+A plan file holds the scenario name and digest (hashes of its parts, see :func:`scenario_digest`), planner
+and parameters, seed, ``ts`` (s), ``v`` (m/s), ``start`` (x m, y m, theta rad), the workspace, the control
+list ``u`` (rad/s, one per t_s), the states, J, the mean cost J / T, length (m), duration (s), success and
+run statistics. :func:`load_plan` validates the file's structure; :func:`check_plan_matches` checks that a
+plan belongs to a scenario (same name, same obstacles, cost map and task when the file records them, same
+start, workspace, t_s and v), that its controls respect the scenario's bound and still produce the file's
+states. Problems raise :class:`PlanFileError`, whose message is one line naming the file, the field and the
+problem.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -18,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json"]
+__all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json", "scenario_digest"]
 
 FORMAT = "costaware-plan/1"
 
@@ -49,6 +52,7 @@ class Plan:
     stats: dict[str, Any] = field(default_factory=dict)
     states: np.ndarray | None = None
     source: str = "<memory>"
+    scenario_digest: dict[str, str] = field(default_factory=dict)
 
 
 def _jsonable(value: Any) -> Any:
@@ -65,6 +69,24 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+_DIGEST_PARTS = {"obstacles": ("workspace", "obstacles", "zone"), "task": ("start", "goal", "objective", "robot")}
+_PART_NAMES = {"obstacles": "workspace or obstacles", "task": "start, goal, objective or robot",
+               "costmap": "cost map"}
+
+
+def scenario_digest(scenario) -> dict[str, str]:
+    """Short hashes of the parts of a scenario a plan depends on: ``obstacles`` (workspace, obstacles, zone),
+    ``task`` (start, goal, objective, robot) and ``costmap`` (the map's cache key: its spec, the workspace and
+    the data files' bytes). Two scenarios with equal digests give a plan the same J and feasibility."""
+    from planner.mapsource import _cache_key
+
+    raw = scenario.raw
+    out = {part: hashlib.sha256(json.dumps([raw.get(k) for k in keys], sort_keys=True, default=str).encode())
+           .hexdigest()[:16] for part, keys in _DIGEST_PARTS.items()}
+    out["costmap"] = _cache_key(scenario.costmap_spec, tuple(scenario.workspace.extent))[:16]
+    return out
+
+
 def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | None = None) -> dict[str, Any]:
     """The plan-file dictionary for a planner result on a scenario."""
     stats = dict(result.stats)
@@ -73,6 +95,7 @@ def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | 
     return _jsonable({
         "format": FORMAT,
         "scenario": scenario.name,
+        "scenario_digest": scenario_digest(scenario),
         "planner": result.planner,
         "params": result.params,
         "seed": seed,
@@ -112,13 +135,16 @@ def _vector(src: str, data: dict, key: str, length: int | None) -> np.ndarray:
 
 def load_plan(path: str | Path) -> Plan:
     """Read and structurally validate a plan file."""
+    from planner.scenario import file_problem
+
     src = str(path)
+    problem = file_problem(path)
+    if problem:
+        raise PlanFileError(src, "file", problem)
     try:
         data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise PlanFileError(src, "file", "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise PlanFileError(src, "file", f"cannot read: {exc}") from None
+        raise PlanFileError(src, "file", f"cannot read: {getattr(exc, 'strerror', None) or exc}") from None
     except json.JSONDecodeError as exc:
         raise PlanFileError(src, "json", f"malformed JSON: {exc.msg} at line {exc.lineno}") from None
     if not isinstance(data, dict):
@@ -144,25 +170,43 @@ def load_plan(path: str | Path) -> Plan:
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise PlanFileError(src, "seed", "expected an integer or null")
+    digest = data.get("scenario_digest") or {}
+    if not isinstance(digest, dict) or not all(isinstance(v, str) for v in digest.values()):
+        raise PlanFileError(src, "scenario_digest", "expected an object of strings")
     return Plan(
         scenario=data["scenario"], planner=data["planner"], seed=seed, ts=ts, v=v,
         start=tuple(_vector(src, data, "start", 3)), workspace=tuple(_vector(src, data, "workspace", 4)),
         u=u, cost=_number(src, data, "J"), mean_cost=_number(src, data, "mean_cost"),
         length=_number(src, data, "length"), duration=_number(src, data, "duration"),
         success=bool(data.get("success")), params=data.get("params") or {}, stats=data.get("stats") or {},
-        states=states_arr, source=src,
+        states=states_arr, source=src, scenario_digest=digest,
     )
 
 
+def _fmt(values) -> str:
+    return "(" + ", ".join(f"{float(v):g}" for v in values) + ")"
+
+
 def check_plan_matches(plan: Plan, scenario, tol: float = 1e-9) -> None:
-    """Raise PlanFileError unless the plan belongs to the scenario and its controls are in bounds."""
+    """Raise PlanFileError unless the plan belongs to the scenario, its controls are in bounds and (when the
+    file has states) they still produce the file's states."""
     src = plan.source
+    if plan.scenario != scenario.name:
+        raise PlanFileError(src, "scenario", f"the plan was made for scenario {plan.scenario!r}, not "
+                            f"{scenario.name!r}; plan again on it (costaware plan {scenario.name} --out FILE)")
+    if plan.scenario_digest:
+        mine = scenario_digest(scenario)
+        differ = [_PART_NAMES[part] for part in mine
+                  if part in plan.scenario_digest and plan.scenario_digest[part] != mine[part]]
+        if differ:
+            raise PlanFileError(src, "scenario_digest", f"the plan was made for another version of scenario "
+                                f"{scenario.name!r}: its {' and its '.join(differ)} changed since; plan again")
     if not np.allclose(plan.start, scenario.start, atol=1e-9, rtol=0):
-        raise PlanFileError(src, "start", f"{list(plan.start)} differs from the scenario's start "
-                            f"{list(scenario.start)} ({scenario.name})")
+        raise PlanFileError(src, "start", f"{_fmt(plan.start)} differs from the scenario's start "
+                            f"{_fmt(scenario.start)} ({scenario.name})")
     if not np.allclose(plan.workspace, scenario.workspace.extent, atol=1e-9, rtol=0):
-        raise PlanFileError(src, "workspace", f"{list(plan.workspace)} differs from the scenario's workspace "
-                            f"{list(scenario.workspace.extent)} ({scenario.name})")
+        raise PlanFileError(src, "workspace", f"{_fmt(plan.workspace)} differs from the scenario's workspace "
+                            f"{_fmt(scenario.workspace.extent)} ({scenario.name})")
     if abs(plan.ts - scenario.car.ts) > tol:
         raise PlanFileError(src, "ts", f"{plan.ts} s differs from the scenario's t_s = {scenario.car.ts} s")
     if abs(plan.v - scenario.car.speed) > tol:
@@ -172,3 +216,10 @@ def check_plan_matches(plan: Plan, scenario, tol: float = 1e-9) -> None:
         k = int(np.argmax(np.abs(plan.u)))
         raise PlanFileError(src, f"u[{k}]", f"|u| = {worst:.6g} rad/s exceeds the bound "
                             f"{scenario.car.max_turn_rate:.6g} rad/s")
+    if plan.states is not None:
+        rolled = scenario.car.rollout(np.array(scenario.start), plan.u)[0]
+        err = np.abs(rolled[:, :2] - plan.states[:, :2]).max(axis=1)
+        if err.max() > 1e-6:
+            k = int(np.argmax(err > 1e-6)) - 1
+            raise PlanFileError(src, "u", f"the controls do not produce the file's states (they part at period "
+                                f"{max(k, 0)}): the controls were edited after planning; plan again")

@@ -103,7 +103,7 @@ def test_sim_rejects_plan_of_another_map_and_malformed_json(plan_file, tmp_path,
     (tmp_path / "other.toml").write_text(_dump_toml(other))
     capsys.readouterr()
     assert main(["sim", str(tmp_path / "other.toml"), "--plan", str(_write(tmp_path, doc)), "--no-rrd"]) == 2
-    assert "another cost map" in capsys.readouterr().err
+    assert "its cost map changed" in capsys.readouterr().err
     assert main(["sim", "smooth-1", "--plan", str(_write(tmp_path, "{not json")), "--no-rrd"]) == 2
     assert "malformed JSON" in capsys.readouterr().err
     assert main(["sim", "smooth-1", "--plan", str(tmp_path / "missing.json"), "--no-rrd"]) == 2

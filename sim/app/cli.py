@@ -1,12 +1,16 @@
 """The ``costaware`` command line: parse, call, print. Every failure of the user's input is one line on
-stderr and exit code 2; nothing is half-written (outputs go to a temporary name and are renamed).
+stderr and exit code 2; nothing is half-written (outputs go to a temporary name and are renamed), and every
+output is checked (its folder exists and is writable, the name is not a directory) before any planning.
+Files the command writes get the user's umask. Ctrl-C ends a command with exit code 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import sqlite3
 import sys
 import tempfile
 import time
@@ -28,26 +32,114 @@ class UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2, no usage dump
-        raise UsageError(f"{self.prog}: {message}")
+        command = self.prog.partition(" ")[2]  # "plan" for "costaware plan"; "" for the top level
+        raise UsageError(f"{command}: {message}" if command else message)
 
 
-def atomic_write(path: str | Path, write: Callable[[Any], None], mode: str = "w") -> Path:
+# ------------------------------------------------------------------------------------------- argument types
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _pos_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number of seconds, got {text!r}")
+    return value
+
+
+def _name(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a name, got an empty string")
+    return text
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def check_output(path: str | Path, flag: str) -> Path:
+    """Check, before any work, that ``path`` can be written: not a directory, in an existing writable folder.
+
+    Raises UsageError (one line naming the flag and the path)."""
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory; give a file name")
+    if path.exists() and not path.is_file():
+        raise UsageError(f"{flag} {path}: exists and is not a regular file")
+    folder = path.parent if str(path.parent) else Path(".")
+    check_folder(folder, flag, create=False, label=str(path))
+    return path
+
+
+def check_folder(folder: str | Path, flag: str, create: bool = True, label: str | None = None) -> Path:
+    """Check that ``folder`` is a writable folder, or (if ``create``) that it can be made (its nearest
+    existing parent is a writable folder; it is made when written to). Raises UsageError naming ``flag``
+    and ``label`` (default: the folder)."""
+    folder = Path(folder)
+    flag = f"{flag} {label or folder}"
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{flag}: {folder} is not a folder")
+    probe_in = folder
+    if not folder.exists():
+        if not create:
+            raise UsageError(f"{flag}: the folder {folder} does not exist")
+        probe_in = folder.absolute().parent
+        while not probe_in.exists():
+            probe_in = probe_in.parent
+        if not probe_in.is_dir():
+            raise UsageError(f"{flag}: cannot create the folder: {probe_in} is not a folder")
+    try:  # the real test (permissions, read-only file systems, root): create and remove a file
+        fd, probe = tempfile.mkstemp(dir=probe_in, prefix=".costaware-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        what = f"write in the folder {folder}" if probe_in == folder else f"create the folder in {probe_in}"
+        raise UsageError(f"{flag}: cannot {what}: {exc.strerror}") from None
+    return folder
+
+
+def atomic_write(path: str | Path, write: Callable[[Any], None], mode: str = "w", flag: str = "--out") -> Path:
     """Write a file through ``write(fh)`` to a temporary name in the same folder, then rename it.
 
-    A failure or Ctrl-C leaves no file under the final name. Raises UsageError if the folder is unusable.
+    A failure or Ctrl-C leaves no file under the final name and no temporary file. The file gets the user's
+    umask (as if created by ``open``). Raises UsageError if the path or its folder is unusable.
     """
-    path = Path(path)
+    path = check_output(path, flag)
     folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise UsageError(f"{path}: the folder {folder} does not exist")
     try:
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".part")
     except OSError as exc:
-        raise UsageError(f"{path}: cannot write in {folder}: {exc.strerror}") from None
+        raise UsageError(f"{flag} {path}: cannot write in {folder}: {exc.strerror}") from None
     try:
         with os.fdopen(fd, mode) as fh:
             write(fh)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise UsageError(f"{flag} {path}: cannot write: {exc.strerror}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -105,6 +197,7 @@ def cmd_scenario_export(args: argparse.Namespace) -> int:
     from planner.world import RectObstacle
 
     sc = _load(args.name)
+    check_output(args.out, "--out")
     if any(isinstance(o, RectObstacle) for o in sc.world.obstacles):
         raise UsageError(f"{sc.source}: obstacles: the .npz export holds circles only and this scenario has "
                          "rectangles; export a scenario with circular obstacles")
@@ -139,16 +232,20 @@ def _parse_assignments(items: list[str] | None, flag: str) -> dict[str, Any]:
     return out
 
 
-def _make_planner(name: str, params: dict[str, Any]):
+def _make_planner(name: str, params: dict[str, Any], from_flag: bool = True):
     from planner.planners import make_planner
+    from planner.planners.base import ParamError
 
     try:
         return make_planner(name, **params)
-    except (ValueError, TypeError) as exc:
-        raise UsageError(f"--planner/--param: {exc}") from None
+    except ParamError as exc:
+        if exc.param is None:
+            raise UsageError(f"--planner: {exc}" if from_flag else str(exc)) from None
+        raise UsageError(f"--param {exc.param}: planner {name}: {exc.problem}") from None
 
 
 def _budget_args(args: argparse.Namespace, sc) -> tuple[float | None, int | None]:
+    """The budget: the flags (validated by their argparse types), else the scenario's (validated on load)."""
     deadline, runs = args.deadline, args.runs
     if deadline is not None and runs is not None:
         raise UsageError("--deadline and --runs are exclusive: give one budget")
@@ -157,21 +254,28 @@ def _budget_args(args: argparse.Namespace, sc) -> tuple[float | None, int | None
         runs = sc.planner.get("runs")
         if runs is not None:
             deadline = None
-    if deadline is not None and not (deadline > 0 and deadline < float("inf")):
-        raise UsageError(f"--deadline: expected a positive number of seconds, got {deadline}")
-    if runs is not None and runs < 1:
-        raise UsageError(f"--runs: expected a positive number of runs, got {runs}")
     return deadline, runs
 
 
-def _plan(args: argparse.Namespace, sc):
+def _prepare_plan(args: argparse.Namespace, sc):
+    """Everything about planning that can be checked before it starts: the planner and its parameters, the
+    budget, and the sizes the planner implies on this scenario. Returns (name, seed, planner, budget)."""
+    from planner.limits import planner_estimates
+
+    from_flag = args.planner is not None
+    name = args.planner if from_flag else (sc.planner.get("name") or DEFAULT_PLANNER)
+    seed = args.seed if args.seed is not None else int(sc.planner.get("seed", 0))
+    planner = _make_planner(name, _parse_assignments(args.param, "--param"), from_flag)
+    budget = _budget_args(args, sc)
+    sc.check_sizes(planner_estimates(planner, sc.workspace.extent))
+    return name, seed, planner, budget
+
+
+def _plan(args: argparse.Namespace, sc, prepared=None):
     """Run the deadline protocol for the chosen planner; returns (planner name, seed, protocol result)."""
     from planner.protocol import run_until
 
-    name = args.planner or sc.planner.get("name") or DEFAULT_PLANNER
-    seed = args.seed if args.seed is not None else int(sc.planner.get("seed", 0))
-    planner = _make_planner(name, _parse_assignments(args.param, "--param"))
-    deadline, runs = _budget_args(args, sc)
+    name, seed, planner, (deadline, runs) = prepared or _prepare_plan(args, sc)
     return name, seed, run_until(planner, sc, seed, deadline_s=deadline, runs=runs)
 
 
@@ -203,7 +307,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from planner.planfile import plan_to_json
 
     sc = _load(args.scenario)
-    name, seed, proto = _plan(args, sc)
+    prepared = _prepare_plan(args, sc)
+    for flag, path in (("--out", args.out), ("--rrd", args.rrd)):  # before the planning deadline, not after
+        if path:
+            check_output(path, flag)
+    name, seed, proto = _plan(args, sc, prepared)
     best = proto.best
     doc = plan_to_json(sc, best, seed, _protocol_json(proto)) if best is not None else None
     if args.out:
@@ -258,10 +366,13 @@ def _perturbation(items: list[str] | None, seed: int):
         if key not in fields:
             raise UsageError(f"--perturb: unknown perturbation {key!r} (known: {', '.join(sorted(fields))})")
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise UsageError(f"--perturb: {key}: expected a number, got {value!r}")
+            raise UsageError(f"--perturb {key}: expected a number, got {value!r}")
     if not values:
         return None
-    return Perturbation(**{k: float(v) for k, v in values.items()}, rng=np.random.default_rng(seed))
+    try:
+        return Perturbation(**{k: float(v) for k, v in values.items()}, rng=np.random.default_rng(seed))
+    except ValueError as exc:
+        raise UsageError(f"--perturb {exc}") from None
 
 
 def _plan_from_file(path: str, sc):
@@ -276,9 +387,23 @@ def _plan_from_file(path: str, sc):
         raise UsageError(str(exc)) from None
     result = result_from_controls(plan.planner, plan.params, sc, plan.u, stats=plan.stats)
     if abs(result.cost - plan.cost) > 1e-6 * max(1.0, abs(plan.cost)):
-        raise UsageError(f"{path}: J: the file says {plan.cost:.6g} but the controls cost {result.cost:.6g} on "
-                         f"{sc.name}: the plan was made for another cost map")
+        cause = ("the file was edited after planning" if plan.scenario_digest else
+                 "the plan was made for another cost map, or the file was edited after planning")
+        raise UsageError(f"{path}: J: the file says {plan.cost:.6g} but its controls cost {result.cost:.6g} on "
+                         f"{sc.name}: {cause}")
     return plan.planner, plan.seed, result, None
+
+
+def _sim_outputs(args: argparse.Namespace) -> None:
+    """Check where the recordings go, before any planning."""
+    if args.no_rrd:
+        return
+    if args.rrd and not args.all:
+        check_output(args.rrd, "--rrd")
+    elif args.rrd:
+        check_folder(args.rrd, "--rrd")
+    else:
+        check_folder(args.logs_dir, "--logs-dir")
 
 
 def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
@@ -288,22 +413,25 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
     if args.plan:
         name, seed, best, proto = _plan_from_file(args.plan, sc)
     else:
-        name, seed, proto = _plan(args, sc)
+        prepared = _prepare_plan(args, sc)
+    seed_for_noise = (prepared[1] if not args.plan else seed) or 0
+    perturbation = _perturbation(args.perturb, seed_for_noise)  # checked before planning
+    if not args.plan:
+        name, seed, proto = _plan(args, sc, prepared)
         best = proto.best
         if best is None:
             raise NoPlanError(f"{sc.name}: {name} found no successful run in {proto.totals['runs']} runs; "
                               "nothing to simulate")
-    seed_for_noise = seed if seed is not None else 0
-    sim = simulate(sc, best.controls, mode="open" if args.open_loop else "closed",
-                   perturbation=_perturbation(args.perturb, seed_for_noise))
+    sim = simulate(sc, best.controls, mode="open" if args.open_loop else "closed", perturbation=perturbation)
     summary = sim_summary(sc, name, seed, best.cost, sim)
     if not args.no_rrd:
         from sim.recording.record import default_recording_path
 
-        if args.rrd and not getattr(args, "all", False):
+        explicit = bool(args.rrd and not args.all)
+        if explicit:
             path = Path(args.rrd)
         else:
-            folder = Path(args.rrd) if args.rrd and getattr(args, "all", False) else Path(args.logs_dir)
+            folder = Path(args.rrd) if args.rrd else Path(args.logs_dir)
             try:
                 folder.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
@@ -311,8 +439,10 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
             path = default_recording_path(sc.name, name, seed_for_noise, folder)
         t0 = time.perf_counter()
         params = vars_jsonable(args) | {"planner": name, "seed": seed, "scenario": sc.name}
+        # a generated name never replaces an existing recording (two runs started together get two files)
         summary["recording"] = str(_record(path, sc, plan=best, protocol=proto, sim=sim, summary=summary,
-                                           running_cost=sc.objective.running_cost, params=params))
+                                           running_cost=sc.objective.running_cost, params=params,
+                                           exclusive=not explicit))
         summary["recording_write_s"] = time.perf_counter() - t0
     return summary
 
@@ -360,6 +490,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         names = sets[args.set]
     else:
         names = [args.scenario or DEFAULT_SCENARIO]
+    _sim_outputs(args)
     rows = []
     progress = _Progress(len(names), enabled=args.all and not args.json)
     for i, name in enumerate(names):
@@ -412,6 +543,7 @@ def cmd_sim_model(args: argparse.Namespace) -> int:
     from sim.execution.arena import arena_xml
 
     sc = _load(args.scenario)
+    check_output(args.out, "--out")
     try:
         xml = arena_xml(sc.world)
     except ValueError as exc:
@@ -427,15 +559,19 @@ def cmd_logs_list(args: argparse.Namespace) -> int:
 
     folder = Path(args.dir)
     if not folder.is_dir():
-        raise UsageError(f"{folder}: no such folder")
+        raise UsageError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}")
     rows = list_recordings(folder)
     print(json.dumps(rows) if args.json else format_list(rows))
     return 0
 
 
 def cmd_logs_show(args: argparse.Namespace) -> int:
+    from planner.scenario import file_problem
     from sim.recording.logs import RecordingReadError, format_show, show_recording
 
+    problem = file_problem(args.file)
+    if problem:
+        raise UsageError(f"{args.file}: {problem}")
     try:
         info = show_recording(args.file)
     except RecordingReadError as exc:
@@ -445,9 +581,11 @@ def cmd_logs_show(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------- reference
 def cmd_reference(args: argparse.Namespace) -> int:
+    from planner.limits import reference_estimates
     from planner.reference import reference_report
 
     sc = _load(args.scenario)
+    sc.check_sizes(reference_estimates(sc.workspace.extent))
     if not args.json and sys.stderr.isatty():
         sys.stderr.write(f"{sc.name}: fast-marching lower bound at 0.1 and 0.05 m, then the lattice A* reference ...\n")
     rep = reference_report(sc, quiet=not args.verbose)
@@ -481,29 +619,25 @@ def cmd_bench_perf(args: argparse.Namespace) -> int:
 def _csv(text: str | None, flag: str, cast=str) -> list | None:
     if text is None:
         return None
+    parts = [x.strip() for x in text.split(",")]
+    if any(not x for x in parts):
+        raise UsageError(f"{flag}: expected a comma-separated list without empty items, got {text!r}")
     try:
-        items = [cast(x.strip()) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise UsageError(f"{flag}: expected a comma-separated list, got {text!r}") from None
-    if not items:
-        raise UsageError(f"{flag}: the list is empty")
-    return items
+        return [cast(x) for x in parts]
+    except (ValueError, argparse.ArgumentTypeError) as exc:
+        raise UsageError(f"{flag}: {exc}") from None
 
 
 def cmd_bench_paper(args: argparse.Namespace) -> int:
-    from sim.app.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, bench_paper
+    from sim.app.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, ResultsFileError, bench_paper
 
     if args.deadlines is not None and args.runs is not None:
         raise UsageError("--deadlines and --runs are exclusive")
     if args.workers is not None and args.scheduler is not None:
         raise UsageError("--workers and --scheduler are exclusive")
-    deadlines = _csv(args.deadlines, "--deadlines", float) or list(PAPER_DEADLINES)
-    if any(not (d > 0) for d in deadlines):
-        raise UsageError(f"--deadlines: expected positive seconds, got {args.deadlines}")
-    for flag, value in (("--runs", args.runs), ("--trials", args.trials), ("--workers", args.workers)):
-        if value is not None and value < 1:
-            raise UsageError(f"{flag}: expected a positive integer, got {value}")
+    deadlines = _csv(args.deadlines, "--deadlines", _seconds) or list(PAPER_DEADLINES)
     out = args.out or f"results/{args.set}"
+    check_folder(out, "--out")
     try:
         summary = bench_paper(out, scenarios=_csv(args.scenarios, "--scenarios"), scenario_set=args.set,
                               planners=_csv(args.planners, "--planners") or list(PAPER_PLANNERS),
@@ -511,7 +645,7 @@ def cmd_bench_paper(args: argparse.Namespace) -> int:
                               scheduler=args.scheduler, resume=args.resume, base_seed=args.seed,
                               simulate=not args.no_sim, reference=not args.no_reference,
                               progress=sys.stderr.isatty())
-    except (ValueError, FileExistsError) as exc:
+    except (ValueError, FileExistsError, ResultsFileError) as exc:
         raise UsageError(str(exc)) from None
     print(f"sweep: {summary['ran']} tasks run, {summary['skipped']} already done, {len(summary['errors'])} errors, "
           f"{summary['wall_s']:.1f} s; results in {Path(out) / 'results.sqlite'}")
@@ -522,25 +656,81 @@ def cmd_bench_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_report(args: argparse.Namespace) -> int:
+    import shutil
+
     from sim.app.bench.ompl_export import export_ompl
     from sim.app.bench.report import bench_report
+    from sim.app.bench.sweep import RESULTS_NAME, ResultsFileError, check_results
 
     folder = Path(args.dir)
-    if not (folder / "results.sqlite").is_file():
-        raise UsageError(f"{folder}: no results.sqlite here (run costaware bench paper --out {folder} first)")
-    made = bench_report(folder)
-    ompl = export_ompl(folder)
+    if not folder.is_dir():
+        raise UsageError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}")
+    if not (folder / RESULTS_NAME).is_file():
+        raise UsageError(f"{folder}: no {RESULTS_NAME} here (run costaware bench paper --out {folder} first)")
+    try:
+        check_results(folder / RESULTS_NAME)
+    except ResultsFileError as exc:
+        raise UsageError(str(exc)) from None
+    check_folder(folder, "bench report")
+    # The report is made in a staging folder beside the results and each file is then renamed into place:
+    # an interrupted or failed report leaves the previous one (or nothing), never a half-written file.
+    stage = Path(tempfile.mkdtemp(dir=folder, prefix=".report-"))
+    try:
+        os.symlink(os.path.abspath(folder / RESULTS_NAME), stage / RESULTS_NAME)
+        try:
+            made = bench_report(stage)
+            ompl = export_ompl(stage)
+        except sqlite3.DatabaseError as exc:
+            raise UsageError(f"{folder / RESULTS_NAME}: cannot read the results: {exc}") from None
+        (stage / RESULTS_NAME).unlink()
+        mask = _umask()
+        for src in sorted(stage.rglob("*")):
+            dst = folder / src.relative_to(stage)
+            if src.is_dir():
+                dst.mkdir(exist_ok=True)
+            else:
+                os.chmod(src, 0o666 & ~mask)
+                os.replace(src, dst)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
     print(f"wrote {folder / 'report.md'} and {len(made.get('figures', []))} figures; OMPL benchmark files in "
           f"{folder / 'ompl'} ({len(ompl.get('logs', []))} logs + benchmark.db)")
     return 0
 
 
+# ------------------------------------------------------------------------------------------- cache
+def cmd_cache_list(args: argparse.Namespace) -> int:
+    from planner.mapsource import cache_dir, cache_entries, cache_policy
+
+    rows = cache_entries()
+    max_entry, max_total = cache_policy()
+    if args.json:
+        print(json.dumps({"dir": str(cache_dir()), "max_entry_bytes": max_entry, "max_total_bytes": max_total,
+                          "entries": rows}))
+        return 0
+    total = sum(r["size_bytes"] for r in rows)
+    print(f"{cache_dir()}: {len(rows)} cost maps, {total / 1e6:.1f} MB (limits: {max_entry / 1e6:g} MB per map, "
+          f"{max_total / 1e6:g} MB in all)")
+    for r in rows:
+        used = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["last_used"]))
+        print(f"  {r['size_bytes'] / 1e6:8.1f} MB  {used}  {Path(r['path']).name}  {r['describes'] or ''}")
+    return 0
+
+
+def cmd_cache_clear(args: argparse.Namespace) -> int:
+    from planner.mapsource import cache_dir, clear_cache
+
+    n, freed = clear_cache()
+    print(f"{cache_dir()}: removed {n} files, {freed / 1e6:.1f} MB")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------- main
 def _add_plan_options(a: argparse.ArgumentParser) -> None:
-    a.add_argument("--planner", help=f"planner name (default: the scenario's, else {DEFAULT_PLANNER})")
-    a.add_argument("--deadline", type=float, help="deadline protocol: restart runs until this many seconds")
-    a.add_argument("--runs", type=int, help="reproducible budget: exactly this many runs")
-    a.add_argument("--seed", type=int, help="trial seed (default: the scenario's, else 0)")
+    a.add_argument("--planner", type=_name, help=f"planner name (default: the scenario's, else {DEFAULT_PLANNER})")
+    a.add_argument("--deadline", type=_seconds, help="deadline protocol: restart runs until this many seconds")
+    a.add_argument("--runs", type=_pos_int, help="reproducible budget: exactly this many runs")
+    a.add_argument("--seed", type=_nonneg_int, help="trial seed, an integer >= 0 (default: the scenario's, else 0)")
     a.add_argument("--param", action="append", metavar="KEY=VALUE", help="planner parameter override")
 
 
@@ -591,10 +781,13 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--set", default="paper", help="scenario set for --all (default: paper)")
     a.set_defaults(func=cmd_sim)
 
-    a = sub.add_parser("sim-model", help=argparse.SUPPRESS)
-    a.add_argument("scenario")
-    a.add_argument("--out", required=True)
-    a.set_defaults(func=cmd_sim_model)
+    a = sub.add_parser("cache", help="list or clear the cost-map cache")
+    cs = a.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    c = cs.add_parser("list", help="cached maps, their sizes and last use, and the cache policy")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_cache_list)
+    c = cs.add_parser("clear", help="remove every cached map")
+    c.set_defaults(func=cmd_cache_clear)
 
     lg = sub.add_parser("logs", help="inspect recordings headless")
     lgs = lg.add_subparsers(dest="action", required=True, parser_class=_Parser)
@@ -623,10 +816,11 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (instead of --set)")
     a.add_argument("--planners", help="comma-separated planner names (default: b-rrt,ca-rrt,cepp,ce-rrt)")
     a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 2,4,6,8,10)")
-    a.add_argument("--runs", type=int, help="a fixed number of runs per trial instead of deadlines (reproducible)")
-    a.add_argument("--trials", type=int, default=10)
-    a.add_argument("--seed", type=int, default=0, help="base seed of the trial seeds")
-    a.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
+    a.add_argument("--runs", type=_pos_int,
+                   help="a fixed number of runs per trial instead of deadlines (reproducible)")
+    a.add_argument("--trials", type=_pos_int, default=10)
+    a.add_argument("--seed", type=_nonneg_int, default=0, help="base seed of the trial seeds (an integer >= 0)")
+    a.add_argument("--workers", type=_pos_int, help="local processes (default: the number of cores)")
     a.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
     a.add_argument("--out", help="results folder (default: results/<set>)")
     a.add_argument("--resume", action="store_true", help="skip what the results file already holds")
@@ -639,20 +833,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def build_sim_model_parser() -> argparse.ArgumentParser:
+    """``costaware sim model``: a sub-action of ``sim``, whose first positional (the scenario) is free, so it
+    is parsed on its own (and listed in ``costaware sim --help``)."""
+    a = _Parser(prog="costaware sim model", description="Write the arena MJCF of a scenario (robot, floor, "
+                "walls, one geom per obstacle), for MuJoCo's viewer.")
+    a.add_argument("scenario")
+    a.add_argument("--out", required=True)
+    a.set_defaults(func=cmd_sim_model)
+    return a
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from planner.mapsource import CacheConfigError
     from planner.scenario import ScenarioError
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:2] == ["sim", "model"]:  # "sim model" is a sub-action of "sim", whose first positional is free
-        argv = ["sim-model", *argv[2:]]
     try:
-        args = build_parser().parse_args(argv)
+        if argv[:2] == ["sim", "model"]:
+            args = build_sim_model_parser().parse_args(argv[2:])
+        else:
+            args = build_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, ScenarioError) as exc:
+    except (UsageError, ScenarioError, CacheConfigError) as exc:
         print(f"costaware: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except NoPlanError as exc:
         print(f"costaware: {exc}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:
+        print(f"costaware: out of memory{': ' + str(exc) if str(exc) else ''} (see the [limits] table of the "
+              "README)", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("costaware: interrupted", file=sys.stderr)

@@ -79,6 +79,9 @@ class Perturbation:
             each wheel speed command at every control tick (rad/s).
         rng: generator for the actuator noise; None -> np.random.default_rng(0).
         payload_kg: rigid payload added on top of the chassis (kg).
+
+    Every number must be finite; wheel_radius_mismatch > -1 (a positive radius), floor_friction_scale,
+    actuator_noise_rad_s and payload_kg >= 0. A ValueError names the field otherwise.
     """
 
     offset_x_m: float = 0.0
@@ -89,6 +92,19 @@ class Perturbation:
     actuator_noise_rad_s: float = 0.0
     rng: np.random.Generator | None = None
     payload_kg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("offset_x_m", "offset_y_m", "offset_theta_rad", "wheel_radius_mismatch",
+                     "floor_friction_scale", "actuator_noise_rad_s", "payload_kg"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        if not self.wheel_radius_mismatch > -1.0:
+            raise ValueError(f"wheel_radius_mismatch: expected > -1 (the true radius is nominal x (1 + this)), "
+                             f"got {self.wheel_radius_mismatch}")
+        for name in ("floor_friction_scale", "actuator_noise_rad_s", "payload_kg"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)

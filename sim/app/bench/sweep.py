@@ -17,7 +17,12 @@ The best plan of each trial (lowest J / T, the objective of the paper's tables) 
 closed loop; J_sim and the tracking errors are stored beside J_plan. The reference (lower bound by fast
 marching and the lattice A* plan) is computed once per scenario, as a task of its own.
 
-Results file ``<out>/results.sqlite`` (stdlib sqlite3, WAL, one commit per finished task):
+Results file ``<out>/results.sqlite`` (stdlib sqlite3, one commit per finished task). It uses SQLite's
+rollback journal (``journal_mode=DELETE``, ``synchronous=FULL``), not WAL: after every commit the main file
+is complete on its own, so ``results.sqlite`` alone is the result (copy it, mail it, open it read-only).
+Only while a commit is being written does ``results.sqlite-journal`` exist; if the machine or the process
+dies at that moment, keep the journal beside the file: SQLite rolls the unfinished commit back on the next
+open. (Files of older versions in WAL mode are converted, their ``-wal`` data included, when resumed.)
 
 - ``meta(key, value)``: ``config`` (JSON of :class:`SweepConfig`), ``versions``, ``machine``, ``created``.
 - ``scenarios``: one row per scenario with its reference: lower bound (chosen value, rule), lattice J,
@@ -35,6 +40,7 @@ Query it with ``sqlite3`` or ``pandas.read_sql("select * from results", sqlite3.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import socket
@@ -49,8 +55,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SweepConfig", "bench_paper", "derive_results", "open_results", "run_task", "sweep_tasks",
-           "trial_seed", "RESULTS_NAME"]
+__all__ = ["ResultsFileError", "SweepConfig", "bench_paper", "check_results", "derive_results", "open_results",
+           "run_task", "sweep_tasks", "trial_seed", "RESULTS_NAME"]
 
 RESULTS_NAME = "results.sqlite"
 PAPER_PLANNERS = ("b-rrt", "ca-rrt", "cepp", "ce-rrt")
@@ -127,12 +133,50 @@ CREATE TABLE IF NOT EXISTS results (
 """
 
 
+class ResultsFileError(ValueError):
+    """A results file that cannot be used (corrupt, not SQLite, no sweep in it); the message is one line."""
+
+
+_TABLES = ("meta", "scenarios", "trials", "runs", "results")
+
+
 def open_results(path: str | Path) -> sqlite3.Connection:
-    """Open (creating if needed) a results file with the sweep schema."""
-    conn = sqlite3.connect(str(path), timeout=30.0)
-    conn.execute("PRAGMA journal_mode=WAL")
-    conn.executescript(SCHEMA)
+    """Open (creating if needed) a results file with the sweep schema, in rollback-journal mode (the main file
+    is whole after every commit; see the module docstring). Raises :class:`ResultsFileError`."""
+    try:
+        conn = sqlite3.connect(str(path), timeout=30.0)
+        mode = conn.execute("PRAGMA journal_mode=DELETE").fetchone()[0]
+        if mode.lower() != "delete":
+            raise sqlite3.OperationalError(f"journal mode stays {mode!r} (another process has it open?)")
+        conn.execute("PRAGMA synchronous=FULL")
+        conn.executescript(SCHEMA)
+    except sqlite3.DatabaseError as exc:
+        raise ResultsFileError(f"{path}: not a usable results file: {exc}") from None
     return conn
+
+
+def check_results(path: str | Path) -> None:
+    """Raise :class:`ResultsFileError` (one line) unless ``path`` is an intact results file holding a sweep."""
+    path = Path(path)
+    try:
+        conn = sqlite3.connect(str(path), timeout=30.0)
+        try:
+            problems = [r[0] for r in conn.execute("PRAGMA quick_check").fetchall()]
+            if problems != ["ok"]:
+                raise ResultsFileError(f"{path}: the file is damaged ({problems[0]})")
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            missing = [t for t in _TABLES if t not in tables]
+            config = None if missing else conn.execute("SELECT value FROM meta WHERE key='config'").fetchone()
+        finally:
+            conn.close()
+    except sqlite3.DatabaseError as exc:
+        raise ResultsFileError(f"{path}: not a results file ({exc})") from None
+    if missing or config is None:
+        wal = path.with_name(path.name + "-wal")
+        hint = ("" if wal.exists() else "; a copy of a sweep killed under an older costaware needs its "
+                f"{wal.name} file too")
+        raise ResultsFileError(f"{path}: holds no sweep (no {missing[0] if missing else 'config'} "
+                               f"{'table' if missing else 'entry'}){hint}")
 
 
 def _versions() -> dict[str, str]:
@@ -363,6 +407,32 @@ def _write_meta(conn: sqlite3.Connection, config: SweepConfig, resume: bool) -> 
                      (str(int(stored.get("resumed", "-1")) + 1) if "config" in stored else "0",))
 
 
+def _check_sizes(scenarios: Iterable[str], planners: Iterable[str], reference: bool) -> None:
+    """Refuse, before any task runs, a scenario too large for a planner or for the reference
+    (:mod:`planner.limits`); raises :class:`~planner.scenario.ScenarioError`."""
+    from planner.limits import planner_estimates, reference_estimates
+    from planner.planners.base import make_planner
+
+    for s in scenarios:
+        sc = _scenario(s)
+        ws = sc.workspace.extent
+        for p in planners:
+            sc.check_sizes(planner_estimates(make_planner(p), ws))
+        if reference:
+            sc.check_sizes(reference_estimates(ws))
+
+
+def _check_openable(path: Path) -> None:
+    try:
+        conn = sqlite3.connect(str(path), timeout=30.0)
+        try:
+            conn.execute("SELECT name FROM sqlite_master").fetchall()
+        finally:
+            conn.close()
+    except sqlite3.DatabaseError as exc:
+        raise ResultsFileError(f"{path}: not a results file ({exc}); choose another --out") from None
+
+
 # ------------------------------------------------------------------------------------------- progress
 class Progress:
     """A one-line progress bar on stderr with the task count and an ETA; silent unless stderr is a tty."""
@@ -472,12 +542,24 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
             raise ValueError(f"bench paper: unknown planner {p!r} (known: {', '.join(known)})")
     if runs is not None:
         deadlines = None
+    if base_seed < 0:
+        raise ValueError(f"bench paper: the base seed must be an integer >= 0, got {base_seed}")
+    if deadlines is not None and not all(math.isfinite(float(d)) for d in deadlines):
+        raise ValueError(f"bench paper: deadlines must be finite seconds, got {list(deadlines)}")
     config = SweepConfig(scenarios=tuple(_scenario(s).name for s in scenarios), planners=planners,
                          deadlines=tuple(float(d) for d in deadlines) if deadlines is not None else None,
                          runs=runs, trials=trials, base_seed=base_seed, simulate=simulate, reference=reference)
+    _check_sizes(scenarios, planners, reference)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsFileError(f"{out}: cannot create the results folder: {exc.strerror}") from None
     path = out / RESULTS_NAME
+    if path.exists() and resume:
+        check_results(path)
+    elif path.exists():
+        _check_openable(path)
     conn = open_results(path)
     t0 = time.perf_counter()
     try:
