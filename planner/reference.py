@@ -77,6 +77,9 @@ def _node_axes(scenario, h: float) -> tuple[np.ndarray, np.ndarray, float]:
     return xs, ys, h_eff
 
 
+_BLOCK_NODES = 1 << 19  # grid nodes evaluated per block (running cost, free space)
+
+
 def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
     """Solve |grad T| = (alpha + C_map) / v from the goal circle on a node grid of spacing ``resolution``.
 
@@ -85,12 +88,18 @@ def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
     t0 = time.perf_counter()
     xs, ys, h = _node_axes(scenario, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    running = scenario.objective.running_cost_xy(gx, gy)
+    # In blocks of rows: the same numbers, but no single numpy call long enough to delay Ctrl-C on a big grid.
+    running = np.empty(gx.shape)
+    free = np.empty(gx.shape, dtype=bool)
+    step = max(1, _BLOCK_NODES // len(xs))
+    for i in range(0, len(ys), step):
+        rows = slice(i, i + step)
+        running[rows] = scenario.objective.running_cost_xy(gx[rows], gy[rows])
+        free[rows] = scenario.world.is_free_xy(gx[rows], gy[rows])
     if np.any(running <= 0):
         raise ValueError("lower bound: the running cost alpha + C_map must be positive everywhere "
                          f"(min {running.min():.3g}); the eikonal speed v / C is undefined")
     phi = np.hypot(gx - scenario.goal[0], gy - scenario.goal[1]) - scenario.goal_radius
-    free = scenario.world.is_free_xy(gx, gy)
     phi_m = np.ma.MaskedArray(phi, ~free) if not free.all() else phi
     speed = scenario.car.speed / running
     if phi.size >= LONG_PHASE["fmm_nodes"]:  # skfmm holds the GIL for seconds: solve where Ctrl-C can stop it

@@ -273,9 +273,15 @@ def _prepare_plan(args: argparse.Namespace, sc):
 
 def _plan(args: argparse.Namespace, sc, prepared=None):
     """Run the deadline protocol for the chosen planner; returns (planner name, seed, protocol result)."""
+    import numpy as np
+
     from planner.protocol import run_until
 
     name, seed, planner, (deadline, runs) = prepared or _prepare_plan(args, sc)
+    # The problem's inputs are built before the deadline's clock starts: the cost map and the feasibility
+    # grid (built on first use) can take long on a large workspace, and are not planning time.
+    sc.world.is_free_xy(np.array([sc.start[0]]), np.array([sc.start[1]]))
+    sc.objective.running_cost_xy(np.array([sc.start[0]]), np.array([sc.start[1]]))
     return name, seed, run_until(planner, sc, seed, deadline_s=deadline, runs=runs)
 
 
@@ -764,8 +770,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--rrd", help="also write a Rerun recording of the planning run to this path")
     a.set_defaults(func=cmd_plan)
 
-    a = sub.add_parser("sim", help="plan (or read a plan) and execute it on the MuJoCo robot, headless; "
-                       "'costaware sim model SCENARIO --out arena.xml' writes the arena MJCF")
+    text = ("plan (or read a plan) and execute it on the MuJoCo robot, headless; "
+            "'costaware sim model SCENARIO --out arena.xml' writes the arena MJCF")
+    a = sub.add_parser("sim", help=text, description=text[0].upper() + text[1:] + ".")
     a.add_argument("scenario", nargs="?", help="built-in name or TOML path (default: the default scenario)")
     a.add_argument("--plan", help="execute this plan file instead of planning")
     _add_plan_options(a)
@@ -848,6 +855,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from planner.mapsource import CacheConfigError
     from planner.scenario import ScenarioError
 
+    console = argv is None  # run as the costaware command, not called from Python
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv[:2] == ["sim", "model"]:
@@ -867,6 +875,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         print("costaware: interrupted", file=sys.stderr)
+        if console:  # everything is cleaned up by now; skip the interpreter's slow teardown of big modules
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
         return 130
 
 

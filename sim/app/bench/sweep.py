@@ -81,8 +81,8 @@ class SweepConfig:
     def __post_init__(self) -> None:
         if (self.deadlines is None) == (self.runs is None):
             raise ValueError("sweep: give deadlines or runs (exactly one)")
-        if self.deadlines is not None and (not self.deadlines or min(self.deadlines) <= 0):
-            raise ValueError(f"sweep: deadlines must be positive seconds, got {self.deadlines}")
+        if self.deadlines is not None and (not self.deadlines or not all(0 < d < math.inf for d in self.deadlines)):
+            raise ValueError(f"sweep: deadlines must be positive, finite seconds, got {self.deadlines}")
         if self.runs is not None and self.runs < 1:
             raise ValueError(f"sweep: runs must be >= 1, got {self.runs}")
         if self.trials < 1:
@@ -407,18 +407,18 @@ def _write_meta(conn: sqlite3.Connection, config: SweepConfig, resume: bool) -> 
                      (str(int(stored.get("resumed", "-1")) + 1) if "config" in stored else "0",))
 
 
-def _check_sizes(scenarios: Iterable[str], planners: Iterable[str], reference: bool) -> None:
+def _check_sizes(config: SweepConfig, scenarios: Iterable[str]) -> None:
     """Refuse, before any task runs, a scenario too large for a planner or for the reference
     (:mod:`planner.limits`); raises :class:`~planner.scenario.ScenarioError`."""
     from planner.limits import planner_estimates, reference_estimates
     from planner.planners.base import make_planner
 
-    for s in scenarios:
+    for s in scenarios:  # as given (names or TOML paths)
         sc = _scenario(s)
         ws = sc.workspace.extent
-        for p in planners:
-            sc.check_sizes(planner_estimates(make_planner(p), ws))
-        if reference:
+        for p in config.planners:
+            sc.check_sizes(planner_estimates(make_planner(p, **config.planner_params.get(p, {})), ws))
+        if config.reference:
             sc.check_sizes(reference_estimates(ws))
 
 
@@ -544,12 +544,10 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
         deadlines = None
     if base_seed < 0:
         raise ValueError(f"bench paper: the base seed must be an integer >= 0, got {base_seed}")
-    if deadlines is not None and not all(math.isfinite(float(d)) for d in deadlines):
-        raise ValueError(f"bench paper: deadlines must be finite seconds, got {list(deadlines)}")
     config = SweepConfig(scenarios=tuple(_scenario(s).name for s in scenarios), planners=planners,
                          deadlines=tuple(float(d) for d in deadlines) if deadlines is not None else None,
                          runs=runs, trials=trials, base_seed=base_seed, simulate=simulate, reference=reference)
-    _check_sizes(scenarios, planners, reference)
+    _check_sizes(config, scenarios)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)

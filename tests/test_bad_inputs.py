@@ -1,0 +1,272 @@
+"""Every bad input a user can give, one table: each gets exit code 2, one line on stderr naming the flag or
+file and the field, no traceback, and leaves nothing written."""
+
+from __future__ import annotations
+
+import json
+import os
+import sqlite3
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scenario_helpers import scenario_dict
+
+from planner.scenario import _dump_toml, load_scenario
+from sim.app.bench.sweep import SCHEMA
+from sim.app.cli import main
+
+
+def _toml(data: dict) -> str:
+    full = {"name": data.get("name", "test"), "description": data.get("description", "")}
+    full.update({k: v for k, v in data.items() if k not in ("name", "description")})
+    return _dump_toml(full)
+
+
+def _scenario(folder: Path, name: str, **overrides) -> str:
+    path = folder / f"{name}.toml"
+    path.write_text(_toml(scenario_dict(**overrides)))
+    return str(path)
+
+
+def _with(table: str, **values) -> dict:
+    """A scenario_dict override of one table, merged into the helper's defaults."""
+    base = scenario_dict().get(table, {})
+    return {table: {**base, **values}}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, str]:
+    """The bad inputs: scenario and data files, plan files, special files, results files, output targets."""
+    d = tmp_path_factory.mktemp("bad")
+    f: dict[str, str] = {"dir": str(d / "adir"), "missing": str(d / "no" / "such" / "folder")}
+    (d / "adir").mkdir()
+    os.mkfifo(d / "fifo.json")
+    (d / "broken.json").symlink_to(d / "nonexistent")
+    f |= {"fifo": str(d / "fifo.json"), "broken": str(d / "broken.json")}
+    (d / "text.npy").write_text("0.1 0.2\n0.3 0.4\n")
+    (d / "same.csv").write_text("x,y,value\n" + "1,1,5\n" * 5)
+    (d / "plain.txt").write_text("not a folder\n")
+    f["file"] = str(d / "plain.txt")
+    big = {"xmin": 0.0, "xmax": 10000.0, "ymin": 0.0, "ymax": 10000.0}
+    scen = {
+        "seed": _with("costmap", seed=-1), "planner_name": {"planner": {"name": "nope"}},
+        "deadline": {"planner": {"deadline_s": -1.0}}, "runs": {"planner": {"runs": 0}},
+        "pseed": {"planner": {"seed": -3}}, "ts_long": {"robot": {"ts": 1e9}}, "ts_short": {"robot": {"ts": 1e-5}},
+        "limit_neg": {"limits": {"grid_nodes": -1.0}}, "limit_typo": {"limits": {"grid_node": 1e9}},
+        "huge": {"workspace": big, "start": {"x": 5.0, "y": 5.0, "theta": 0.0},
+                 "goal": {"x": 9995.0, "y": 9995.0, "radius": 1.0}, "obstacles": None},
+        "fine": _with("costmap", resolution=1e-5), "spacing": _with("costmap", site_spacing=0.001),
+        "sites": _with("costmap", sites="random", n_sites=200000),
+        "fmm": {"limits": {"fmm_nodes": 1000.0}},
+        "npy": {"costmap": {"source": "raster", "file": str(d / "text.npy")}},
+        "csv": {"costmap": {"source": "measurements", "file": str(d / "same.csv")}},
+        "cm_fifo": {"costmap": {"source": "measurements", "file": f["fifo"]}},
+        "cm_dir": {"costmap": {"source": "measurements", "file": f["dir"]}},
+        "cm_broken": {"costmap": {"source": "raster", "file": f["broken"]}},
+    }
+    for key, overrides in scen.items():
+        f[f"sc_{key}"] = _scenario(d, key, **overrides)
+    # a plan of smooth-1, and the same plan claimed by another scenario, or with hand-edited controls
+    plan = d / "plan.json"
+    assert main(["plan", "smooth-1", "--planner", "ce-rrt", "--runs", "1", "--seed", "0", "--out", str(plan)]) == 0
+    doc = json.loads(plan.read_text())
+    other = dict(doc, scenario="paper-1")
+    (d / "other.json").write_text(json.dumps(other))
+    edited = json.loads(plan.read_text())
+    edited["u"][5] += 0.01
+    (d / "edited.json").write_text(json.dumps(edited))
+    f |= {"plan": str(plan), "other_plan": str(d / "other.json"), "edited_plan": str(d / "edited.json")}
+    # results files: not SQLite at all, and a copy of a WAL-mode file without its -wal (an older sweep)
+    (d / "corrupt").mkdir()
+    (d / "corrupt" / "results.sqlite").write_bytes(np.random.default_rng(0).bytes(20000))
+    (d / "wal").mkdir()
+    (d / "walless").mkdir()
+    conn = sqlite3.connect(d / "wal" / "results.sqlite")
+    conn.execute("PRAGMA journal_mode=WAL")
+    conn.executescript(SCHEMA)  # committed to the -wal file; the main file stays a bare header
+    conn.execute("INSERT INTO meta VALUES ('config', '{}')")
+    conn.commit()
+    (d / "walless" / "results.sqlite").write_bytes((d / "wal" / "results.sqlite").read_bytes())  # copied alone
+    conn.close()
+    f |= {"corrupt": str(d / "corrupt"), "walless": str(d / "walless")}
+    # a folder nobody can write in (root ignores permissions: then those rows are skipped)
+    ro = d / "readonly"
+    ro.mkdir()
+    ro.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        (ro / "probe").write_text("")
+        (ro / "probe").unlink()
+        f["readonly"] = ""
+    except OSError:
+        f["readonly"] = str(ro)
+    f["root"] = str(d)
+    return f
+
+
+_SWEEP = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--trials", "1",
+          "--no-sim", "--no-reference", "--workers", "1"]
+
+# (id, argv with {placeholders} for the files fixture, texts the one line must contain)
+BAD = [
+    # scenario files: keys, planner defaults, seeds, sizes, data files
+    ("costmap.seed", ["scenario", "validate", "{sc_seed}"], ["costmap.seed", ">= 0"]),
+    ("planner.name", ["plan", "{sc_planner_name}"], ["planner.name", "unknown planner"]),
+    ("planner.name validate", ["scenario", "validate", "{sc_planner_name}"], ["planner.name"]),
+    ("planner.deadline_s", ["scenario", "validate", "{sc_deadline}"], ["planner.deadline_s", "> 0"]),
+    ("planner.runs", ["plan", "{sc_runs}"], ["planner.runs"]),
+    ("planner.seed", ["scenario", "validate", "{sc_pseed}"], ["planner.seed"]),
+    ("robot.ts too long", ["scenario", "validate", "{sc_ts_long}"], ["robot.ts", "workspace diagonal"]),
+    ("robot.ts too short", ["scenario", "validate", "{sc_ts_short}"], ["robot.ts", "limits.rollout_nodes"]),
+    ("limits negative", ["scenario", "validate", "{sc_limit_neg}"], ["limits.grid_nodes", "> 0"]),
+    ("limits typo", ["scenario", "validate", "{sc_limit_typo}"], ["limits.grid_node", "unknown key"]),
+    ("10 km workspace", ["scenario", "validate", "{sc_huge}"], ["costmap.resolution", "limits.grid_nodes", "GB"]),
+    ("10 km plan", ["plan", "{sc_huge}", "--runs", "1"], ["costmap.resolution", "limits.grid_nodes"]),
+    ("resolution 1e-5", ["scenario", "show", "{sc_fine}"], ["costmap.resolution", "limits.grid_nodes"]),
+    ("site_spacing", ["scenario", "validate", "{sc_spacing}"], ["costmap.site_spacing", "limits.gp_lattice_axis"]),
+    ("n_sites", ["plan", "{sc_sites}", "--runs", "1"], ["costmap.n_sites", "limits.gp_sites"]),
+    ("text .npy", ["scenario", "validate", "{sc_npy}"], ["costmap.file", "no NumPy header"]),
+    ("identical rows", ["scenario", "validate", "{sc_csv}"], ["costmap.file", "one point"]),
+    ("costmap.file FIFO", ["scenario", "validate", "{sc_cm_fifo}"], ["costmap.file", "FIFO"]),
+    ("costmap.file directory", ["scenario", "validate", "{sc_cm_dir}"], ["costmap.file", "directory"]),
+    ("costmap.file broken link", ["scenario", "validate", "{sc_cm_broken}"], ["costmap.file", "broken symbolic"]),
+    ("scenario FIFO", ["scenario", "validate", "{fifo}"], ["fifo.json", "FIFO"]),
+    ("scenario directory", ["plan", "{dir}"], ["adir", "directory"]),
+    ("scenario broken link", ["sim", "{broken}"], ["broken.json", "broken symbolic link"]),
+    ("reference sizes", ["reference", "{sc_fmm}"], ["limits.fmm_nodes"]),
+    # plan flags
+    ("plan --seed", ["plan", "smooth-1", "--seed", "-5", "--runs", "1"], ["--seed", ">= 0"]),
+    ("--param abc", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=abc"], ["--param n_samples"]),
+    ("--param 0", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=0"], ["--param n_samples", ">= 1"]),
+    ("--param -5", ["plan", "smooth-1", "--planner", "cepp", "--param", "n_samples=-5"], ["--param n_samples"]),
+    ("--param 2.5", ["plan", "smooth-1", "--planner", "b-rrt", "--param", "max_extensions=2.5"],
+     ["--param max_extensions", "integer"]),
+    ("--param range", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "goal_bias=1.5"],
+     ["--param goal_bias", "[0, 1]"]),
+    ("--param bool", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "connect_goal=1"],
+     ["--param connect_goal", "true or false"]),
+    ("--param choice", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "elite_key=best"],
+     ["--param elite_key", "mean_cost"]),
+    ("--param pair", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "d_init=[2,1]"], ["--param d_init"]),
+    ("--param unknown", ["plan", "smooth-1", "--param", "bogus=1"], ["--param bogus", "unknown parameter"]),
+    ("--param refine", ["plan", "smooth-1", "--planner", "ce-rrt-refined", "--param", "refine_scale_bounds=[1.2,2]"],
+     ["--param refine_scale_bounds"]),
+    ("--planner empty", ["plan", "smooth-1", "--planner", "", "--runs", "1"], ["--planner", "empty"]),
+    ("--planner unknown", ["plan", "smooth-1", "--planner", "nope"], ["--planner", "unknown planner"]),
+    ("--deadline inf", ["plan", "smooth-1", "--deadline", "inf"], ["--deadline", "finite"]),
+    ("--deadline nan", ["plan", "smooth-1", "--deadline", "nan"], ["--deadline"]),
+    ("--deadline 0", ["plan", "smooth-1", "--deadline", "0"], ["--deadline"]),
+    ("--runs 0", ["plan", "smooth-1", "--runs", "0"], ["--runs", ">= 1"]),
+    ("--out directory", ["plan", "smooth-1", "--runs", "1", "--out", "{dir}"], ["--out", "is a directory"]),
+    ("--out missing folder", ["plan", "smooth-1", "--runs", "1", "--out", "{missing}/p.json"],
+     ["--out", "does not exist"]),
+    ("--out read-only", ["plan", "smooth-1", "--runs", "1", "--out", "{readonly}/p.json"], ["--out", "cannot write"]),
+    ("--rrd directory", ["plan", "smooth-1", "--runs", "1", "--rrd", "{dir}"], ["--rrd", "is a directory"]),
+    ("lattice keys", ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "cell_size=0.01"],
+     ["cell_size", "limits.lattice_keys"]),
+    # sim
+    ("sim --seed", ["sim", "smooth-1", "--seed", "-5", "--runs", "1"], ["--seed"]),
+    ("sim plan of another scenario", ["sim", "smooth-1", "--plan", "{other_plan}", "--no-rrd"],
+     ["other.json", "scenario", "'paper-1'"]),
+    ("sim edited controls", ["sim", "smooth-1", "--plan", "{edited_plan}", "--no-rrd"], ["edited.json", "u", "edited"]),
+    ("sim plan FIFO", ["sim", "smooth-1", "--plan", "{fifo}", "--no-rrd"], ["fifo.json", "FIFO"]),
+    ("sim plan directory", ["sim", "smooth-1", "--plan", "{dir}", "--no-rrd"], ["adir", "directory"]),
+    ("sim plan broken link", ["sim", "smooth-1", "--plan", "{broken}", "--no-rrd"], ["broken.json", "broken"]),
+    ("wheel_radius_mismatch", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb",
+                               "wheel_radius_mismatch=-1"], ["--perturb wheel_radius_mismatch", "> -1"]),
+    ("payload NaN", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=NaN"],
+     ["--perturb payload_kg", "finite"]),
+    ("payload negative", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=-100"],
+     ["--perturb payload_kg", ">= 0"]),
+    ("friction negative", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "floor_friction_scale=-1"],
+     ["--perturb floor_friction_scale"]),
+    ("sim --rrd directory", ["sim", "smooth-1", "--plan", "{plan}", "--rrd", "{dir}"], ["--rrd", "is a directory"]),
+    ("sim --logs-dir file", ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{file}"],
+     ["--logs-dir", "not a folder"]),
+    ("sim --logs-dir read-only", ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{readonly}/logs"],
+     ["--logs-dir", "cannot create"]),
+    ("sim model --out directory", ["sim", "model", "smooth-1", "--out", "{dir}"], ["--out", "is a directory"]),
+    ("export --out directory", ["scenario", "export", "smooth-1", "--out", "{dir}"], ["--out", "is a directory"]),
+    # logs
+    ("logs list file", ["logs", "list", "{file}"], ["plain.txt", "not a folder"]),
+    ("logs list missing", ["logs", "list", "{missing}"], ["no such folder"]),
+    ("logs show directory", ["logs", "show", "{dir}"], ["adir", "directory"]),
+    ("logs show FIFO", ["logs", "show", "{fifo}"], ["fifo.json", "FIFO"]),
+    # bench
+    ("--deadlines inf", ["bench", "paper", "--deadlines", "inf", "--out", "{root}/inf"], ["--deadlines", "finite"]),
+    ("--deadlines nan", ["bench", "paper", "--deadlines", "2,nan", "--out", "{root}/nan"], ["--deadlines"]),
+    ("--deadlines empty item", ["bench", "paper", "--deadlines", "2,,4", "--out", "{root}/e"], ["--deadlines"]),
+    ("--deadlines negative", ["bench", "paper", "--deadlines", "-1", "--out", "{root}/n"], ["--deadlines"]),
+    ("bench --seed", [*_SWEEP, "--seed", "-5", "--out", "{root}/s"], ["--seed", ">= 0"]),
+    ("bench --trials", ["bench", "paper", "--trials", "0"], ["--trials", ">= 1"]),
+    ("bench --workers", ["bench", "paper", "--workers", "0"], ["--workers", ">= 1"]),
+    ("bench --planners", [*_SWEEP[:4], "--planners", "nope", "--out", "{root}/p"], ["unknown planner 'nope'"]),
+    ("bench --out file", [*_SWEEP, "--out", "{file}"], ["--out", "not a folder"]),
+    ("bench --out read-only", [*_SWEEP, "--out", "{readonly}"], ["--out", "cannot write"]),
+    ("bench --out read-only new", [*_SWEEP, "--out", "{readonly}/new"], ["--out", "cannot create"]),
+    ("resume corrupt", [*_SWEEP, "--out", "{corrupt}", "--resume"], ["results.sqlite", "not a results file"]),
+    ("resume WAL-less copy", [*_SWEEP, "--out", "{walless}", "--resume"], ["results.sqlite", "holds no sweep"]),
+    ("report corrupt", ["bench", "report", "{corrupt}"], ["results.sqlite", "not a results file"]),
+    ("report WAL-less copy", ["bench", "report", "{walless}"], ["results.sqlite", "holds no sweep"]),
+    ("report missing", ["bench", "report", "{missing}"], ["no such folder"]),
+    # the command line itself
+    ("unknown command", ["frobnicate"], ["invalid choice"]),
+    ("missing argument", ["plan"], ["plan: ", "required"]),
+    ("bad int", ["sim", "smooth-1", "--runs", "x"], ["sim: ", "--runs"]),
+]
+
+
+def _listing(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+@pytest.mark.parametrize("label, argv, texts", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_is_one_line_exit_2(label, argv, texts, files, capsys):
+    if any("{readonly}" in a for a in argv) and not files["readonly"]:
+        pytest.skip("running as root: permissions do not stop writes here")
+    args = [a.format(**files) for a in argv]
+    root = Path(files["root"])
+    before = _listing(root)
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("costaware: error: "), err
+    assert "Traceback" not in err and "Warning" not in err and "costaware: error: costaware" not in err, err
+    for text in texts:
+        assert text in err, (text, err)
+    assert _listing(root) == before  # nothing written, no temporary file left
+
+
+def test_cache_setting_is_one_line(monkeypatch, capsys):
+    monkeypatch.setenv("COSTAWARE_CACHE_MAX_MB", "lots")
+    assert main(["cache", "list"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "COSTAWARE_CACHE_MAX_MB" in err and "'lots'" in err
+
+
+def test_help_lists_no_suppressed_entry(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "SUPPRESS" not in out and "sim-model" not in out and "cache" in out
+    with pytest.raises(SystemExit):
+        main(["sim", "--help"])
+    assert "sim model" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["sim", "model", "--help"])
+    assert "costaware sim model" in capsys.readouterr().out
+
+
+def test_scenario_limits_can_be_raised(tmp_path):
+    """A refused size passes once the scenario's [limits] table allows it (the message says which key)."""
+    from planner.scenario import ScenarioError, parse_scenario
+
+    data = scenario_dict(costmap={"source": "gp-prior", "seed": 3, "length_scale2": 5.0, "site_spacing": 0.005})
+    with pytest.raises(ScenarioError, match="limits.gp_lattice_axis"):
+        parse_scenario(data, "s.toml")
+    data["limits"] = {"gp_lattice_axis": 5000}
+    sc = parse_scenario(data, "s.toml")
+    assert sc.limits == {"gp_lattice_axis": 5000.0}
+    assert "[limits]" in sc.to_toml() and "gp_lattice_axis = 5000.0" in sc.to_toml()
+    assert "[limits]" not in load_scenario("smooth-1").to_toml()  # defaults are not written out

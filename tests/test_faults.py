@@ -1,0 +1,358 @@
+"""Faults: overlapping runs, killed and interrupted commands, oversize problems, the cache policy, file modes.
+
+Nothing lost (two runs into one logs/ folder give two recordings; a sweep killed with SIGKILL leaves a
+results.sqlite that is whole on its own), nothing unbounded (sizes are refused before any work, Ctrl-C acts
+during the long numerical calls), and the cost-map cache keeps to its size policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scenario_helpers import scenario_dict
+
+from planner import limits
+from planner.interruptible import call_interruptibly
+from planner.mapsource import MapSourceError, _cache_key, build_costmap, cache_entries
+from planner.planners.base import _REGISTRY, ParamError, _load_all, make_planner
+from planner.scenario import _dump_toml, load_scenario, parse_scenario
+from sim.app.bench.sweep import check_results
+from sim.app.cli import main
+from sim.recording import logs
+from sim.recording.record import write_recording
+
+CLI = [sys.executable, "-m", "sim.app.cli"]
+
+
+def _env(**extra) -> dict[str, str]:
+    return {**os.environ, **extra}
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("plan") / "smooth-1.json"
+    assert main(["plan", "smooth-1", "--planner", "ce-rrt", "--runs", "1", "--seed", "0", "--out", str(path)]) == 0
+    return path
+
+
+# ------------------------------------------------------------------------------------------- recordings
+def test_two_sim_runs_started_together_give_two_recordings(plan_file, tmp_path):
+    logs_dir = tmp_path / "logs"
+    argv = [*CLI, "sim", "smooth-1", "--plan", str(plan_file), "--logs-dir", str(logs_dir), "--json"]
+    procs = [subprocess.Popen(argv + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for extra in ([], ["--open-loop"])]
+    outs = [p.communicate(timeout=600) for p in procs]
+    summaries = [json.loads(out) for out, _ in outs]
+    files = sorted(logs_dir.glob("*.rrd"))
+    assert len(files) == 2 and sorted(s["recording"] for s in summaries) == [str(f) for f in files]
+    modes = {logs.show_recording(f)["summary"]["mode"] for f in files}
+    assert modes == {"closed", "open"}  # each run's own recording survived
+    assert not list(logs_dir.glob(".*"))  # no temporary files
+
+
+def test_exclusive_write_never_replaces_a_file(tmp_path):
+    sc = _small_scenario()
+    taken = tmp_path / "run.rrd"
+    taken.write_bytes(b"someone else's file")
+    out = write_recording(taken, sc, exclusive=True)
+    assert out == tmp_path / "run-1.rrd" and taken.read_bytes() == b"someone else's file"
+    assert logs.show_recording(out)["meta"]["scenario"] == sc.name
+    assert write_recording(taken, sc) == taken and taken.read_bytes() != b"someone else's file"  # an asked-for name
+
+
+def test_logs_list_reports_a_file_damaged_mid_way(tmp_path, capsys):
+    sc = _small_scenario()
+    good = write_recording(tmp_path / "good.rrd", sc)
+    data = bytearray(good.read_bytes())
+    for frac in (0.3, 0.5, 0.7):  # blocks of zeros, as a failed disk or an interrupted copy leaves them
+        at = int(frac * len(data))
+        data[at:at + 2000] = bytes(2000)
+    (tmp_path / "damaged.rrd").write_bytes(bytes(data))
+    assert main(["logs", "list", str(tmp_path), "--json"]) == 0
+    rows = {r["file"]: r for r in json.loads(capsys.readouterr().out)}
+    assert rows["good.rrd"]["error"] is None
+    assert rows["damaged.rrd"]["error"] and "damaged.rrd" in rows["damaged.rrd"]["error"]
+
+
+def _small_scenario(**overrides):
+    return parse_scenario(scenario_dict(**overrides), "small")
+
+
+# ------------------------------------------------------------------------------------------- SQLite
+def _trial_count(path: Path) -> int:
+    try:
+        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
+        try:
+            return conn.execute("SELECT count(*) FROM trials").fetchone()[0]
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return 0
+
+
+def _table(path: Path) -> list[tuple]:
+    conn = sqlite3.connect(path)
+    try:
+        return conn.execute("SELECT scenario, planner, trial, seed, n_runs, n_success, best_cost, best_controls "
+                            "FROM trials ORDER BY trial").fetchall()
+    finally:
+        conn.close()
+
+
+def test_sigkilled_sweep_leaves_a_whole_results_file(tmp_path, capsys):
+    """Killed with SIGKILL between trials, the sweep's results.sqlite alone (copied without any other file)
+    holds every committed trial, reports, and resumes to the table of an uninterrupted sweep."""
+    sweep = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--no-sim",
+             "--no-reference", "--workers", "1", "--seed", "0"]
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([*CLI, *sweep, "--trials", "200", "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    db = out / "results.sqlite"
+    t0 = time.monotonic()
+    seen = 0
+    while time.monotonic() - t0 < 300:
+        n = _trial_count(db) if db.exists() else 0
+        if n >= 3 and n > seen and seen >= 2:
+            break  # a commit has just ended: the next one is a whole trial away
+        seen = max(seen, n)
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not Path(str(db) + "-wal").exists()
+    committed = _trial_count(db)
+    assert committed >= 3
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy(db, copy / "results.sqlite")  # the main file only
+    check_results(copy / "results.sqlite")
+    assert len(_table(copy / "results.sqlite")) == committed
+    assert main(["bench", "report", str(copy)]) == 0
+    assert (copy / "report.md").is_file() and not list(copy.glob(".report-*"))
+    capsys.readouterr()
+    trials = str(committed + 2)
+    assert main([*sweep, "--trials", trials, "--out", str(copy), "--resume"]) == 0
+    assert main([*sweep, "--trials", trials, "--out", str(tmp_path / "whole")]) == 0
+    assert _table(copy / "results.sqlite") == _table(tmp_path / "whole" / "results.sqlite")
+
+
+def test_report_is_never_half_written(tmp_path, monkeypatch, capsys):
+    sweep = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--trials", "1",
+             "--no-sim", "--no-reference", "--workers", "1", "--out", str(tmp_path)]
+    assert main(sweep) == 0
+    old = os.umask(0o027)
+    try:
+        assert main(["bench", "report", str(tmp_path)]) == 0
+    finally:
+        os.umask(old)
+    report = (tmp_path / "report.md").read_text()
+    assert (tmp_path / "report.md").stat().st_mode & 0o777 == 0o640
+    import sim.app.bench.report as report_module
+
+    def broken(folder, figures=True):
+        Path(folder, "report.md").write_text("half")
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(report_module, "bench_report", broken)
+    with pytest.raises(RuntimeError):
+        main(["bench", "report", str(tmp_path)])
+    assert (tmp_path / "report.md").read_text() == report and not list(tmp_path.glob(".report-*"))
+
+
+# ------------------------------------------------------------------------------------------- Ctrl-C
+def test_interruptible_call_stops_its_child_at_once(tmp_path):
+    pid_file = tmp_path / "pid"
+
+    def long_call():
+        pid_file.write_text(str(os.getpid()))
+        time.sleep(120)
+
+    assert call_interruptibly(np.arange, 4).tolist() == [0, 1, 2, 3]
+    with pytest.raises(MapSourceError) as err:  # exceptions come back with their type and attributes
+        call_interruptibly(_raise_map_error)
+    assert err.value.key == "costmap.file" and str(err.value) == "bad data"
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        call_interruptibly(long_call)
+    assert time.monotonic() - t0 < 60  # not the child's 120 s
+    with pytest.raises(ProcessLookupError):
+        os.kill(int(pid_file.read_text()), 0)
+
+
+def _raise_map_error():
+    raise MapSourceError("costmap.file", "bad data")
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_long_map_build(tmp_path):
+    """A GP lattice of 2001 sites per axis takes tens of seconds in LAPACK calls that hold the GIL; a SIGINT
+    three seconds in ends the command (exit 130, one line) long before, and leaves no cache file."""
+    data = scenario_dict(workspace={"xmin": -45.0, "xmax": 45.0, "ymin": -45.0, "ymax": 45.0},
+                         start={"x": -40.0, "y": -40.0, "theta": 0.0}, goal={"x": 40.0, "y": 40.0, "radius": 1.0},
+                         costmap={"source": "gp-prior", "seed": 3, "length_scale2": 5.0, "site_spacing": 0.045})
+    path = tmp_path / "big.toml"
+    path.write_text(_dump_toml({"description": "", **data}))
+    cache = tmp_path / "cache"
+    proc = subprocess.Popen([*CLI, "scenario", "validate", str(path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env(COSTAWARE_CACHE_DIR=str(cache)))
+    time.sleep(3.0)
+    assert proc.poll() is None, "the build should take longer than this"
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    acted = time.monotonic() - t0
+    assert proc.returncode == 130 and err == "costaware: interrupted\n"
+    assert acted < 10, acted  # measured 0.1-0.4 s here; before the fix, the rest of the build (tens of s)
+    assert not cache.exists() or not any(cache.iterdir())
+
+
+# ------------------------------------------------------------------------------------------- sizes
+def test_size_estimates_match_what_is_built():
+    """The estimator's counts are the sizes the code allocates (one formula per size, checked here)."""
+    from planner.reference import cost_to_go
+
+    sc = load_scenario("smooth-1")
+    est = {e.key: e for e in limits.costmap_estimates(sc.costmap_spec, sc.workspace.extent)}
+    assert est["costmap.resolution"].count == sc.costmap.nx * sc.costmap.ny
+    assert est["workspace"].count == sc.world._distance_grid().grid.size
+    assert est["costmap.site_spacing"].count == len(sc.costmap.model.xs)
+    (roll,) = limits.rollout_estimates(sc.car.speed, sc.car.ts, sc.workspace.extent)
+    diag = np.hypot(*sc.workspace.size)
+    assert roll.count == np.ceil(diag / sc.car.step_length) * (sc.objective.substeps + 1)
+    fmm = limits._fmm("workspace", 0.2, sc.workspace.extent, "the grid")
+    assert fmm.count == cost_to_go(sc, 0.2).values.size
+
+
+def test_defaults_admit_the_builtins_and_a_million_measurements():
+    for name in ("smooth-1", "paper-2-obstacles"):
+        sc = load_scenario(name)
+        ws = sc.workspace.extent
+        sc.check_sizes(limits.reference_estimates(ws))
+        for planner in ("lattice-astar", "lattice-astar-refined", "ce-rrt"):
+            sc.check_sizes(limits.planner_estimates(make_planner(planner), ws))
+    spec = dataclasses.replace(load_scenario("smooth-1").costmap_spec, source="measurements", file="m.csv")
+    limits.check(limits.costmap_estimates(spec, (-45, 45, -45, 45), (1_000_000,)), None, "m.toml")
+    with pytest.raises(limits.SizeLimitError, match="limits.measurements"):
+        limits.check(limits.costmap_estimates(spec, (-45, 45, -45, 45), (6_000_000,)), None, "m.toml")
+
+
+def test_data_file_sizes_are_read_from_headers(tmp_path, capsys):
+    """A raster's shape comes from its .npy header and a CSV's size from its line count, before any data is
+    read: too large is refused naming costmap.file and the limit; raising the limit lets it through."""
+    np.save(tmp_path / "r.npy", np.random.default_rng(0).uniform(size=(60, 60)))
+    (tmp_path / "m.csv").write_text("x,y,value\n" + "".join(f"{i % 7},{i // 7},{i % 3}\n" for i in range(60)))
+    cases = [({"source": "raster", "file": "r.npy"}, {"gp_lattice_axis": 50.0}, "limits.gp_lattice_axis"),
+             ({"source": "measurements", "file": "m.csv"}, {"measurements": 20.0}, "limits.measurements")]
+    for costmap, tight, limit in cases:
+        data = scenario_dict(costmap=costmap)
+        data["limits"] = tight
+        (tmp_path / "s.toml").write_text(_dump_toml({"description": "", **data}))
+        assert main(["scenario", "validate", str(tmp_path / "s.toml")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "costmap.file" in err and limit in err
+        data["limits"] = {k: v * 10 for k, v in tight.items()}
+        (tmp_path / "s.toml").write_text(_dump_toml({"description": "", **data}))
+        assert main(["scenario", "validate", str(tmp_path / "s.toml")]) == 0
+        capsys.readouterr()
+
+
+# ------------------------------------------------------------------------------------------- the cache
+def _map(seed: int):
+    spec, ws = _spec(seed)
+    return build_costmap(spec, ws)
+
+
+def _spec(seed: int):
+    sc = _small_scenario(costmap={"source": "gp-prior", "seed": seed, "length_scale2": 5.0})
+    return sc.costmap_spec, sc.workspace.extent
+
+
+def _entry(seed: int) -> str:
+    return f"costmap-{_cache_key(*_spec(seed))}.npz"
+
+
+def _cached() -> set[str]:
+    return {Path(r["path"]).name for r in cache_entries()}
+
+
+def test_cache_size_policy_and_commands(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "cache"))
+    a = _map(1)
+    (entry,) = cache_entries()
+    size = entry["size_bytes"]
+    assert "gp-prior" in entry["describes"]
+    monkeypatch.setenv("COSTAWARE_CACHE_MAX_MB", str(2.5 * size / 1e6))  # room for two entries
+    _map(2)
+    time.sleep(0.02)
+    np.testing.assert_array_equal(_map(1).grid, a.grid)  # a cache hit: entry 1 is now the most recent
+    time.sleep(0.02)
+    _map(3)  # the cache is full: the least recently used entry (2) goes
+    assert _cached() == {_entry(1), _entry(3)}
+    monkeypatch.setenv("COSTAWARE_CACHE_MAX_ENTRY_MB", str(size / 2 / 1e6))  # now too large to keep
+    _map(4)
+    assert _cached() == {_entry(1), _entry(3)}
+    assert main(["cache", "list", "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)
+    assert len(listed["entries"]) == 2 and listed["max_entry_bytes"] == pytest.approx(size / 2)
+    assert main(["cache", "clear"]) == 0
+    assert "removed 2 files" in capsys.readouterr().out and cache_entries() == []
+
+
+# ------------------------------------------------------------------------------------------- parameters
+def _defaults(params_cls) -> dict:
+    return {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+            for f in dataclasses.fields(params_cls)}
+
+
+def test_every_planner_parameter_is_validated():
+    """Contract over every registered planner: each default, given back through JSON, is accepted unchanged;
+    each number rejects a string, each integer 2.5 and -1, each flag 1."""
+    _load_all()
+    for name, (_, params_cls) in _REGISTRY.items():
+        defaults = _defaults(params_cls)
+        planner = make_planner(name, **json.loads(json.dumps(defaults)))
+        assert dataclasses.asdict(planner.params) == dataclasses.asdict(params_cls()), name
+        hints = __import__("typing").get_type_hints(params_cls)
+        for field, hint in hints.items():
+            bad = {bool: [1, "yes"], int: ["abc", 2.5, -1],
+                   float: ["abc", float("nan")], str: [3]}.get(hint, [])
+            for value in bad:
+                with pytest.raises(ParamError) as err:
+                    make_planner(name, **{field: value})
+                assert err.value.param == field and field in str(err.value), (name, field, value)
+
+
+def test_perturbation_is_validated():
+    from sim.execution.execute import Perturbation
+
+    Perturbation(payload_kg=3.0, wheel_radius_mismatch=-0.5)
+    for field, value in (("payload_kg", -1.0), ("payload_kg", float("nan")), ("wheel_radius_mismatch", -1.0),
+                         ("actuator_noise_rad_s", -0.1), ("floor_friction_scale", -1.0), ("offset_x_m", np.inf)):
+        with pytest.raises(ValueError, match=field):
+            Perturbation(**{field: value})
+
+
+# ------------------------------------------------------------------------------------------- file modes
+def test_written_files_get_the_umask(plan_file, tmp_path):
+    old = os.umask(0o027)
+    try:
+        assert main(["plan", "smooth-1", "--planner", "ce-rrt", "--runs", "1", "--out", str(tmp_path / "p.json")]) == 0
+        assert main(["scenario", "export", "smooth-1", "--out", str(tmp_path / "s.npz")]) == 0
+        assert main(["sim", "model", "smooth-1", "--out", str(tmp_path / "a.xml")]) == 0
+    finally:
+        os.umask(old)
+    for name in ("p.json", "s.npz", "a.xml"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o640, name
