@@ -45,6 +45,7 @@ def call_interruptibly(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         status = 1
         try:
             signal.signal(signal.SIGINT, signal.SIG_DFL)  # a terminal's Ctrl-C ends the child at once
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
             os.close(r)
             with os.fdopen(w, "wb", buffering=1 << 20) as out:
                 try:

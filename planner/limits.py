@@ -4,9 +4,10 @@ A scenario alone fixes the sizes of the big arrays: the cost map's node grid (wo
 signed-distance grid that screens feasibility (0.1 m), the GP the map is solved from (lattice sites per axis,
 scattered sites, measurement rows, raster nodes), the cost-evaluation nodes of a plan (control periods x
 Simpson nodes per period), the fast-marching grids of the lower bound, and, with a planner's parameters,
-the lattice search's duplicate-detection table and heuristic grid. Each is estimated here from the numbers
-alone (a data file's header or line count at most) and compared with a limit; what exceeds one is refused
-with one line that names the scenario key at fault, the estimate, the limit and how to raise it.
+the lattice search's duplicate-detection table and heuristic grid; the obstacle count bounds the work of
+every distance query. Each is estimated here from the numbers alone (a data file's header or line count at
+most) and compared with a limit; what exceeds one is refused with one line that names the scenario key at
+fault, the estimate, the limit and how to raise it.
 
 Limits are scenario keys: the ``[limits]`` table of a scenario file overrides :data:`DEFAULT_LIMITS`
 (``limits.grid_nodes = 4e8`` lets a 2 km map at 0.1 m through). The defaults keep one command under a few
@@ -25,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["DEFAULT_LIMITS", "LIMIT_DOCS", "LONG_PHASE", "SizeEstimate", "SizeLimitError", "check",
-           "costmap_estimates", "data_shape", "is_long", "planner_estimates", "reference_estimates",
-           "rollout_estimates"]
+           "costmap_estimates", "data_shape", "is_long", "obstacle_estimates", "planner_estimates",
+           "reference_estimates", "rollout_estimates"]
 
 # The default limits and what each bounds. The memory figures are for one float64 array of that many nodes.
 DEFAULT_LIMITS: dict[str, float] = {
@@ -37,6 +38,7 @@ DEFAULT_LIMITS: dict[str, float] = {
     "rollout_nodes": 1e6,       # cost-evaluation nodes of a plan that crosses the workspace diagonal
     "fmm_nodes": 4e7,           # nodes of one fast-marching grid (lower bound, lattice heuristic)
     "lattice_keys": 2e8,        # lattice A* (cell, heading bin) table: 16 bytes a key
+    "obstacles": 1e3,           # obstacles: every exact distance query loops over them
 }
 LIMIT_DOCS: dict[str, str] = {
     "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance grid",
@@ -47,6 +49,7 @@ LIMIT_DOCS: dict[str, str] = {
     "rollout_nodes": "cost-evaluation nodes of a plan that crosses the workspace diagonal",
     "fmm_nodes": "nodes of one fast-marching grid (the lower bound at 0.05 m, the lattice heuristic)",
     "lattice_keys": "(cell, heading bin) keys of the lattice A* search",
+    "obstacles": "obstacles of a scenario (each distance query and the distance grid loop over them)",
 }
 
 DISTANCE_GRID_M = 0.1  # planner.world's signed-distance grid spacing (m)
@@ -64,6 +67,9 @@ class SizeLimitError(ValueError):
                          f"limits.{estimate.limit} = {_n(limit)}; to allow it, set limits.{estimate.limit} in the "
                          "scenario's [limits] table")
         self.source, self.key, self.estimate, self.limit = source, estimate.key, estimate, limit
+
+    def __reduce__(self):  # picklable across a process pool
+        return type(self), (self.source, self.estimate, self.limit)
 
 
 @dataclass(frozen=True)
@@ -191,6 +197,11 @@ def rollout_estimates(speed: float, ts: float, workspace: tuple[float, float, fl
                          nodes, 24.0 * nodes)]
 
 
+def obstacle_estimates(n_obstacles: int) -> list[SizeEstimate]:
+    """The obstacle count: the signed-distance grid and every exact distance query loop over the obstacles."""
+    return [SizeEstimate("obstacles", "obstacles", "the scenario has {n} obstacles", n_obstacles)]
+
+
 def _fmm(key: str, h: float, workspace, why: str) -> SizeEstimate:
     n = _axis(workspace[0], workspace[1], h) * _axis(workspace[2], workspace[3], h)
     # skfmm and the grids around it (coordinates, speed, mask, result) hold about 12 float64 arrays
@@ -234,7 +245,8 @@ def planner_estimates(planner: Any, workspace: tuple[float, float, float, float]
 
 # Sizes from which a phase takes seconds: it then runs through planner.interruptible so that Ctrl-C acts at once.
 LONG_PHASE: dict[str, float] = {"grid_nodes": 2e6, "gp_sites": 1e3, "gp_lattice_axis": 600, "measurements": 2e3,
-                                "fmm_nodes": 1e6, "rollout_nodes": math.inf, "lattice_keys": math.inf}
+                                "fmm_nodes": 1e6, "rollout_nodes": math.inf, "lattice_keys": math.inf,
+                                "obstacles": math.inf}
 
 
 def is_long(estimates: Iterable[SizeEstimate]) -> bool:

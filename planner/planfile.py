@@ -29,6 +29,10 @@ FORMAT = "costaware-plan/1"
 class PlanFileError(ValueError):
     def __init__(self, source: str, key: str, problem: str) -> None:
         super().__init__(f"{source}: {key}: {problem}")
+        self.source, self.key, self.problem = source, key, problem
+
+    def __reduce__(self):
+        return type(self), (self.source, self.key, self.problem)
 
 
 @dataclass

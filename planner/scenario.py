@@ -46,6 +46,9 @@ class ScenarioError(ValueError):
         super().__init__(f"{source}: {key}: {problem}")
         self.source, self.key, self.problem = source, key, problem
 
+    def __reduce__(self):  # picklable: a worker process's error reaches the sweep intact
+        return type(self), (self.source, self.key, self.problem)
+
     @classmethod
     def from_message(cls, message: str, source: str, key: str) -> ScenarioError:
         """An error whose one-line message is already "<source>: <key>: <problem>"."""
@@ -241,7 +244,8 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     )
     # sizes the scenario alone implies (the data files' sizes are checked when the map is built)
     sc.check_sizes(size_limits.costmap_estimates(spec, workspace.extent)
-                   + size_limits.rollout_estimates(car.speed, car.ts, workspace.extent))
+                   + size_limits.rollout_estimates(car.speed, car.ts, workspace.extent)
+                   + size_limits.obstacle_estimates(len(obstacles)))
     return sc
 
 

@@ -196,6 +196,18 @@ def _raise_map_error():
     raise MapSourceError("costmap.file", "bad data")
 
 
+def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+    """``timeout`` and ``kill`` send SIGTERM: the command cleans up as for Ctrl-C and exits with 143."""
+    out = tmp_path / "plan.json"
+    proc = subprocess.Popen([*CLI, "plan", "smooth-1", "--planner", "ce-rrt", "--deadline", "120", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and err == "costaware: terminated\n"
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.slow
 def test_ctrl_c_stops_a_long_map_build(tmp_path):
     """A GP lattice of 2001 sites per axis takes tens of seconds in LAPACK calls that hold the GIL; a SIGINT

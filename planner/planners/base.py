@@ -149,6 +149,9 @@ class ParamError(ValueError):
         super().__init__(f"planner {planner}: {param}: {problem}" if param else problem)
         self.planner, self.param, self.problem = planner, param, problem
 
+    def __reduce__(self):  # picklable across a process pool
+        return type(self), (self.planner, self.param, self.problem)
+
 
 @dataclass(frozen=True)
 class Range:

@@ -1,7 +1,8 @@
 """The ``costaware`` command line: parse, call, print. Every failure of the user's input is one line on
 stderr and exit code 2; nothing is half-written (outputs go to a temporary name and are renamed), and every
 output is checked (its folder exists and is writable, the name is not a directory) before any planning.
-Files the command writes get the user's umask. Ctrl-C ends a command with exit code 130.
+Files the command writes get the user's umask. Ctrl-C ends a command with exit code 130, SIGTERM with 143,
+both after the same cleanup.
 """
 
 from __future__ import annotations
@@ -10,9 +11,11 @@ import argparse
 import json
 import math
 import os
+import signal
 import sqlite3
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -28,6 +31,14 @@ DEFAULT_PLANNER = "lattice-astar-refined"
 
 class UsageError(Exception):
     """A bad command line or input file; the message is one line."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, ``kill``), handled like Ctrl-C so that nothing is left half-written."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -381,6 +392,26 @@ def _perturbation(items: list[str] | None, seed: int):
         raise UsageError(f"--perturb {exc}") from None
 
 
+def _check_robot_fits(sc, perturbation) -> None:
+    """The (perturbed) robot must start inside the workspace and fit in the soft-obstacle zone (the arena
+    refuses a footprint wider than the zone); checked before planning."""
+    from sim.execution.arena import check_zone_radius, robot_params, robot_spec
+
+    if perturbation is not None:
+        x, y = sc.start[0] + perturbation.offset_x_m, sc.start[1] + perturbation.offset_y_m
+        if not sc.workspace.contains_xy(x, y):
+            raise UsageError(f"--perturb offset_x_m/offset_y_m: the robot would start at ({x:g}, {y:g}), outside "
+                             f"the workspace {sc.workspace.extent}")
+    scale = 1.0 + (perturbation.wheel_radius_mismatch if perturbation else 0.0)
+    payload = perturbation.payload_kg if perturbation else 0.0
+    footprint = robot_params(robot_spec(wheel_radius_scale=scale, payload_kg=payload).compile()).footprint_radius_m
+    try:
+        check_zone_radius(sc.world, footprint)
+    except ValueError as exc:
+        where = "--perturb wheel_radius_mismatch" if scale != 1.0 else f"{sc.source}: zone.radius"
+        raise UsageError(f"{where}: {exc}") from None
+
+
 def _plan_from_file(path: str, sc):
     """Load a plan file, check it belongs to the scenario, and re-score it with the scenario's objective."""
     from planner.planfile import PlanFileError, check_plan_matches, load_plan
@@ -422,6 +453,7 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
         prepared = _prepare_plan(args, sc)
     seed_for_noise = (prepared[1] if not args.plan else seed) or 0
     perturbation = _perturbation(args.perturb, seed_for_noise)  # checked before planning
+    _check_robot_fits(sc, perturbation)
     if not args.plan:
         name, seed, proto = _plan(args, sc, prepared)
         best = proto.best
@@ -460,6 +492,9 @@ def _record(path, scenario, **kwargs) -> Path:
         return write_recording(path, scenario, **kwargs)
     except RecordingWriteError as exc:
         raise UsageError(str(exc)) from None
+    except (OSError, RuntimeError) as exc:  # e.g. a full disk stops rerun's file writer (nothing is left)
+        reason = getattr(exc, "strerror", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise UsageError(f"{path}: cannot write the recording: {reason} (disk full?)") from None
 
 
 class NoPlanError(Exception):
@@ -856,6 +891,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from planner.scenario import ScenarioError
 
     console = argv is None  # run as the costaware command, not called from Python
+    if console and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    if console:  # rerun's Rust logger would add its own lines for failures reported here in one (RUST_LOG=warn)
+        os.environ.setdefault("RUST_LOG", "off")
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv[:2] == ["sim", "model"]:
@@ -873,13 +912,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"costaware: out of memory{': ' + str(exc) if str(exc) else ''} (see the [limits] table of the "
               "README)", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("costaware: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print(f"costaware: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        code = 128 + (signal.SIGTERM if terminated else signal.SIGINT)
         if console:  # everything is cleaned up by now; skip the interpreter's slow teardown of big modules
             sys.stdout.flush()
             sys.stderr.flush()
-            os._exit(130)
-        return 130
+            os._exit(code)
+        return code
 
 
 if __name__ == "__main__":

@@ -65,6 +65,9 @@ from sim.execution.control import (
 RunningCost = Callable[[np.ndarray], np.ndarray]
 
 
+MIN_FRICTION_SCALE = 0.01  # measured on smooth-1: 0.01 runs (the wheels slip), 1e-6 makes MuJoCo unstable
+
+
 @dataclass(frozen=True)
 class Perturbation:
     """Deviations of the simulated robot from the nominal model.
@@ -80,8 +83,8 @@ class Perturbation:
         rng: generator for the actuator noise; None -> np.random.default_rng(0).
         payload_kg: rigid payload added on top of the chassis (kg).
 
-    Every number must be finite; wheel_radius_mismatch > -1 (a positive radius), floor_friction_scale,
-    actuator_noise_rad_s and payload_kg >= 0. A ValueError names the field otherwise.
+    Every number must be finite; wheel_radius_mismatch > -1 (a positive radius), floor_friction_scale >=
+    MIN_FRICTION_SCALE, actuator_noise_rad_s and payload_kg >= 0. A ValueError names the field otherwise.
     """
 
     offset_x_m: float = 0.0
@@ -102,7 +105,10 @@ class Perturbation:
         if not self.wheel_radius_mismatch > -1.0:
             raise ValueError(f"wheel_radius_mismatch: expected > -1 (the true radius is nominal x (1 + this)), "
                              f"got {self.wheel_radius_mismatch}")
-        for name in ("floor_friction_scale", "actuator_noise_rad_s", "payload_kg"):
+        if not self.floor_friction_scale >= MIN_FRICTION_SCALE:
+            raise ValueError(f"floor_friction_scale: expected >= {MIN_FRICTION_SCALE} (below, MuJoCo's contact "
+                             f"solver goes unstable), got {self.floor_friction_scale}")
+        for name in ("actuator_noise_rad_s", "payload_kg"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
 

@@ -210,15 +210,20 @@ def _machine() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------- tasks
-def sweep_tasks(config: SweepConfig) -> list[dict[str, Any]]:
-    """Every task of a sweep: one reference per scenario, then trials (interleaved over planners)."""
+def sweep_tasks(config: SweepConfig, sources: dict[str, str] | None = None) -> list[dict[str, Any]]:
+    """Every task of a sweep: one reference per scenario, then trials (interleaved over planners).
+
+    ``sources`` maps a scenario's name to what loads it in a worker (a TOML path; default: the name)."""
+    sources = sources or {}
     tasks: list[dict[str, Any]] = []
     if config.reference:
-        tasks += [{"kind": "reference", "scenario": s, "simulate": config.simulate} for s in config.scenarios]
+        tasks += [{"kind": "reference", "scenario": s, "source": sources.get(s, s), "simulate": config.simulate}
+                  for s in config.scenarios]
     for trial in range(config.trials):
         for s in config.scenarios:
             for p in config.planners:
-                tasks.append({"kind": "trial", "scenario": s, "planner": p, "trial": trial,
+                tasks.append({"kind": "trial", "scenario": s, "source": sources.get(s, s), "planner": p,
+                              "trial": trial,
                               "seed": trial_seed(config.base_seed, s, p, trial), "horizon_s": config.horizon_s,
                               "runs": config.runs, "key": config.key, "simulate": config.simulate,
                               "params": config.planner_params.get(p, {})})
@@ -229,10 +234,13 @@ _SCENARIOS: dict[str, Any] = {}
 
 
 def _scenario(name: str):
+    """The scenario of a name or TOML path, loaded once per process (and then known by its name too)."""
     from planner.scenario import load_scenario
 
     if name not in _SCENARIOS:
-        _SCENARIOS[name] = load_scenario(name)
+        sc = load_scenario(name)
+        _SCENARIOS[name] = sc
+        _SCENARIOS.setdefault(sc.name, sc)
     return _SCENARIOS[name]
 
 
@@ -250,7 +258,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """Execute one task (a trial or a reference) and return its row(s). Pure function of the task, picklable
     in and out, so a process pool and a Dask cluster run exactly the same code."""
     t0 = time.perf_counter()
-    sc = _scenario(task["scenario"])
+    sc = _scenario(task.get("source", task["scenario"]))
     if task["kind"] == "reference":
         return _run_reference(task, sc, t0)
     from planner.planners.base import Budget, make_planner
@@ -563,7 +571,8 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
     try:
         _write_meta(conn, config, resume)
         done_trials, done_refs = _done(conn)
-        all_tasks = sweep_tasks(config)
+        sources = {_scenario(s).name: str(Path(s).resolve()) if Path(s).is_file() else s for s in scenarios}
+        all_tasks = sweep_tasks(config, sources)
         todo = [t for t in all_tasks if (t["kind"] == "reference" and t["scenario"] not in done_refs)
                 or (t["kind"] == "trial" and (t["scenario"], t["planner"], t["trial"]) not in done_trials)]
         skipped = len(all_tasks) - len(todo)
