@@ -38,6 +38,7 @@ DEFAULT_LIMITS: dict[str, float] = {
     "rollout_nodes": 1e6,       # cost-evaluation nodes of a plan that crosses the workspace diagonal
     "fmm_nodes": 4e7,           # nodes of one fast-marching grid (lower bound, lattice heuristic)
     "lattice_keys": 2e8,        # lattice A* (cell, heading bin) table: 16 bytes a key
+    "batch_nodes": 1e8,         # cost nodes of one batch of rollouts a planner evaluates at once
     "obstacles": 1e3,           # obstacles: every exact distance query loops over them
 }
 LIMIT_DOCS: dict[str, str] = {
@@ -49,6 +50,8 @@ LIMIT_DOCS: dict[str, str] = {
     "rollout_nodes": "cost-evaluation nodes of a plan that crosses the workspace diagonal",
     "fmm_nodes": "nodes of one fast-marching grid (the lower bound at 0.05 m, the lattice heuristic)",
     "lattice_keys": "(cell, heading bin) keys of the lattice A* search",
+    "batch_nodes": "cost nodes of one batch of rollouts a planner evaluates at once (samples, controls or "
+                   "lattice primitives)",
     "obstacles": "obstacles of a scenario (each distance query and the distance grid loop over them)",
 }
 
@@ -227,15 +230,20 @@ def _lattice(key: str, params: Any, workspace, who: str) -> list[SizeEstimate]:
             _fmm(key, params.heuristic_resolution, workspace, f"{who}'s heuristic")]
 
 
-def planner_estimates(planner: Any, workspace: tuple[float, float, float, float]) -> list[SizeEstimate]:
-    """Sizes a planner's parameters imply over the workspace: the lattice table and heuristic grid of the
-    lattice planners (both passes of ``lattice-astar-refined``); other planners add nothing beyond the
-    rollouts."""
+def planner_estimates(planner: Any, workspace: tuple[float, float, float, float],
+                      car: Any = None) -> list[SizeEstimate]:
+    """Sizes a planner's parameters imply over the workspace (with ``car``, the scenario's
+    :class:`~planner.dubins.DubinsCar`, for the batch sizes): the lattice table and heuristic grid of the
+    lattice planners (both passes of ``lattice-astar-refined``), and the batch of rollouts evaluated at once
+    (CE samples or fixed controls across the workspace diagonal; lattice primitives of a batch of nodes)."""
     p = getattr(planner, "params", None)
     name = getattr(planner, "name", "planner")
-    if p is None or not all(hasattr(p, f) for f in ("cell_size", "heading_bins", "heuristic_resolution")):
+    if p is None:
         return []
-    out = _lattice("--param cell_size/heading_bins/heuristic_resolution", p, workspace, name)
+    out = [] if car is None else _batches(name, p, workspace, car)
+    if not all(hasattr(p, f) for f in ("cell_size", "heading_bins", "heuristic_resolution")):
+        return out
+    out += _lattice("--param cell_size/heading_bins/heuristic_resolution", p, workspace, name)
     if getattr(p, "fine_pass", False):
         from planner.planners.lattice import LatticeParams
 
@@ -243,10 +251,32 @@ def planner_estimates(planner: Any, workspace: tuple[float, float, float, float]
     return out
 
 
+def _batches(name: str, p: Any, workspace, car: Any) -> list[SizeEstimate]:
+    step = car.speed * car.ts
+    per_period = max(2, math.ceil(step / EVAL_RESOLUTION_M - 1e-9))
+    out = []
+    rows = max((int(getattr(p, f, 0)) for f in ("n_samples", "n_samples_goal", "n_controls")), default=0)
+    if rows:
+        diag = math.hypot(workspace[1] - workspace[0], workspace[3] - workspace[2])
+        nodes = rows * math.ceil(diag / step) * (per_period + 1)
+        out.append(SizeEstimate("batch_nodes", "--param n_samples/n_samples_goal/n_controls",
+                                f"{name}: a batch of {rows:,} rollouts across the {diag:.4g} m workspace diagonal has "
+                                "{n} cost nodes", nodes, 8.0 * nodes))
+    if hasattr(p, "batch_size") and hasattr(p, "durations") and hasattr(p, "heading_bins"):
+        dtheta = 2 * math.pi / p.heading_bins
+        periods = sum((2 * math.floor(car.max_turn_rate * n * car.ts / dtheta + 1e-12) + 1) * n
+                      for n in set(int(d) for d in p.durations))
+        nodes = p.batch_size * periods * per_period
+        out.append(SizeEstimate("batch_nodes", "--param batch_size/durations/heading_bins",
+                                f"{name}: a batch of {p.batch_size:,} lattice nodes expands primitives of {{n}} cost "
+                                "nodes", nodes, 8.0 * nodes))
+    return out
+
+
 # Sizes from which a phase takes seconds: it then runs through planner.interruptible so that Ctrl-C acts at once.
 LONG_PHASE: dict[str, float] = {"grid_nodes": 2e6, "gp_sites": 1e3, "gp_lattice_axis": 600, "measurements": 2e3,
                                 "fmm_nodes": 1e6, "rollout_nodes": math.inf, "lattice_keys": math.inf,
-                                "obstacles": math.inf}
+                                "obstacles": math.inf, "batch_nodes": math.inf}
 
 
 def is_long(estimates: Iterable[SizeEstimate]) -> bool:

@@ -165,6 +165,10 @@ BAD = [
     ("--rrd directory", ["plan", "smooth-1", "--runs", "1", "--rrd", "{dir}"], ["--rrd", "is a directory"]),
     ("lattice keys", ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "cell_size=0.01"],
      ["cell_size", "limits.lattice_keys"]),
+    ("CE batch", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=10000000"],
+     ["n_samples", "limits.batch_nodes"]),
+    ("lattice batch", ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "durations=[100000]"],
+     ["durations", "limits.batch_nodes"]),
     # sim
     ("sim --seed", ["sim", "smooth-1", "--seed", "-5", "--runs", "1"], ["--seed"]),
     ("sim plan of another scenario", ["sim", "smooth-1", "--plan", "{other_plan}", "--no-rrd"],

@@ -254,7 +254,7 @@ def test_defaults_admit_the_builtins_and_a_million_measurements():
         ws = sc.workspace.extent
         sc.check_sizes(limits.reference_estimates(ws))
         for planner in ("lattice-astar", "lattice-astar-refined", "ce-rrt"):
-            sc.check_sizes(limits.planner_estimates(make_planner(planner), ws))
+            sc.check_sizes(limits.planner_estimates(make_planner(planner), ws, sc.car))
     spec = dataclasses.replace(load_scenario("smooth-1").costmap_spec, source="measurements", file="m.csv")
     limits.check(limits.costmap_estimates(spec, (-45, 45, -45, 45), (1_000_000,)), None, "m.toml")
     with pytest.raises(limits.SizeLimitError, match="limits.measurements"):

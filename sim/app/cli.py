@@ -275,7 +275,7 @@ def _prepare_plan(args: argparse.Namespace, sc):
     seed = args.seed if args.seed is not None else int(sc.planner.get("seed", 0))
     planner = _make_planner(name, _parse_assignments(args.param, "--param"), from_flag)
     budget = _budget_args(args, sc)
-    sc.check_sizes(planner_estimates(planner, sc.workspace.extent))
+    sc.check_sizes(planner_estimates(planner, sc.workspace.extent, sc.car))
     return name, seed, planner, budget
 
 

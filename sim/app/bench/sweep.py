@@ -425,7 +425,7 @@ def _check_sizes(config: SweepConfig, scenarios: Iterable[str]) -> None:
         sc = _scenario(s)
         ws = sc.workspace.extent
         for p in config.planners:
-            sc.check_sizes(planner_estimates(make_planner(p, **config.planner_params.get(p, {})), ws))
+            sc.check_sizes(planner_estimates(make_planner(p, **config.planner_params.get(p, {})), ws, sc.car))
         if config.reference:
             sc.check_sizes(reference_estimates(ws))
 
