@@ -34,6 +34,9 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
+from planner.interruptible import call_interruptibly
+from planner.limits import LONG_PHASE
+
 __all__ = ["BoundEstimate", "CostToGo", "cost_to_come", "cost_to_go", "lower_bound", "lower_bound_estimate",
            "reference_report"]
 
@@ -93,6 +96,9 @@ def _node_axes(scenario, h: float) -> tuple[np.ndarray, np.ndarray, float]:
     return xs, ys, h_eff
 
 
+_BLOCK_NODES = 1 << 19  # grid nodes evaluated per block (running cost, free space)
+
+
 def _march(scenario, resolution: float, order: int, center, radius: float) -> tuple:
     """Fast marching of |grad T| = (alpha + C_map) / v outward from the circle |p - center| = radius (m) on
     the node grid (zones and the outside masked). Returns (values, phi, free, running, h, extent): values
@@ -100,16 +106,31 @@ def _march(scenario, resolution: float, order: int, center, radius: float) -> tu
     zones; phi the signed distance to the circle (m); free the node mask; running alpha + C_map."""
     xs, ys, h = _node_axes(scenario, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    running = scenario.objective.running_cost_xy(gx, gy)
+    # In blocks of rows: the same numbers, but no single numpy call long enough to delay Ctrl-C on a big grid.
+    running = np.empty(gx.shape)
+    free = np.empty(gx.shape, dtype=bool)
+    step = max(1, _BLOCK_NODES // len(xs))
+    for i in range(0, len(ys), step):
+        rows = slice(i, i + step)
+        running[rows] = scenario.objective.running_cost_xy(gx[rows], gy[rows])
+        free[rows] = scenario.world.is_free_xy(gx[rows], gy[rows])
     if np.any(running <= 0):
         raise ValueError("lower bound: the running cost alpha + C_map must be positive everywhere "
                          f"(min {running.min():.3g}); the eikonal speed v / C is undefined")
     phi = np.hypot(gx - center[0], gy - center[1]) - radius
-    free = scenario.world.is_free_xy(gx, gy)
     phi_m = np.ma.MaskedArray(phi, ~free) if not free.all() else phi
-    travel = skfmm.travel_time(phi_m, scenario.car.speed / running, dx=h, order=order)
-    values = np.ma.filled(np.ma.masked_invalid(travel), np.inf).astype(float)
+    speed = scenario.car.speed / running
+    if phi.size >= LONG_PHASE["fmm_nodes"]:  # skfmm holds the GIL for seconds: solve where Ctrl-C can stop it
+        values = call_interruptibly(_travel_time, phi_m, speed, h, order)
+    else:
+        values = _travel_time(phi_m, speed, h, order)
     return values, phi, free, running, h, (float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1]))
+
+
+def _travel_time(phi, speed: np.ndarray, h: float, order: int) -> np.ndarray:
+    """skfmm's travel time from the zero level set of ``phi`` (masked nodes and unreached ones: inf)."""
+    travel = skfmm.travel_time(phi, speed, dx=h, order=order)
+    return np.ma.filled(np.ma.masked_invalid(travel), np.inf).astype(float)
 
 
 def _spread_into_zones(values: np.ndarray, free: np.ndarray) -> np.ndarray:
