@@ -94,7 +94,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from planner.planners.base import Budget, PlanResult, register, result_from_controls
+from planner.planners.base import NON_NEGATIVE, Budget, PlanResult, Range, register, result_from_controls
 from planner.planners.ompl_worker import PLANNERS, child_main
 
 __all__ = ["OMPL_AVAILABLE", "OMPL_PLANNERS", "OmplParams", "OmplPeer", "convert_path", "path_to_controls"]
@@ -146,6 +146,8 @@ class OmplParams:
     goal_samples: int = 16
     work_slice: int = 2000
     work_limit: int = 0
+    RANGES: ClassVar[dict] = {"heuristic": HEURISTICS, "work_limit": NON_NEGATIVE,
+                              "heuristic_margin": Range(0.0, 1.0, hi_open=True)}
 
     def __post_init__(self) -> None:
         for key in ("time_s", "check_resolution_m", "cost_step_m", "heuristic_resolution_m"):
