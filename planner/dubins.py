@@ -83,23 +83,33 @@ class DubinsCar:
                              f"u_max = {self.max_turn_rate:.6g} rad/s")
         return u
 
+    def as_batch(self, start: np.ndarray, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Validated batch inputs: starts (N, 3) (from (3,) or (N, 3), finite) and controls (N, K) (from
+        (N, K) or (K,), finite, within the bound). Raises ValueError saying what was expected."""
+        u = self.check_controls(controls)
+        if u.ndim == 1:
+            u = u[None, :]
+        if u.ndim != 2:
+            raise ValueError(f"controls: expected shape (N, K) or (K,) of angular velocities (rad/s), "
+                             f"got {u.shape}")
+        n = u.shape[0]
+        x0 = np.asarray(start, dtype=float)
+        if x0.shape == (3,):
+            x0 = np.broadcast_to(x0, (n, 3))
+        elif x0.shape != (n, 3):
+            raise ValueError(f"start: expected shape (3,) or ({n}, 3) of (x m, y m, theta rad) to match "
+                             f"controls {u.shape}, got {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("start: expected finite (x m, y m, theta rad), found NaN or inf")
+        return x0, u
+
     def rollout(self, start: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """States (N, K+1, 3) of (x m, y m, theta rad) for controls (N, K) from starts (N, 3) or (3,).
 
         A 1-D control vector (K,) is treated as N = 1. Controls are validated against the bound.
         """
-        u = self.check_controls(controls)
-        if u.ndim == 1:
-            u = u[None, :]
-        if u.ndim != 2:
-            raise ValueError(f"controls: expected shape (N, K) or (K,), got {u.shape}")
+        x0, u = self.as_batch(start, controls)
         n, k = u.shape
-        x0 = np.asarray(start, dtype=float)
-        if x0.shape == (3,):
-            x0 = np.broadcast_to(x0, (n, 3))
-        elif x0.shape != (n, 3):
-            raise ValueError(f"start: expected shape (3,) or ({n}, 3) to match controls {u.shape}, "
-                             f"got {x0.shape}")
         phi = u * self.ts
         theta = np.empty((n, k + 1))
         theta[:, 0] = x0[:, 2]

@@ -60,6 +60,8 @@ class Evaluation:
     def feasible_prefix(self) -> np.ndarray:
         """Number of leading feasible periods of each trajectory, shape (N,) (0..K)."""
         bad = ~self.step_free
+        if bad.shape[1] == 0:  # no periods: argmax of an empty row is undefined
+            return np.zeros(bad.shape[0], dtype=np.intp)
         first_bad = np.where(bad.any(axis=1), bad.argmax(axis=1), bad.shape[1])
         return np.where(self.start_free, first_bad, 0)
 

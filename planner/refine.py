@@ -61,6 +61,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import optimize
 
+from planner import kernel
+
 if TYPE_CHECKING:  # planner.planners imports this module (the refined planners); no import cycle at run time
     from planner.planners.base import Budget, PlanResult
 
@@ -129,39 +131,10 @@ def signed_distance_and_gradient(world, x: np.ndarray, y: np.ndarray) -> tuple[n
     """Signed distance d (m) to the nearest obstacle and its gradient (dd/dx, dd/dy) (unitless).
 
     Same distance as :meth:`~planner.world.World.signed_distance_xy`; the gradient is the analytic one of
-    the nearest obstacle (a unit vector away from it; zero where there are no obstacles). Vectorised over
-    points; one pass per obstacle.
+    the nearest obstacle (a unit vector away from it; zero where there are no obstacles). One compiled pass
+    over the points (:func:`planner.kernel.distance_and_gradient`).
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    best = np.full(x.shape, np.inf)
-    gx = np.zeros(x.shape)
-    gy = np.zeros(x.shape)
-    for ob in world.obstacles:
-        dx, dy = x - ob.cx, y - ob.cy
-        if hasattr(ob, "radius"):
-            rho = np.hypot(dx, dy)
-            d = rho - ob.radius
-            safe = np.where(rho > 0, rho, 1.0)
-            ox, oy = np.where(rho > 0, dx / safe, 1.0), np.where(rho > 0, dy / safe, 0.0)
-        else:
-            c, s = math.cos(ob.angle), math.sin(ob.angle)
-            lx, ly = c * dx + s * dy, -s * dx + c * dy
-            sx, sy = np.where(lx >= 0, 1.0, -1.0), np.where(ly >= 0, 1.0, -1.0)
-            qx, qy = np.abs(lx) - ob.half_x, np.abs(ly) - ob.half_y
-            mx, my = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
-            outside = np.hypot(mx, my)
-            d = outside + np.minimum(np.maximum(qx, qy), 0.0)
-            out = outside > 0
-            safe = np.where(out, outside, 1.0)
-            ux = np.where(out, mx / safe, np.where(qx > qy, 1.0, 0.0)) * sx
-            uy = np.where(out, my / safe, np.where(qx > qy, 0.0, 1.0)) * sy
-            ox, oy = c * ux - s * uy, s * ux + c * uy
-        closer = d < best
-        best = np.where(closer, d, best)
-        gx = np.where(closer, ox, gx)
-        gy = np.where(closer, oy, gy)
-    return best, gx, gy
+    return kernel.distance_and_gradient(world, x, y)
 
 
 def _expm1_over(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,9 +187,7 @@ class PenalisedObjective:
         if self.surface == "exact" and cm.model is not None:
             c, gx, gy = _model_value_and_gradient(cm, x, y)
         else:
-            c = cm.values_xy(x, y)
-            g = cm.gradient(np.stack([x, y], axis=-1))
-            gx, gy = g[..., 0], g[..., 1]
+            c, gx, gy = kernel.map_value_and_gradient(cm, x, y)
         c = obj.alpha + c
         if obj.phi_weight and len(self.world.obstacles):
             d, dx, dy = signed_distance_and_gradient(self.world, x, y)
@@ -375,15 +346,12 @@ def _cut_and_check(scenario, u: np.ndarray) -> tuple[np.ndarray, float] | None:
     obj = scenario.objective
     u_max = scenario.car.max_turn_rate
     u = np.clip(np.asarray(u, dtype=float), -u_max, u_max)
-    start = np.array(scenario.start)
-    ev = obj.evaluate(start, u[None, :])
-    inside = np.nonzero(ev.goal_distance[0, 1:] < scenario.goal_radius)[0]
-    if not len(inside):
+    ev = kernel.evaluate(obj, np.array(scenario.start), u, stop_at_infeasible=True, stop_at_goal=True,
+                         keep_states=False)
+    n = int(ev.goal_state[0])
+    if n < 0:  # never entered the goal disk, or left the free space before it
         return None
-    n = int(inside[0]) + 1
-    if not (ev.start_free[0] and ev.step_free[0, :n].all()):
-        return None
-    return u[:n].copy(), float(ev.step_cost[0, :n].sum())
+    return u[:n].copy(), float(ev.cost[0])
 
 
 # ------------------------------------------------------------------------------------ the optimiser

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import kernel
 from planner.dubins import PAPER_MAX_TURN_RATE
 from planner.planners.base import Budget, PlanResult, register, result_from_controls
 
@@ -40,10 +41,14 @@ __all__ = ["CEBatch", "CEPPParams", "CrossEntropyPlanner", "GaussianCE", "coarse
 
 
 def coarse_objective(objective, resolution_m: float):
-    """The same objective with a coarser quadrature / feasibility spacing (m), for ranking CE samples."""
+    """The same objective with a coarser quadrature / feasibility spacing (m), for ranking CE samples (made
+    once per objective and resolution)."""
     if resolution_m <= objective.resolution_m:
         return objective
-    return dataclasses.replace(objective, resolution_m=resolution_m)
+    cache = objective.__dict__.setdefault("_coarse", {})  # a frozen dataclass: the cache goes in its __dict__
+    if resolution_m not in cache:
+        cache[resolution_m] = dataclasses.replace(objective, resolution_m=resolution_m)
+    return cache[resolution_m]
 
 
 def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -51,100 +56,65 @@ def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.
 
     Period k carries the control of the segment containing its midpoint (k + 1/2) t_s; periods beyond a
     sample's own length K_i = round(sum d / t_s) (at least 1) repeat its last control and are masked by
-    the caller.
+    the caller. (:func:`planner.kernel.segment_controls`, the rule the compiled evaluation uses.)
     """
-    u = x[:, :n_segments]
-    ends = np.cumsum(x[:, n_segments:], axis=1)
-    k = np.maximum(1, np.rint(ends[:, -1] / ts).astype(np.intp))
-    kmax = int(k.max())
-    t = (np.arange(kmax) + 0.5) * ts
-    seg = (t[None, :, None] >= ends[:, None, :]).sum(axis=2)
-    np.minimum(seg, n_segments - 1, out=seg)
-    return np.take_along_axis(u, seg, axis=1), k
+    return kernel.segment_controls(x, n_segments, ts)
 
 
-@dataclass
-class CEBatch:
-    """One evaluated CE batch. length (N,) periods kept (feasible, cut at goal entry); cost (N,) J of the
-    kept part (cost x s); mean_cost J / T (inf for empty); end (N, 3) final state; end_dist (N,) distance
-    (m) of the end to the target; reached (N,) True where the kept part entered the goal disk."""
-
-    controls: np.ndarray
-    states: np.ndarray
-    step_cost: np.ndarray
-    length: np.ndarray
-    cost: np.ndarray
-    mean_cost: np.ndarray
-    end: np.ndarray
-    end_dist: np.ndarray
-    reached: np.ndarray
-    collided: np.ndarray
+CEBatch = kernel.SegmentBatch
 
 
 def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: int,
                       target: np.ndarray) -> CEBatch:
-    """Roll out and score segment vectors (N, 2M) from ``start``, vectorised over samples and periods."""
-    ts = objective.car.ts
-    u, k = segments_to_controls(x, n_segments, ts)
-    ev = objective.evaluate(start, u)
-    n, kmax = u.shape
-    prefix = ev.feasible_prefix()
-    length = np.minimum(prefix, k)
-    # cut at the first state inside the goal disk (a sample that passes through the goal is a solution)
-    inside = ev.goal_distance[:, 1:] < objective.goal_radius
-    idx = np.arange(kmax)[None, :]
-    inside &= idx < length[:, None]
-    reached = inside.any(axis=1)
-    length = np.where(reached, inside.argmax(axis=1) + 1, length)
-    csum = np.concatenate([np.zeros((n, 1)), np.cumsum(ev.step_cost, axis=1)], axis=1)
-    rows = np.arange(n)
-    cost = csum[rows, length]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean_cost = np.where(length > 0, cost / (length * ts), np.inf)
-    end = ev.states[rows, length]
-    end_dist = np.hypot(end[:, 0] - target[0], end[:, 1] - target[1])
-    collided = (prefix < k) & ~reached
-    return CEBatch(u, ev.states, ev.step_cost, length, cost, mean_cost, end, end_dist, reached, collided)
+    """Roll out and score segment vectors (N, 2M) from ``start``, each cut at its first infeasible period
+    and its first state in the goal disk (:func:`planner.kernel.evaluate_segments`)."""
+    return kernel.evaluate_segments(objective, start, x, n_segments, target)
 
 
 class GaussianCE:
-    """The sampling distribution p(X; v) over segment vectors, with clipping to the admissible box."""
+    """The sampling distribution p(X; v) over segment vectors, with clipping to the admissible box.
+
+    ``diagonal``: fit independent components (a diagonal covariance) instead of the full covariance.
+    """
 
     def __init__(self, n_segments: int, u_max: float, d_min: float, d_max: float, d_init: tuple[float, float],
-                 smoothing: float, reg: float = 1e-6) -> None:
+                 smoothing: float, reg: float = 1e-6, diagonal: bool = False) -> None:
         self.m = n_segments
         self.lo = np.concatenate([np.full(n_segments, -u_max), np.full(n_segments, d_min)])
         self.hi = np.concatenate([np.full(n_segments, u_max), np.full(n_segments, d_max)])
         self.d_init = d_init
         self.smoothing = smoothing
         self.reg = reg
+        self.diagonal = diagonal
         self.mu: np.ndarray | None = None
         self.cov: np.ndarray | None = None
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.mu is None:  # iteration 0: uniform (Algorithm 1, step 2)
-            u = rng.uniform(self.lo[0], self.hi[0], (n, self.m))
-            d = rng.uniform(self.d_init[0], self.d_init[1], (n, self.m))
-            x = np.concatenate([u, d], axis=1)
-        else:
-            chol = np.linalg.cholesky(self.cov)
-            x = self.mu + rng.standard_normal((n, 2 * self.m)) @ chol.T
-        return np.clip(x, self.lo, self.hi)
+            r = rng.random((n, 2 * self.m))
+            x = np.concatenate([self.lo[0] + (self.hi[0] - self.lo[0]) * r[:, : self.m],
+                                self.d_init[0] + (self.d_init[1] - self.d_init[0]) * r[:, self.m:]], axis=1)
+            return np.clip(x, self.lo, self.hi)
+        x = np.empty((n, 2 * self.m))
+        kernel.ce_sample(self.mu, self.cov, rng.standard_normal((n, 2 * self.m)), self.lo, self.hi, x,
+                         np.empty_like(self.cov))
+        return x
 
     def update(self, elites: np.ndarray) -> None:
-        mu = elites.mean(axis=0)
-        diff = elites - mu
-        cov = diff.T @ diff / max(len(elites) - 1, 1)
-        a = self.smoothing
-        if self.mu is None:
-            self.mu, self.cov = mu, cov
-        else:
-            self.mu = a * mu + (1 - a) * self.mu
-            self.cov = a * cov + (1 - a) * self.cov
-        self.cov = 0.5 * (self.cov + self.cov.T) + self.reg * np.eye(len(mu))
+        first = self.mu is None
+        if first:
+            self.mu = np.zeros(2 * self.m)
+            self.cov = np.zeros((2 * self.m, 2 * self.m))
+        x = np.ascontiguousarray(elites, dtype=float)
+        kernel.ce_update(x, np.arange(len(x)), self.mu, self.cov, not first, self.smoothing, self.reg,
+                         self.diagonal)
 
     def max_std(self) -> float:
         return float(np.sqrt(np.max(np.diag(self.cov)))) if self.cov is not None else np.inf
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the current covariance (ascending); empty before the first update."""
+        return np.linalg.eigvalsh(self.cov) if self.cov is not None else np.empty(0)
 
 
 @dataclass(frozen=True)
@@ -206,13 +176,13 @@ class CrossEntropyPlanner:
             key = (not batch.reached[i], batch.mean_cost[i] if batch.reached[i] else batch.end_dist[i])
             if best_key is None or key < best_key:
                 best_key = key
-                best_u = batch.controls[i, : batch.length[i]].copy()
+                best_u = segments_to_controls(x[i: i + 1], p.n_segments, scenario.car.ts)[0][0, : batch.length[i]]
             dist.update(x[order[:n_elite]])
             if dist.max_std() < p.collapse_std:
                 stats["collapsed"] = True
                 break
         if len(best_u):  # the exact feasibility test (finer than the ranking's) has the last word
-            k = int(obj.evaluate(start, best_u[None, :]).feasible_prefix()[0])
+            k = int(kernel.evaluate(obj, start, best_u, stop_at_infeasible=True).n_free[0])
             best_u = best_u[:k]
         stats["wall_time_s"] = budget.elapsed()
         return result_from_controls(self.name, p, scenario, best_u, stats=stats)

@@ -45,8 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import kernel
 from planner.planners.base import register
-from planner.planners.cepp import GaussianCE, coarse_objective, evaluate_segments
+from planner.planners.cepp import coarse_objective, segments_to_controls
 from planner.planners.rrt import BRRTParams, GrowingTree, RRTBase
 
 __all__ = ["CERRT", "CERRTParams"]
@@ -81,6 +82,8 @@ class CERRTParams(BRRTParams):
     elite_key: str = "mean_cost"
     extension_duration: float = 1.0
     record_samples: int = 12
+    segment_turn_max: float = float("inf")
+    sample_turn_max: float = float("inf")
 
 
 @register("ce-rrt", CERRTParams)
@@ -95,7 +98,7 @@ class CERRT(RRTBase):
         p = self.params
         if rng.random() < p.goal_bias:
             return np.array(scenario.goal, dtype=float), True
-        lo, hi = scenario.costmap.value_range
+        lo, hi = _value_range(scenario.objective)
         span = max(hi - lo, 1e-12)
         while True:  # rejection sampling on the cost map, 32 candidates at a time
             cand = scenario.world.sample_free(rng, 32)
@@ -109,6 +112,7 @@ class CERRT(RRTBase):
                rng: np.random.Generator, stats: dict):
         p = self.params
         obj = scenario.objective
+        car = scenario.car
         x_near = tree.nodes[near]
         delta = target[:2] - x_near[:2]
         dist = float(np.hypot(*delta))
@@ -121,54 +125,57 @@ class CERRT(RRTBase):
         stats["ce_extensions"] += 1
         stats["goal_extensions"] += int(is_goal)
         n, iters = (p.n_samples_goal, p.n_iterations_goal) if is_goal else (p.n_samples, p.n_iterations)
-        seg = dist / scenario.car.speed / p.n_segments
-        ce = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min, p.d_max_factor * seg,
-                        (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
-        coarse = coarse_objective(obj, p.ce_resolution_m)
+        m = p.n_segments
+        seg = dist / car.speed / m
+        u_max = min(p.u_max, car.max_turn_rate)
+        lo = np.concatenate([np.full(m, -u_max), np.full(m, p.d_min)])
+        hi = np.concatenate([np.full(m, u_max), np.full(m, p.d_max_factor * seg)])
         eta_a, eta_b = min(p.eta_a, n), min(p.eta_b, p.eta_a, n)
-        for _ in range(iters):
-            x = ce.sample(rng, n)
-            batch = evaluate_segments(coarse, x_near, x, p.n_segments, target)
-            stats["rollouts"] += n
-            stats["ce_iterations"] += 1
-            # layer 1: closest ends to x_rand (C_T); layer 2: cheapest running cost among them
-            # (a collision is a constraint violation: colliding samples rank after every free one)
-            first = np.lexsort((batch.end_dist, batch.collided))[:eta_a]
-            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
-            elites = first[np.lexsort((running[first], batch.collided[first]))[:eta_b]]
-            ce.update(x[elites])
-            if ce.max_std() < p.collapse_std:
-                break
-        if batch.reached.any():
-            reached = np.flatnonzero(batch.reached)
-            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
-            best = int(reached[np.argmin(running[reached])])
-        else:
-            best = int(elites[0])
-        keep = int(batch.length[best])
-        if not (batch.reached[best] and p.connect_goal):
-            keep = min(keep, max(1, round(p.tau / scenario.car.ts)))
+        coarse = coarse_objective(obj, p.ce_resolution_m)
+        xs, length, reached, elites, best, n_iter = kernel.ce_extension(
+            coarse, x_near, target, lo, hi, (p.d_init[0] * seg, p.d_init[1] * seg), m, iters, eta_a, eta_b,
+            p.smoothing, p.collapse_std, rng, n, rank_by_cost=p.elite_key == "cost", max_turn=p.segment_turn_max,
+            max_total_turn=p.sample_turn_max)
+        stats["rollouts"] += n * n_iter
+        stats["ce_iterations"] += n_iter
+        keep = int(length[best])
+        if not (reached[best] and p.connect_goal):
+            keep = min(keep, max(1, round(p.tau / car.ts)))
         if keep == 0:
             return None
-        u = batch.controls[best, :keep]
-        ev = obj.evaluate(x_near, u[None, :])  # exact feasibility (the ranking used a coarser spacing)
-        k = int(ev.feasible_prefix()[0])
+        u = segments_to_controls(xs[best: best + 1], m, car.ts)[0][0, :keep]
+        # exact feasibility (the ranking used a coarser spacing)
+        ev = kernel.evaluate(obj, x_near, u, stop_at_infeasible=True)
+        k = int(ev.n_free[0])
         if k == 0:
             return None
         if p.record_samples:
-            stats.setdefault("ce_samples", []).append(_sample_record(tree.size, batch, elites, p.record_samples))
+            stats.setdefault("ce_samples", []).append(
+                _sample_record(obj, tree.size, x_near, xs, length, elites, m, p.record_samples))
         return u[:k].copy(), ev.states[0, : k + 1].copy(), float(ev.step_cost[0, :k].sum())
 
 
-def _sample_record(step: int, batch, elites: np.ndarray, n_samples: int, n_points: int = 30) -> dict:
+def _value_range(objective) -> tuple[float, float]:
+    """(C_min, C_max) of the cost map, computed once per objective (a full pass over the grid)."""
+    cached = objective.__dict__.get("_value_range")
+    if cached is None:
+        cached = objective.__dict__["_value_range"] = objective.costmap.value_range
+    return cached
+
+
+def _sample_record(objective, step: int, start: np.ndarray, xs: np.ndarray, length: np.ndarray,
+                   elites: np.ndarray, n_segments: int, n_samples: int, n_points: int = 30) -> dict:
     """The last CE iteration of an extension, for recordings: ``n_samples`` of its samples and its elites
     as state trajectories (each held at its own end), decimated to at most ``n_points`` states."""
 
     def trajectories(rows: np.ndarray) -> np.ndarray:
-        length = batch.length[rows]
-        k = np.linspace(0, int(length.max()), min(n_points, int(length.max()) + 1)).round().astype(np.intp)
-        idx = np.minimum(k[None, :], length[:, None])
-        return batch.states[rows[:, None], idx].astype(np.float32)
+        lens = length[rows]
+        u, _ = segments_to_controls(xs[rows], n_segments, objective.car.ts)
+        states = kernel.evaluate(objective, start, u[:, : max(int(lens.max()), 1)],
+                                 np.minimum(lens, u.shape[1])).states
+        k = np.linspace(0, int(lens.max()), min(n_points, int(lens.max()) + 1)).round().astype(np.intp)
+        idx = np.minimum(k[None, :], lens[:, None])
+        return states[np.arange(len(rows))[:, None], idx].astype(np.float32)
 
-    rows = np.linspace(0, len(batch.length) - 1, min(n_samples, len(batch.length))).round().astype(np.intp)
+    rows = np.linspace(0, len(length) - 1, min(n_samples, len(length))).round().astype(np.intp)
     return {"step": int(step), "samples": trajectories(rows), "elites": trajectories(np.asarray(elites))}

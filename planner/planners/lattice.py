@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.dubins import arc_poses
+from planner import kernel
 from planner.planners.base import Budget, PlanResult, register, result_from_controls
 
 __all__ = ["LatticeAStar", "LatticeParams"]
@@ -81,35 +81,22 @@ class LatticeParams:
 
 @dataclass
 class _Group:
-    """Primitives of one duration n: turn bins m (P,), controls u (P,), and per heading bin k the sample
-    offsets dx, dy (K, P, n, S) at fractions 1/S..1 of each period."""
+    """Primitives of one duration n (control periods): turn bins m (P,) and their controls u (P,) rad/s."""
 
     n: int
     turns: np.ndarray
     u: np.ndarray
-    dx: np.ndarray
-    dy: np.ndarray
 
 
-def _primitives(car, theta0: float, params: LatticeParams, substeps: int) -> list[_Group]:
-    k_bins = params.heading_bins
-    dtheta = 2 * math.pi / k_bins
-    fractions = np.arange(1, substeps + 1) / substeps
+def _primitives(car, params: LatticeParams) -> list[_Group]:
+    dtheta = 2 * math.pi / params.heading_bins
     groups = []
     for n in sorted(set(int(d) for d in params.durations)):
         m_max = int(math.floor(car.max_turn_rate * n * car.ts / dtheta + 1e-12))
         turns = np.arange(-m_max, m_max + 1)
-        u = turns * dtheta / (n * car.ts)
-        controls = np.repeat(u[:, None], n, axis=1)  # (P, n)
-        p = len(turns)
-        dx = np.empty((k_bins, p, n, substeps))
-        dy = np.empty_like(dx)
-        for k in range(k_bins):
-            start = np.array([0.0, 0.0, theta0 + k * dtheta])
-            states = car.rollout(start, controls)
-            x, y, _ = arc_poses(states, controls, car.speed, car.ts, fractions)
-            dx[k], dy[k] = x, y
-        groups.append(_Group(n, turns, u, dx, dy))
+        # round-off may put |u| a hair above u_max; the bound holds by construction
+        u = np.clip(turns * dtheta / (n * car.ts), -car.max_turn_rate, car.max_turn_rate)
+        groups.append(_Group(n, turns, u))
     return groups
 
 
@@ -122,7 +109,6 @@ class _Nodes:
         self.y = np.empty(capacity)
         self.k = np.empty(capacity, dtype=np.intp)
         self.g = np.empty(capacity)
-        self.c = np.empty(capacity)  # running cost at the node (the next period's first Simpson node)
         self.parent = np.empty(capacity, dtype=np.intp)
         self.group = np.empty(capacity, dtype=np.intp)
         self.prim = np.empty(capacity, dtype=np.intp)
@@ -133,7 +119,7 @@ class _Nodes:
         m = len(cols["x"])
         if self.size + m > len(self.x):
             cap = max(2 * len(self.x), self.size + m)
-            for name in ("x", "y", "k", "g", "c", "parent", "group", "prim", "periods", "key"):
+            for name in ("x", "y", "k", "g", "parent", "group", "prim", "periods", "key"):
                 old = getattr(self, name)
                 new = np.empty(cap, dtype=old.dtype)
                 new[: self.size] = old[: self.size]
@@ -201,13 +187,9 @@ class LatticeAStar:
         world = scenario.world
         ws = scenario.workspace
         k_bins = p.heading_bins
-        s = obj.substeps
-        h3 = car.ts / s / 3.0
-        simpson = np.full(s, 2.0)
-        simpson[0::2] = 4.0
-        simpson[-1] = 1.0
         theta0 = float(scenario.start[2])
-        groups = _primitives(car, theta0, p, s)
+        dtheta = 2 * math.pi / k_bins
+        groups = _primitives(car, p)
         gx, gy = scenario.goal
         r_goal = scenario.goal_radius
         w = p.heuristic_weight
@@ -233,13 +215,11 @@ class LatticeAStar:
         if math.hypot(sx - gx, sy - gy) < r_goal:
             stats["status"] = "start in goal"
             return None, stats
-        c0 = float(obj.running_cost_xy(np.array(sx), np.array(sy)))
         k_roots = np.arange(k_bins) if free_start_heading else np.array([0])
         nr = len(k_roots)
         key0 = keys_of(np.full(nr, sx), np.full(nr, sy), k_roots)
-        roots = nodes.add(x=np.full(nr, sx), y=np.full(nr, sy), k=k_roots, g=np.zeros(nr), c=np.full(nr, c0),
-                          parent=np.full(nr, -1), group=np.full(nr, -1), prim=np.full(nr, -1),
-                          periods=np.zeros(nr), key=key0)
+        roots = nodes.add(x=np.full(nr, sx), y=np.full(nr, sy), k=k_roots, g=np.zeros(nr), parent=np.full(nr, -1),
+                          group=np.full(nr, -1), prim=np.full(nr, -1), periods=np.zeros(nr), key=key0)
         best_g[key0] = 0.0
         best_id[key0] = roots
         h0 = float(heuristic.at_xy(np.array(sx), np.array(sy)))
@@ -273,44 +253,38 @@ class LatticeAStar:
             best_id[nodes.key[ids]] = -2  # expanded: a later node of the key must be strictly cheaper
             stats["expansions"] += len(ids)
             stats["batches"] += 1
-            bx, by, bk, bg, bc = nodes.x[ids], nodes.y[ids], nodes.k[ids], nodes.g[ids], nodes.c[ids]
+            bx, by, bk, bg = nodes.x[ids], nodes.y[ids], nodes.k[ids], nodes.g[ids]
             for gi, gr in enumerate(groups):
                 n = gr.n
                 nprim = len(gr.turns)
-                px = bx[:, None, None, None] + gr.dx[bk]  # (B, P, n, S)
-                py = by[:, None, None, None] + gr.dy[bk]
-                cost = obj.running_cost_xy(px, py)
-                first = np.concatenate([np.broadcast_to(bc[:, None, None], (len(ids), nprim, 1)),
-                                        cost[:, :, :-1, -1]], axis=2)  # (B, P, n)
-                period_cost = h3 * (first + cost @ simpson)
-                cum = bg[:, None, None] + np.cumsum(period_cost, axis=2)
-                free = world.is_free_xy(px, py).all(axis=3)  # (B, P, n)
-                prefix_free = np.logical_and.accumulate(free, axis=2)
-                ex, ey = px[..., -1], py[..., -1]  # period ends (B, P, n)
-                in_goal = np.hypot(ex - gx, ey - gy) < r_goal
-                enters = in_goal.any(axis=2)
-                j_goal = in_goal.argmax(axis=2)  # first period ending inside
-                bi, pi = np.nonzero(enters)
-                ji = j_goal[bi, pi]
-                ok = prefix_free[bi, pi, ji]
-                bi, pi, ji = bi[ok], pi[ok], ji[ok]
-                if len(bi):
-                    gcost = cum[bi, pi, ji]
-                    kk = (bk[bi] + gr.turns[pi]) % k_bins
-                    gids = nodes.add(x=ex[bi, pi, ji], y=ey[bi, pi, ji], k=kk, g=gcost,
-                                     c=cost[bi, pi, ji, -1], parent=ids[bi], group=np.full(len(bi), gi),
-                                     prim=pi, periods=ji + 1, key=np.full(len(bi), -1))
+                # every primitive of every popped node, rolled out, costed and checked by the kernel, each
+                # stopped at its first infeasible node or its first state in the goal disk
+                starts = np.column_stack([np.repeat(bx, nprim), np.repeat(by, nprim),
+                                          np.repeat(theta0 + bk * dtheta, nprim)])
+                ev = kernel.evaluate(obj, starts, np.repeat(np.tile(gr.u, len(ids))[:, None], n, axis=1),
+                                     stop_at_infeasible=True, stop_at_goal=True, keep_states=False)
+                rows = np.arange(len(starts))
+                bi, pi = np.divmod(rows, nprim)
+                enters = ev.goal_state > 0  # reached before any infeasible node
+                if enters.any():
+                    gsel = np.flatnonzero(enters)
+                    ji = ev.goal_state[gsel]  # == evaluated: the search stopped there
+                    gcost = bg[bi[gsel]] + ev.cost[gsel]
+                    kk = (bk[bi[gsel]] + gr.turns[pi[gsel]]) % k_bins
+                    gids = nodes.add(x=ev.end[gsel, 0], y=ev.end[gsel, 1], k=kk, g=gcost,
+                                     parent=ids[bi[gsel]], group=np.full(len(gsel), gi), prim=pi[gsel], periods=ji,
+                                     key=np.full(len(gsel), -1))
                     for f, nid in zip(gcost.tolist(), gids.tolist(), strict=True):
                         heapq.heappush(heap, (f, nid, 1))
-                    stats["goal_entries"] += len(bi)
+                    stats["goal_entries"] += len(gsel)
                 # Ordinary children: whole primitive feasible and not entering the goal.
-                full = prefix_free[..., -1] & ~enters
-                bi, pi = np.nonzero(full)
-                if not len(bi):
+                full = np.flatnonzero((ev.n_free == n) & ~enters)
+                if not len(full):
                     continue
-                cx, cy = ex[bi, pi, -1], ey[bi, pi, -1]
+                bi, pi = bi[full], pi[full]
+                cx, cy = ev.end[full, 0], ev.end[full, 1]
                 kk = (bk[bi] + gr.turns[pi]) % k_bins
-                g_child = cum[bi, pi, -1]
+                g_child = bg[bi] + ev.cost[full]
                 keys = keys_of(cx, cy, kk)
                 order = np.lexsort((g_child, keys))  # by key, then g
                 keys_s = keys[order]
@@ -322,8 +296,8 @@ class LatticeAStar:
                     continue
                 bi, pi, keys, g_child = bi[sel], pi[sel], keys[sel], g_child[sel]
                 cx, cy, kk = cx[sel], cy[sel], kk[sel]
-                cids = nodes.add(x=cx, y=cy, k=kk, g=g_child, c=cost[bi, pi, -1, -1], parent=ids[bi],
-                                 group=np.full(len(bi), gi), prim=pi, periods=np.full(len(bi), n), key=keys)
+                cids = nodes.add(x=cx, y=cy, k=kk, g=g_child, parent=ids[bi], group=np.full(len(bi), gi), prim=pi,
+                                 periods=np.full(len(bi), n), key=keys)
                 best_g[keys] = g_child
                 best_id[keys] = cids
                 fvals = g_child + w * heuristic.at_xy(cx, cy)
@@ -344,8 +318,6 @@ class LatticeAStar:
             nid = nodes.parent[nid]
         stats["start_heading"] = theta0 + float(nodes.k[nid]) * 2 * math.pi / k_bins
         controls = np.concatenate(chain[::-1]) if chain else np.zeros(0)
-        # Round-off may push |u| a hair above u_max; the primitive set never exceeds it by construction.
-        controls = np.clip(controls, -car.max_turn_rate, car.max_turn_rate)
         return controls, stats
 
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import kernel
 from planner.dubins import PAPER_MAX_TURN_RATE
 from planner.metric import DistanceMetric
 from planner.planners.base import Budget, PlanResult, Tree, register, result_from_controls
@@ -123,16 +124,15 @@ def basic_extension(objective, x_near: np.ndarray, target: np.ndarray, controls:
     Returns (controls (L,), states (L+1, 3), segment cost (cost x s)), or None if no candidate moves.
     """
     u = np.repeat(controls[:, None], n_steps, axis=1)
-    ev = objective.evaluate(x_near, u)
-    pre = ev.feasible_prefix()
+    ev = kernel.evaluate(objective, x_near, u, stop_at_infeasible=True)
+    pre = ev.n_free
     ok = pre > 0
     if not ok.any():
         return None
     rows = np.arange(len(controls))
     ends = ev.states[rows, pre]
     if cost_weighted:
-        seg = np.cumsum(ev.step_cost, axis=1)[rows, np.maximum(pre - 1, 0)]
-        score = seg + line_cost(objective, ends, target, line_points)
+        score = ev.prefix_cost(pre) + line_cost(objective, ends, target, line_points)
     else:
         score = metric(ends, np.array([target[0], target[1], np.nan]))
     score = np.where(ok, score, np.inf)
@@ -238,7 +238,7 @@ class RRTBase:
             if inside.any():
                 k = int(np.argmax(inside)) + 1
                 if k < len(u):
-                    seg_cost = float(obj.evaluate(states[0], u[None, :k]).step_cost.sum())
+                    seg_cost = float(kernel.evaluate(obj, states[0], u[:k]).step_cost.sum())
                 u, states = u[:k], states[: k + 1]
             node = tree.add(near, states, u, seg_cost)
             if inside.any():
