@@ -462,17 +462,13 @@ def ce_sample(mu, cov, z, lo, hi, x, low):
 
 
 @_jit
-def limit_turns(x, m, max_turn, max_total):
-    """Limit the turns of segment vectors x (N, 2M), in place: each segment's |u_j| d_j to ``max_turn``
-    (rad) by clipping its control, then the sample's total sum_j |u_j| d_j to ``max_total`` (rad) by
-    scaling all its controls; inf leaves them alone."""
+def limit_turns(x, m, max_total):
+    """Limit the total turn sum_j |u_j| d_j (rad) of each segment vector of x (N, 2M) to ``max_total``, in
+    place, by scaling all its controls (inf leaves them alone)."""
     for i in range(x.shape[0]):
         total = 0.0
         for j in range(m):
-            d = x[i, m + j]
-            if abs(x[i, j]) * d > max_turn:
-                x[i, j] = math.copysign(max_turn / d, x[i, j])
-            total += abs(x[i, j]) * d
+            total += abs(x[i, j]) * x[i, m + j]
         if total > max_total:
             f = max_total / total
             for j in range(m):
@@ -534,7 +530,7 @@ def _rank(keys, flags, rows, count, out):
 
 @_jit
 def _ce_extension(start, target, lo, hi, d_init0, d_init1, m, n, n_iter, eta_a, eta_b, smoothing, reg, collapse,
-                  rank_by_cost, diagonal, max_turn, max_total, rng, grid, prm, circ, rect):
+                  rank_by_cost, diagonal, max_turn, rng, grid, prm, circ, rect):
     """The CE extension of CE-RRT (see ce_extension); returns the last iteration's samples and results,
     its elites, the chosen sample and the number of iterations."""
     dim = 2 * m
@@ -545,7 +541,7 @@ def _ce_extension(start, target, lo, hi, d_init0, d_init1, m, n, n_iter, eta_a, 
             r = rng.random()
             v = lo[a] + (hi[a] - lo[a]) * r if a < m else d_init0 + (d_init1 - d_init0) * r
             x[i, a] = min(max(v, lo[a]), hi[a])
-    limit_turns(x, m, max_turn, max_total)
+    limit_turns(x, m, max_turn)
     length = np.empty(n, np.int64)
     cost = np.empty(n)
     mean_cost = np.empty(n)
@@ -566,7 +562,7 @@ def _ce_extension(start, target, lo, hi, d_init0, d_init1, m, n, n_iter, eta_a, 
                 for a in range(dim):
                     z[i, a] = rng.standard_normal()
             ce_sample(mu, cov, z, lo, hi, x, low)
-            limit_turns(x, m, max_turn, max_total)
+            limit_turns(x, m, max_turn)
         _segments(start, x, m, target, grid, prm, circ, rect, length, cost, mean_cost, end, end_dist, reached,
                   collided)
         iters = it + 1
@@ -676,6 +672,13 @@ class KernelProblem:
         return self.grid, self.prm, self.circles, self.rects
 
 
+def _arg(a, dtype=np.float64) -> np.ndarray:
+    """An array as the compiled functions take it: C-contiguous, writeable, of ``dtype`` (a read-only or
+    strided array would be a new argument type, i.e. another compilation)."""
+    a = np.asarray(a, dtype=dtype)
+    return a if a.flags.c_contiguous and a.flags.writeable else np.array(a, dtype=dtype, order="C")
+
+
 def kernel_problem(objective) -> KernelProblem:
     """The :class:`KernelProblem` of an :class:`~planner.objective.Objective` (built once, kept on it)."""
     cached = objective.__dict__.get("_kernel_problem")
@@ -690,7 +693,7 @@ def kernel_problem(objective) -> KernelProblem:
     prm[[_ZONE, _NU, _ALPHA, _PHIW]] = (world.zone_radius, world.nu, objective.alpha, objective.phi_weight)
     prm[[_GX, _GY, _GR]] = (objective.goal[0], objective.goal[1], objective.goal_radius)
     prm[[_V, _TS, _S]] = (car.speed, car.ts, objective.substeps)
-    prob = KernelProblem(np.ascontiguousarray(cm.grid, dtype=float), prm, *_obstacle_arrays(world))
+    prob = KernelProblem(_arg(cm.grid), prm, *_obstacle_arrays(world))
     objective.__dict__["_kernel_problem"] = prob  # a frozen dataclass: the cache goes in its __dict__
     return prob
 
@@ -699,8 +702,7 @@ def _obstacle_arrays(world) -> tuple[np.ndarray, np.ndarray]:
     """(circles (Kc, 3), rectangles (Kr, 6)) of a world, as the compiled functions read them."""
     cached = world.__dict__.get("_kernel_obstacles")
     if cached is None:
-        cached = (np.ascontiguousarray(world.circles, dtype=float).reshape(-1, 3),
-                  np.ascontiguousarray(world._rects, dtype=float).reshape(-1, 6))
+        cached = (_arg(np.reshape(world.circles, (-1, 3))), _arg(np.reshape(world._rects, (-1, 6))))
         object.__setattr__(world, "_kernel_obstacles", cached)
     return cached
 
@@ -714,8 +716,7 @@ def distance_and_gradient(world, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarr
     if x.shape != y.shape:
         raise ValueError(f"x, y: expected arrays of one shape, got {x.shape} and {y.shape}")
     d, gx, gy = np.empty(x.size), np.empty(x.size), np.empty(x.size)
-    _distance_and_gradient(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
-                           *_obstacle_arrays(world), d, gx, gy)
+    _distance_and_gradient(_arg(x.ravel()), _arg(y.ravel()), *_obstacle_arrays(world), d, gx, gy)
     return d.reshape(x.shape), gx.reshape(x.shape), gy.reshape(x.shape)
 
 
@@ -728,9 +729,8 @@ def map_value_and_gradient(costmap, x: np.ndarray, y: np.ndarray) -> tuple[np.nd
         raise ValueError(f"x, y: expected arrays of one shape, got {x.shape} and {y.shape}")
     c, gx, gy = np.empty(x.size), np.empty(x.size), np.empty(x.size)
     x0, x1, y0, y1 = costmap.extent
-    _map_value_and_gradient(np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
-                            np.ascontiguousarray(costmap.grid, dtype=float), x0, x1, y0, y1, costmap.hx,
-                            costmap.hy, c, gx, gy)
+    _map_value_and_gradient(_arg(x.ravel()), _arg(y.ravel()), _arg(costmap.grid), float(x0), float(x1),
+                            float(y0), float(y1), float(costmap.hx), float(costmap.hy), c, gx, gy)
     return c.reshape(x.shape), gx.reshape(x.shape), gy.reshape(x.shape)
 
 
@@ -777,7 +777,7 @@ def evaluate(objective, start: np.ndarray, controls: np.ndarray, lengths: np.nda
     step costs and flags of every period (less memory traffic for large batches).
     """
     x0, u = objective.car.as_batch(start, controls)
-    x0, u = np.ascontiguousarray(x0), np.ascontiguousarray(u)
+    x0, u = _arg(x0), _arg(u)
     n, k = u.shape
     if lengths is None:
         lens = np.full(n, k, dtype=np.int64)
@@ -788,7 +788,7 @@ def evaluate(objective, start: np.ndarray, controls: np.ndarray, lengths: np.nda
                              f"{lens.shape} {lens.dtype}")
         if n and (lens.min() < 0 or lens.max() > k):
             raise ValueError(f"lengths: expected values in [0, {k}] periods, got {lens.min()}..{lens.max()}")
-        lens = lens.astype(np.int64)
+        lens = _arg(lens, np.int64)
     rows = n if keep_states else 1
     states = np.empty((rows, k + 1, 3))
     step_cost = np.empty((rows, k))
@@ -829,7 +829,7 @@ def _as_segments(x, n_segments: int) -> np.ndarray:
                          f"M = {n_segments}, got {xs.shape}")
     if not np.all(np.isfinite(xs)) or (xs.size and xs[:, n_segments:].min() < 0):
         raise ValueError("segments: expected finite controls and non-negative durations (s)")
-    return np.ascontiguousarray(xs)
+    return _arg(xs)
 
 
 def segment_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -845,8 +845,8 @@ def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: i
     each sample is cut at its first infeasible period and at its first state inside the goal disk, and its
     end's distance to ``target`` (x, y) is reported."""
     xs = _as_segments(x, n_segments)
-    x0 = np.ascontiguousarray(objective.car.as_batch(start, np.zeros(1))[0][0])
-    tg = np.asarray(target, dtype=float).ravel()[:2]
+    x0 = _arg(objective.car.as_batch(start, np.zeros(1))[0][0])
+    tg = _arg(np.ravel(target)[:2])
     n = len(xs)
     out = SegmentBatch(np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n),
                        np.empty(n, bool), np.empty(n, bool))
@@ -859,13 +859,13 @@ def ce_extension(objective, start: np.ndarray, target: np.ndarray, lo: np.ndarra
                  d_init: tuple[float, float], n_segments: int, n_iterations: int, eta_a: int, eta_b: int,
                  smoothing: float, collapse_std: float, rng: np.random.Generator, n_samples: int, *,
                  rank_by_cost: bool = False, diagonal: bool = False, max_turn: float = np.inf,
-                 max_total_turn: float = np.inf, reg: float = 1e-6):
+                 reg: float = 1e-6):
     """The CE extension of CE-RRT (Algorithm 2, step 3), one compiled call: N samples of segment vectors
     per iteration (iteration 0 uniform: u in [lo, hi], d in d_init (s); then the Gaussian), each evaluated
     by :func:`evaluate_segments` towards ``target``; elites: the eta_a ends closest to the target, then the
     eta_b of those with the smallest running cost (J / T, or J with ``rank_by_cost``), colliding samples
-    last; smoothed Gaussian update (of the effective samples: clipped to the box, and each segment's turn
-    |u_j| d_j to ``max_turn`` rad); stop after ``n_iterations`` or once every std < ``collapse_std``.
+    last; smoothed Gaussian update (of the effective samples: clipped to the box, and their total turn
+    sum_j |u_j| d_j limited to ``max_turn`` rad); stop after ``n_iterations`` or once every std < ``collapse_std``.
 
     The random numbers are drawn from ``rng`` as it is needed, in the order of rng.random((N, 2M)) for
     iteration 0 and rng.standard_normal((N, 2M)) for each later one. Returns (samples (N, 2M) of the last
@@ -873,8 +873,7 @@ def ce_extension(objective, start: np.ndarray, target: np.ndarray, lo: np.ndarra
     iterations run): the chosen sample is the cheapest that reached the goal disk, else the first elite.
     """
     dim = 2 * n_segments
-    lo = np.ascontiguousarray(lo, dtype=float)
-    hi = np.ascontiguousarray(hi, dtype=float)
+    lo, hi = _arg(lo), _arg(hi)
     if lo.shape != (dim,) or hi.shape != (dim,):
         raise ValueError(f"lo, hi: expected shape ({dim},), got {lo.shape} and {hi.shape}")
     if not 1 <= eta_b <= eta_a <= n_samples or n_iterations < 1:
@@ -882,18 +881,28 @@ def ce_extension(objective, start: np.ndarray, target: np.ndarray, lo: np.ndarra
                          f"eta_a {eta_a}, n_samples {n_samples}, n_iterations {n_iterations}")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    x0 = np.ascontiguousarray(objective.car.as_batch(start, np.zeros(1))[0][0])
-    tg = np.asarray(target, dtype=float).ravel()[:2].copy()
+    x0 = _arg(objective.car.as_batch(start, np.zeros(1))[0][0])
+    tg = _arg(np.ravel(target)[:2])
     return _ce_extension(x0, tg, lo, hi, float(d_init[0]), float(d_init[1]), int(n_segments), int(n_samples),
                          int(n_iterations), int(eta_a), int(eta_b), float(smoothing), float(reg), float(collapse_std),
-                         bool(rank_by_cost), bool(diagonal), float(max_turn), float(max_total_turn), rng,
+                         bool(rank_by_cost), bool(diagonal), float(max_turn), rng,
                          *kernel_problem(objective).args())
 
 
-def warm_up() -> None:
-    """Compile (first run on a machine) or load from the cache every compiled function, on a tiny problem,
-    so that the cost is not paid inside a planner's deadline."""
-    if _WARM:
+WARM_PARTS = ("rollout", "gradients", "ce")
+
+
+def warm_up(*parts: str) -> None:
+    """Compile (the first time on a machine, ~2-5 s of CPU per part) or load from the cache (~0.1 s) the
+    compiled functions of ``parts`` ("rollout": :func:`evaluate`; "gradients": the refinement's distance and
+    cost-map gradients; "ce": the CE sampling and extension; none given: all), on a tiny problem, with the
+    argument types of the real calls. Our planners call it when they are built, so that the cost is never
+    paid inside a planner's deadline (the protocol builds a planner before its clock starts)."""
+    todo = [p for p in (parts or WARM_PARTS) if p not in _WARM]
+    for part in todo:
+        if part not in WARM_PARTS:
+            raise ValueError(f"warm_up: unknown part {part!r} (known: {', '.join(WARM_PARTS)})")
+    if not todo:
         return
     grid = np.zeros((2, 2))
     prm = np.zeros(_NPRM)
@@ -901,14 +910,27 @@ def warm_up() -> None:
     prm[[_WX0, _WX1, _WY0, _WY1, _ZONE, _NU, _GX, _GY, _GR, _V, _TS, _S]] = (0, 1, 0, 1, 0.1, 5, 1, 1, 0.1, 2,
                                                                              0.1, 2)
     circ, rect = np.zeros((0, 3)), np.zeros((0, 6))
-    _batch(np.zeros((1, 3)), np.zeros((1, 1)), np.ones(1, np.int64), grid, prm, circ, rect, True, True,
-           np.empty((1, 2, 3)), np.empty((1, 1)), np.empty((1, 1), np.bool_), np.empty((1, 5), np.int64),
-           np.empty((1, 3)), np.empty(1))
-    lo = np.array([-1.0, 0.1])
-    hi = np.array([1.0, 1.0])
-    _ce_extension(np.zeros(3), np.ones(2), lo, hi, 0.2, 0.5, 1, 2, 2, 2, 1, 0.7, 1e-6, 0.01, False, False, 1.0, 2.0,
-                  np.random.default_rng(0), grid, prm, circ, rect)
-    _WARM.append(True)
+    f1, f2 = np.zeros(1), np.zeros((1, 2))
+    for part in todo:
+        if part == "rollout":
+            _batch(np.zeros((1, 3)), np.zeros((1, 1)), np.ones(1, np.int64), grid, prm, circ, rect, True, True,
+                   np.empty((1, 2, 3)), np.empty((1, 1)), np.empty((1, 1), np.bool_), np.empty((1, 5), np.int64),
+                   np.empty((1, 3)), np.empty(1))
+        elif part == "gradients":
+            _distance_and_gradient(f1, f1, circ, rect, f1.copy(), f1.copy(), f1.copy())
+            _map_value_and_gradient(f1, f1, grid, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, f1.copy(), f1.copy(), f1.copy())
+        else:
+            lo, hi = np.array([-1.0, 0.1]), np.array([1.0, 1.0])
+            _ce_extension(np.zeros(3), np.ones(2), lo, hi, 0.2, 0.5, 1, 2, 2, 2, 1, 0.7, 1e-6, 0.01, False, False,
+                          1.0, np.random.default_rng(0), grid, prm, circ, rect)
+            xs = np.full((1, 2), 0.5)
+            _segment_controls(xs, 1, 0.1)
+            n = 1
+            _segments(np.zeros(3), xs, 1, np.zeros(2), grid, prm, circ, rect, np.empty(n, np.int64), np.empty(n),
+                      np.empty(n), np.empty((n, 3)), np.empty(n), np.empty(n, np.bool_), np.empty(n, np.bool_))
+            ce_update(f2, np.arange(1), np.zeros(2), np.eye(2), True, 0.7, 1e-6, False)
+            ce_sample(np.zeros(2), np.eye(2), f2, lo, hi, f2.copy(), np.eye(2))
+        _WARM.append(part)
 
 
-_WARM: list[bool] = []
+_WARM: list[str] = []

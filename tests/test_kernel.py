@@ -231,10 +231,12 @@ def test_ce_update_and_sample_match_numpy() -> None:
     seg = rng.uniform(-1.5, 1.5, (20, 6))
     seg[:, 3:] = rng.uniform(0.5, 4.0, (20, 3))
     lim = seg.copy()
-    kernel.limit_turns(lim, 3, np.pi, 1.5 * np.pi)
-    turns = np.abs(lim[:, :3]) * lim[:, 3:]
-    assert np.all(turns <= np.pi + 1e-12) and np.all(turns.sum(axis=1) <= 1.5 * np.pi + 1e-12)
+    kernel.limit_turns(lim, 3, np.pi)
+    turns = (np.abs(lim[:, :3]) * lim[:, 3:]).sum(axis=1)
+    before = (np.abs(seg[:, :3]) * seg[:, 3:]).sum(axis=1)
+    np.testing.assert_allclose(turns, np.minimum(before, np.pi), rtol=1e-12)
     np.testing.assert_array_equal(np.sign(lim[:, :3]), np.sign(seg[:, :3]))
+    np.testing.assert_array_equal(lim[:, 3:], seg[:, 3:])
 
 
 def test_ce_extension_deterministic(obstacles_scenario) -> None:
@@ -263,3 +265,25 @@ def test_distance_and_map_gradients_match_numpy(obstacles_scenario) -> None:
     g = sc.costmap.gradient(np.stack([pts[0], pts[1]], axis=-1))
     np.testing.assert_allclose(cx, g[..., 0], atol=1e-9)
     np.testing.assert_allclose(cy, g[..., 1], atol=1e-9)
+
+
+def test_warm_up_compiles_what_the_planners_call(obstacles_scenario) -> None:
+    """After a planner is built (which warms the kernel up), planning compiles nothing new: no compilation
+    inside a deadline."""
+    from planner.planners import make_planner
+
+    compiled = [f for f in vars(kernel).values() if hasattr(f, "signatures") and hasattr(f, "py_func")]
+    for name in ("b-rrt", "ca-rrt", "cepp", "ce-rrt", "lattice-astar-refined"):
+        planner = make_planner(name)
+        before = {f.__name__: len(f.signatures) for f in compiled}
+        planner.plan(obstacles_scenario, np.random.default_rng(0), kernel_budget())
+        after = {f.__name__: len(f.signatures) for f in compiled}
+        assert after == before, f"{name} compiled inside plan(): {set(after.items()) - set(before.items())}"
+    with pytest.raises(ValueError, match="unknown part"):
+        kernel.warm_up("nope")
+
+
+def kernel_budget():
+    from planner.planners.base import Budget
+
+    return Budget(0.5)

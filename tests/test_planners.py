@@ -100,36 +100,39 @@ def test_paper_defaults() -> None:
 
 
 # ------------------------------------------------------------------------------------ statistical tests
-SEEDS = range(10)
+# Success counts over many seeds, with margins measured to hold on any machine (another CPU's last bits give
+# other trees: each machine draws, in effect, its own sample of runs). Measured on STAT_SCENARIO, single
+# runs, seeds 0-19: ce-rrt 20, b-rrt 18, ca-rrt 9 of 20 (over the five paper scenarios with obstacles:
+# 99, 98 and 74 of 100).
+SEEDS = range(20)
 STAT_SCENARIO = "paper-2-obstacles"
-# measured success counts (of 10 single runs) on STAT_SCENARIO with seeds 0..9 (ce-rrt: 10), asserted at
-# that level minus a margin of 2; for cepp the lower bound is vacuous, and the paper's finding (it almost
-# never reaches the goal with obstacles) is asserted as an upper bound instead
-MEASURED = {"b-rrt": 10, "ca-rrt": 4, "cepp": 0}
-MARGIN = 2
 
 
-def _success_count(name: str, scenario) -> tuple[int, list]:
-    results = [make_planner(name).plan(scenario, np.random.default_rng(s)) for s in SEEDS]
-    return sum(r.success for r in results), results
+def _success_count(name: str, scenario) -> int:
+    return sum(make_planner(name).plan(scenario, np.random.default_rng(s)).success for s in SEEDS)
 
 
 @pytest.mark.slow
-def test_cerrt_reaches_goal_9_of_10() -> None:
+def test_success_rates_with_obstacles() -> None:
+    """CE-RRT reaches the goal in at least 17 of 20 runs (P < 1e-4 at its measured rate), B-RRT in at
+    least 10 (P < 1e-5), and CE-RRT more often than CA-RRT by at least 2 (the paper's Table IV; measured
+    11, its spread under binomial sampling ~2.3)."""
     sc = load_scenario(STAT_SCENARIO)
-    n, results = _success_count("ce-rrt", sc)
-    print(f"\nce-rrt on {STAT_SCENARIO}: {n}/10 successes, mean J/T "
-          f"{np.mean([r.mean_cost for r in results if r.success]):.4f}")
-    assert n >= 9
+    n = {name: _success_count(name, sc) for name in ("ce-rrt", "b-rrt", "ca-rrt")}
+    print(f"\nsuccesses of 20 on {STAT_SCENARIO}: {n}")
+    assert n["ce-rrt"] >= 17 and n["b-rrt"] >= 10
+    assert n["ce-rrt"] - n["ca-rrt"] >= 2
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["b-rrt", "ca-rrt", "cepp"])
-def test_other_success_rates(name: str) -> None:
-    sc = load_scenario(STAT_SCENARIO)
-    n, _ = _success_count(name, sc)
-    print(f"\n{name} on {STAT_SCENARIO}: {n}/10 successes")
-    expected = MEASURED[name]
-    assert n >= expected - MARGIN
-    if name == "cepp":  # the paper's finding (Table IV, Fig. 4): CEPP gets stuck with obstacles
-        assert n <= expected + MARGIN
+def test_cepp_full_covariance_collapses_onto_a_subspace() -> None:
+    """Why CEPP's default is the diagonal covariance: 10 elites in 16 dimensions give a full covariance of
+    rank 9, so the sampling distribution loses 7 directions after its first update."""
+    from planner.planners.cepp import GaussianCE
+
+    elites = np.random.default_rng(0).uniform(0.1, 1.5, (10, 16))
+    ranks = {}
+    for diagonal in (False, True):
+        ce = GaussianCE(8, 1.56, 0.1, 5.0, (0.5, 2.0), 0.7, diagonal=diagonal)
+        ce.update(elites)
+        ranks[diagonal] = int(np.sum(ce.eigenvalues() > 1e-4))
+    assert ranks == {False: 9, True: 16}

@@ -1,7 +1,8 @@
 """MuJoCo execution of kinematic Dubins plans: tracking, cost, perturbations, collisions.
 
 Run with:  cd /work/main && /work/venv/bin/python -m pytest tests/test_sim_tracking.py -s
-(-s shows the measured errors / real-time factors printed by the tests).
+(-s shows the measured errors printed by the tests). The real-time factor is a wall-clock figure, so it
+is a benchmark, not a test: ``costaware bench perf`` reports it ("simulation").
 """
 
 from __future__ import annotations
@@ -49,8 +50,6 @@ COST_REL_TOL = 0.02
 # the rolling radius), 10 m for the 5-turn circle + 20 m exit (measured 5.5 m: 0.25 rad of
 # heading lost over the turns) and for the 45 s random plan (measured 2.1 m).
 OPEN_LOOP_MAX_ERR_M = {"straight": 1.0, "circle": 10.0, "random": 10.0}
-# Shared CI machines: the target is >= 50x real time; assert half of it.
-MIN_REAL_TIME_FACTOR = 25.0
 
 
 # ----------------------------------------------------------------------------- model
@@ -194,14 +193,6 @@ def test_open_loop_error_reported(name: str) -> None:
     assert not r.collided
     assert np.isfinite(r.max_position_error_m)
     assert r.max_position_error_m <= OPEN_LOOP_MAX_ERR_M[name]
-
-
-def test_real_time_factor() -> None:
-    closed = nominal_run("random", "closed")
-    opened = nominal_run("random", "open")
-    print(f"\nRTF closed {closed.real_time_factor:.0f}x ({closed.wall_time_s:.3f} s wall for "
-          f"{closed.sim_time_s:.1f} s), open {opened.real_time_factor:.0f}x")
-    assert closed.real_time_factor >= MIN_REAL_TIME_FACTOR
 
 
 def test_starts_moving_with_plan() -> None:

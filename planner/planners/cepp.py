@@ -3,13 +3,25 @@ trajectory from start to goal, plus the CE machinery CE-RRT reuses.
 
 Parametrisation (the paper leaves it open): a trajectory is M segments of (angular velocity u_j rad/s,
 duration d_j s), the vector X = (u_1..u_M, d_1..d_M); controls at t_s are u_j over the periods whose
-midpoints fall in segment j. p(X; v) is a Gaussian N(mu, Sigma) (full covariance); iteration 0 draws
-from a uniform distribution (Algorithm 1, step 2): u_j ~ U(-u_max, u_max), d_j ~ U(0.5, 2) T_0 / M with
-T_0 the straight-line time |p_start - p_goal| / v. Samples are clipped to |u| <= u_max and
-d_min <= d_j <= d_max before use, and the update uses the clipped (effective) samples so the mean stays
-admissible. Update: mu <- a mu_elite + (1 - a) mu, Sigma <- a Sigma_elite + (1 - a) Sigma + reg I with
-smoothing a = 0.7 (Kroese et al.'s usual range 0.5-0.9). Stop when every standard deviation is below
-``collapse_std`` (the distribution is a delta, step 6) or at ``max_iterations``.
+midpoints fall in segment j. p(X; v) is a Gaussian N(mu, Sigma); iteration 0 draws from a uniform
+distribution (Algorithm 1, step 2): u_j ~ U(-u_max, u_max), d_j ~ U(0.5, 2) T_0 / M with T_0 the
+straight-line time |p_start - p_goal| / v. Samples are clipped to |u| <= u_max and d_min <= d_j <= d_max
+before use, and the update uses the clipped (effective) samples so the mean stays admissible. Update:
+mu <- a mu_elite + (1 - a) mu, Sigma <- a Sigma_elite + (1 - a) Sigma + reg I with smoothing a = 0.7
+(Kroese et al.'s usual range 0.5-0.9). Stop when every standard deviation is below ``collapse_std`` (the
+distribution is a delta, step 6) or at ``max_iterations``.
+
+``covariance`` = "diagonal": Sigma_elite is the elites' per-component variance (independent components,
+the textbook CE for continuous optimisation), not their full covariance. The paper does not say; with
+rho N = 10 elites a full 16 x 16 covariance has rank at most 9, so after the first update only 9 of 16
+eigenvalues exceed 1e-4 (measured, median over 200 runs) and the sampling collapses onto a 9-dimensional
+subspace of the segment space it can never leave. Measured (single runs, seeds 0-19 on the ten paper
+scenarios): "diagonal" reaches the goal in 100 of 100 runs without obstacles and 93 of 100 with them,
+"full" in 81 and 24 (mean J of the successful runs 31.18 / 36.19 against 32.36 / 32.79; median run time
+0.28 / 0.21 s against 0.23 / 0.18 s). So the paper's finding that CEPP fails with obstacles (Fig. 4,
+Table IV) is reproduced by the full covariance and largely disappears with the diagonal one; the default
+is the diagonal (a comparison should not rest on a degenerate baseline), ``--param covariance=full``
+gives the other.
 
 Every sample is cut at its first infeasible period (so it is feasible by construction: a sample that
 runs into an obstacle "stops" there) and at its first state inside the goal disk. The goal is handled
@@ -17,12 +29,16 @@ as in (8): samples that reach the goal rank first, by their mean running cost J 
 terminal cost C_T. M = 8 segments (Kobilarov used a handful of primitives; 8 gives ~7 s per segment on a
 60 s trajectory, enough to bend around one or two obstacles), N = 100 samples, rho = 0.1.
 
-With obstacles CEPP gets stuck (Fig. 4): its best sample then stops short of the goal and the result is
-a feasible, unsuccessful plan. Failures are returned as such, never hidden.
+When CEPP gets stuck (Fig. 4; with the full covariance, most runs with obstacles), its best sample stops
+short of the goal and the result is a feasible, unsuccessful plan. Failures are returned as such, never
+hidden.
 
 Ranking inside CE uses a coarser Simpson rule (``ce_resolution_m`` = 0.1 m between cost nodes instead of
 0.05 m) to halve the cost of a CE iteration; the returned controls are re-scored by the exact objective
-(result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test.
+(result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test. Samples are
+evaluated by the compiled kernel (:func:`planner.kernel.evaluate_segments`), the Gaussian's update and
+sampling by :func:`planner.kernel.ce_update` and :func:`planner.kernel.ce_sample`, the same functions
+CE-RRT's compiled extension uses.
 """
 
 from __future__ import annotations
@@ -120,7 +136,8 @@ class GaussianCE:
 @dataclass(frozen=True)
 class CEPPParams:
     """CEPP parameters (module docstring): N samples, elite fraction rho, M segments, iteration cap,
-    smoothing a, collapse threshold (rad/s and s), segment duration bounds (s), coarse ranking spacing (m)."""
+    smoothing a, collapse threshold (rad/s and s), segment duration bounds (s), coarse ranking spacing (m),
+    covariance of the sampling distribution ("diagonal" or "full")."""
 
     n_samples: int = 100
     rho: float = 0.1
@@ -133,6 +150,11 @@ class CEPPParams:
     d_init: tuple[float, float] = (0.5, 2.0)
     d_max_factor: float = 3.0
     ce_resolution_m: float = 0.1
+    covariance: str = "diagonal"
+
+    def __post_init__(self) -> None:
+        if self.covariance not in ("full", "diagonal"):
+            raise ValueError(f"covariance: expected 'full' or 'diagonal', got {self.covariance!r}")
 
 
 def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
@@ -145,8 +167,11 @@ def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
 class CrossEntropyPlanner:
     """Algorithm 1 from the start to the goal over the whole trajectory."""
 
+    kernel_parts = ("rollout", "ce")  # compiled functions it uses (planner.kernel.warm_up)
+
     def __init__(self, params: CEPPParams) -> None:
         self.params = params
+        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         p = self.params
@@ -158,7 +183,8 @@ class CrossEntropyPlanner:
         t0 = max(np.hypot(*(goal - start[:2])) / scenario.car.speed, scenario.car.ts)
         seg = t0 / p.n_segments
         dist = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min,
-                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
+                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing,
+                          diagonal=p.covariance == "diagonal")
         n_elite = max(2, int(round(p.rho * p.n_samples)))
         best_u = np.empty(0)
         best_key: tuple | None = None

@@ -6,15 +6,16 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    soft-obstacle zone) is accepted with probability max(floor, (C_max - C(p)) / (C_max - C_min)), so
    low-cost regions get more samples. ``accept_floor`` = 0.1 keeps the most expensive regions reachable
    (at most a 10:1 density ratio), which RRT's probabilistic completeness needs. With probability
-   ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate;
-   0.2 rather than B-RRT's 0.1 because a CE extension makes far more progress per goal sample).
+   ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate; B-RRT and
+   CA-RRT use the same rate, see :mod:`planner.planners.rrt` for the measurements behind 0.2).
 2. The extension from x_near (nearest by D) towards x_rand is the modified Algorithm 1: segment vectors
    as in :mod:`planner.planners.cepp` (``n_segments`` = 3: turn, run, turn is enough to reach any point
    with a Dubins car), N_t = 50 samples and N_iter = 20 iterations (100 and 50 when x_rand is the goal),
    two-layer elites: the eta_a = 25 samples with the smallest C_T (distance to x_rand), then the
    eta_b = 10 of those with the smallest running cost (J / T of the sample, the discrete-time objective of
    (8)). The CE stops early once the distribution has collapsed (every std < ``collapse_std``).
-   Samples are cut at their first infeasible period, so every candidate is feasible.
+   Samples are cut at their first infeasible period, so every candidate is feasible. A sample's total
+   turn sum_j |u_j| d_j is limited to ``max_turn`` = pi (see "Full loops" below).
 3. Only the first tau seconds of the best trajectory (the first of the eta_b elites of the last
    iteration; a sample that entered the goal disk wins over those that did not) are added to the tree,
    re-checked with the exact feasibility test. tau = 4 s (8 m, ~6 turning radii): long enough that about
@@ -22,15 +23,45 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    branching. A trajectory that reaches the goal region is added whole (``connect_goal``): truncating a
    solution of (8) would only force more extensions to re-find it.
 
+Speed: one extension is one compiled call (:func:`planner.kernel.ce_extension`): sampling (the random
+numbers come from the run's generator, in numpy's order), segment-to-control conversion, the fused
+rollout / cost / feasibility of every sample, both elite layers and the Gaussian update, with no Python
+between iterations. The parameters are the paper's; only the implementation is faster.
+
+Full loops. CE-RRT plans used to contain full 360-degree turns. Counted as plans whose heading range
+(max - min of the unwrapped heading) reaches 2 pi, single runs, seeds 0-19 on the ten paper scenarios (200
+plans): 70 with the numpy implementation, 78 with the compiled one before the turn limit (the same
+algorithm; other random streams). A loop at the minimum radius takes 4.0 s, about tau, and most loop
+windows spanned two consecutive tree edges, each turning 2-5 rad in its kept 4 s, often towards an x_rand
+straight ahead. Where they come from:
+
+* The paper's: the second elite layer ranks by J / T, the running cost of (8). A sample that circles in
+  the cheap ground around x_near before heading for x_rand has a lower mean cost than the direct one
+  whenever its start is cheaper than its route, the first layer (the 25 closest of 50 ends) does not
+  exclude it, and tau keeps exactly the circling part. Ranking by J instead (``elite_key`` = "cost", not
+  the paper's) left 12 loops in 200 (mean J of successful runs without / with obstacles 33.87 / 37.69,
+  measured before the turn limit). The paper's ranking is kept.
+* Ours: the segment parametrisation allowed any turn. With d_max = 2 T_0 / M one segment could turn
+  u_max d_max ~ 5.2 rad and a sample 15.6 rad. A point outside the car's turning circles is reached by
+  turning less than pi towards it and going straight (closer points get the basic extension below), so
+  the admissible set now limits a sample's total turn to ``max_turn`` = pi: samples outside it are scaled
+  back onto it (all u_j by one factor, like the box clipping; the update uses the effective samples).
+  Measured: 13 loops in 200 plans (each now spread over three or more edges), successes 198 of 200 (200
+  before), mean J without / with obstacles 33.49 / 37.63 against 33.75 / 39.48. Limiting each segment's
+  turn to pi only: 71 loops; the total to 1.5 pi: 46; shorter segments (d_max = T_0 / M): 57. The cost
+  of the limit: a point behind the car next to a wall may need the long way round (up to 2 pi); other
+  nodes and the basic extension get there instead (the two failures above used their 500 extensions).
+* x_rand behind or beside the car (369 of 3496 path edges extend towards a target behind the node) needs
+  a turn of up to pi, which the limit allows: not a loop source by itself.
+
 Choices where the paper is silent (all parameters):
 
 * ``steer_distance`` = 10 m: a target farther than this is moved onto the segment x_near -> x_rand at
   that distance. The CE horizon, and so its cost, grows with the target distance, and only tau = 4 s of
   it is kept; 10 m (5 s) still lets the optimiser see the cost map well beyond the kept part.
 * ``elite_key`` = "mean_cost": the second elite layer ranks by the sample's J / T, the discrete-time
-  objective of (8), as the paper says. Ranking by J instead was measured worse (mean J over 6 seeds:
-  32.7 vs 30.0 on paper-2, 38.0 vs 37.7 on paper-2-obstacles, 30.1 vs 29.2 on paper-4-obstacles, and
-  1.5-1.8x slower): per extension J favours the shortest sample, not the one through cheap ground.
+  objective of (8), as the paper says; "cost" ranks by J (see "Full loops").
+* ``max_turn`` = pi rad: the limit on a sample's total turn (see "Full loops"); inf removes it.
 * ``record_samples`` = 12: the last CE iteration of each successful extension (12 of its samples and its
   elites, as state trajectories) is kept in ``PlanResult.extras["ce_samples"]`` for recordings; 0 keeps
   nothing.
@@ -41,6 +72,7 @@ Choices where the paper is silent (all parameters):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,7 +90,8 @@ class CERRTParams(BRRTParams):
     """CE-RRT parameters. Paper values: max_extensions 500, N_t 50 / 100, N_iter 20 / 50, eta_a 25,
     eta_b 10, the 99 fixed controls of the basic extension. Our choices (module docstring): tau (s),
     n_segments, steer_distance (m), close_distance (m), accept_floor, goal_bias, smoothing, collapse_std
-    (rad/s and s), segment duration bounds (s, and factors of T_0 / M), ce_resolution_m (m)."""
+    (rad/s and s), segment duration bounds (s, and factors of T_0 / M), ce_resolution_m (m), max_turn
+    (rad, a sample's total turn)."""
 
     n_samples: int = 50
     n_iterations: int = 20
@@ -82,13 +115,14 @@ class CERRTParams(BRRTParams):
     elite_key: str = "mean_cost"
     extension_duration: float = 1.0
     record_samples: int = 12
-    segment_turn_max: float = float("inf")
-    sample_turn_max: float = float("inf")
+    max_turn: float = math.pi
 
 
 @register("ce-rrt", CERRTParams)
 class CERRT(RRTBase):
     """Algorithm 2: rejection-sampled x_rand, D-nearest node, CE extension with two-layer elites."""
+
+    kernel_parts = ("rollout", "ce")
 
     def new_stats(self) -> dict:
         return {"extensions": 0, "rollouts": 0, "failed_extensions": 0, "ce_extensions": 0,
@@ -134,8 +168,7 @@ class CERRT(RRTBase):
         coarse = coarse_objective(obj, p.ce_resolution_m)
         xs, length, reached, elites, best, n_iter = kernel.ce_extension(
             coarse, x_near, target, lo, hi, (p.d_init[0] * seg, p.d_init[1] * seg), m, iters, eta_a, eta_b,
-            p.smoothing, p.collapse_std, rng, n, rank_by_cost=p.elite_key == "cost", max_turn=p.segment_turn_max,
-            max_total_turn=p.sample_turn_max)
+            p.smoothing, p.collapse_std, rng, n, rank_by_cost=p.elite_key == "cost", max_turn=p.max_turn)
         stats["rollouts"] += n * n_iter
         stats["ce_iterations"] += n_iter
         keep = int(length[best])

@@ -135,11 +135,14 @@ class _Nodes:
 class LatticeAStar:
     """Hybrid A* over Dubins motion primitives with a fast-marching heuristic (see the module docstring)."""
 
+    kernel_parts = ("rollout", "gradients")  # compiled functions it uses (planner.kernel.warm_up), refinement's too
+
     def __init__(self, params: LatticeParams | None = None, heuristic=None) -> None:
         """``heuristic``: an optional precomputed :class:`~planner.reference.CostToGo` of this scenario at
         ``params.heuristic_resolution`` (the reference report reuses the lower bound's field)."""
         self.params = params if params is not None else LatticeParams()
         self.heuristic = heuristic
+        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
 
     def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
         from planner.reference import cost_to_go

@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from planner import kernel
 from planner.planners.base import Budget, PlanResult, register
 from planner.planners.cerrt import CERRT, CERRTParams
 from planner.planners.lattice import LatticeAStar, LatticeParams
@@ -70,6 +71,8 @@ class RefinedPlanner:
 
     def __init__(self, params=None) -> None:
         self.params = params if params is not None else self._params_cls()()
+        # the inner planner is built inside the budget: compile or load its kernel functions now
+        kernel.warm_up(*getattr(self.inner_cls, "kernel_parts", ()), "rollout", "gradients")
 
     @classmethod
     def _params_cls(cls) -> type:

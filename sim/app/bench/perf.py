@@ -1,7 +1,8 @@
 """`costaware bench perf`: throughput and timing figures, printed as JSON.
 
-Figures are measured, never asserted in tests. Single-threaded numpy (the CE iteration's batch of
-50 trajectories x 50 control periods is too small for threads to pay).
+Figures are measured, never asserted in tests. Single-threaded (the compiled kernel runs one thread; the
+CE iteration's batch of 50 trajectories x 50 control periods is too small for threads to pay). Take
+figures you quote on a quiet machine (one benchmark at a time) and note the load average.
 """
 
 from __future__ import annotations
@@ -30,17 +31,45 @@ def _best_time(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
+def _best_of(fn, repeats: int, inner: int) -> float:
+    """Best (minimum) over ``repeats`` of the mean wall time (s) of ``inner`` calls: the figure least
+    disturbed by other work on a shared machine."""
+    fn()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / inner)
+    return float(best)
+
+
 def rollout_throughput(scenario_name: str, repeats: int) -> dict[str, Any]:
-    """Trajectory steps per second of rollout + cost + feasibility, batch 50 x 50 (one CE iteration)."""
+    """Trajectory steps (control periods) per second of rollout + cost + feasibility on one core, batch
+    50 x 50 (one CE iteration): the compiled kernel (planner.kernel) with per-period random controls and with
+    piecewise-constant controls (3 segments, as CE samples), at the objective's node spacing and at the CE's
+    coarse one, and the numpy reference (Objective.evaluate)."""
+    from planner import kernel
+    from planner.planners.cepp import coarse_objective
+
     sc = load_scenario(scenario_name)
     obj = sc.objective
+    coarse = coarse_objective(obj, 0.1)
     rng = np.random.default_rng(0)
-    u = rng.uniform(-sc.car.max_turn_rate, sc.car.max_turn_rate, (50, 50))
+    u_max = sc.car.max_turn_rate
+    random_u = rng.uniform(-u_max, u_max, (50, 50))
+    piecewise_u = np.repeat(rng.uniform(-u_max, u_max, (50, 3)), [17, 17, 16], axis=1)
     start = np.array(sc.start)
-    obj.evaluate(start, u)  # warm caches (distance grid)
-    t = _best_time(lambda: obj.evaluate(start, u), repeats)
-    return {"scenario": scenario_name, "batch": [50, 50], "seconds_per_batch": t,
-            "steps_per_second": 2500 / t, "cost_nodes_per_step": obj.substeps}
+    inner = max(1, repeats // 5)
+    out: dict[str, Any] = {"scenario": scenario_name, "batch": [50, 50], "cost_nodes_per_step": obj.substeps}
+    for label, u in (("random", random_u), ("piecewise", piecewise_u)):
+        for res_label, o in (("", obj), ("_coarse", coarse)):
+            t = _best_of(lambda o=o, u=u: kernel.evaluate(o, start, u), repeats, inner)
+            out[f"kernel_{label}{res_label}_steps_per_second"] = 2500 / t
+    out["coarse_cost_nodes_per_step"] = coarse.substeps
+    t = _best_of(lambda: obj.evaluate(start, random_u), max(3, repeats // 5), 1)
+    out["numpy_reference_random_steps_per_second"] = 2500 / t
+    return out
 
 
 def costmap_throughput(scenario_name: str, repeats: int) -> dict[str, Any]:
@@ -114,9 +143,16 @@ def run_perf(quick: bool = False) -> dict[str, Any]:
 
     repeats = 5 if quick else 50
     names = list(builtin_scenarios())
+    t0 = time.perf_counter()
+    from planner import kernel
+
+    kernel.warm_up()
+    kernel_load_s = time.perf_counter() - t0
     return {
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                    "processor": platform.machine(), "cpus": os.cpu_count()},
+                    "processor": platform.machine(), "cpus": os.cpu_count(),
+                    "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        "kernel": {"numba": kernel.numba.__version__, "import_and_warm_up_s": kernel_load_s},
         "rollout_cost_feasibility": [rollout_throughput(n, repeats)
                                      for n in ("paper-1", "paper-2-obstacles", "smooth-1")],
         "costmap_query": costmap_throughput("paper-1", repeats),

@@ -1,10 +1,16 @@
-"""Planner figures for `costaware bench perf`: CE-RRT run time and throughput, and mean costs per planner
-under the deadline protocol. Measured, never asserted.
+"""Planner figures for `costaware bench perf`: single-run wall times of the paper's planners per scenario
+(B-RRT, CA-RRT, CEPP and CE-RRT side by side), and mean costs per planner under the deadline protocol.
+Measured, never asserted.
+
+Single runs are what the deadline protocol repeats, so a planner's runs per deadline (and, with it, its
+best cost at a short deadline) follow from its median run time. Every figure is taken after a warm-up
+run on the same scenario (compiled kernel loaded, distance and cost caches built).
 
 Deadline costs come from one trial per (planner, scenario, seed) run to the longest deadline: run k of a
 trial is the same whatever the deadline (planner.protocol), so the best cost at a shorter deadline t is
 the best over the runs that ended by t (``ProtocolResult.best_at``), which is what a separate trial with
-deadline t would return, up to timing noise at the boundary.
+deadline t would return, up to timing noise at the boundary. The paper's full ordering (20 trials,
+deadlines 2, 5, 10 s) is ``costaware bench paper``; these are the quick version of it.
 """
 
 from __future__ import annotations
@@ -18,27 +24,31 @@ from planner.planners import make_planner
 from planner.protocol import run_until
 from planner.scenario import load_scenario, scenario_sets
 
-__all__ = ["cerrt_timing", "deadline_costs", "planner_perf"]
+__all__ = ["deadline_costs", "planner_perf", "planner_timing"]
 
 PLANNERS = ("b-rrt", "ca-rrt", "cepp", "ce-rrt")
 
 
-def cerrt_timing(scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
-    """Wall time (s) of single CE-RRT runs (to the goal, 500-extension cap): median over seeds."""
+def planner_timing(planners: tuple[str, ...], scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
+    """Wall time (s) of single runs (each planner to the goal or its own cap: 500 extensions for the RRTs,
+    100 iterations for CEPP), median and max over seeds, with extensions, rollouts and successes."""
     rows = []
     for name in scenarios:
         sc = load_scenario(name)
-        sc.objective.evaluate(np.array(sc.start), np.zeros((1, 2)))  # warm the distance-grid cache
-        times, exts, succ = [], [], 0
-        for seed in seeds:
-            t0 = time.perf_counter()
-            r = make_planner("ce-rrt").plan(sc, np.random.default_rng(seed))
-            times.append(time.perf_counter() - t0)
-            exts.append(r.stats["extensions"])
-            succ += bool(r.success)
-        rows.append({"scenario": name, "seeds": len(seeds), "median_s": float(np.median(times)),
-                     "max_s": float(np.max(times)), "median_extensions": float(np.median(exts)),
-                     "extensions_per_s": float(np.sum(exts) / np.sum(times)), "successes": succ})
+        for planner in planners:
+            make_planner(planner).plan(sc, np.random.default_rng(10_000))  # warm-up: kernel, caches
+            times, exts, rolls, succ = [], [], [], 0
+            for seed in seeds:
+                t0 = time.perf_counter()
+                r = make_planner(planner).plan(sc, np.random.default_rng(seed))
+                times.append(time.perf_counter() - t0)
+                exts.append(r.stats.get("extensions", 0))
+                rolls.append(r.stats.get("rollouts", 0))
+                succ += bool(r.success)
+            rows.append({"scenario": name, "planner": planner, "seeds": len(seeds),
+                         "median_s": float(np.median(times)), "max_s": float(np.max(times)),
+                         "median_extensions": float(np.median(exts)),
+                         "rollouts_per_s": float(np.sum(rolls) / np.sum(times)), "successes": succ})
     return rows
 
 
@@ -51,6 +61,7 @@ def deadline_costs(scenarios: list[str], deadlines: list[float], seeds: list[int
     for name in scenarios:
         sc = load_scenario(name)
         for planner in planners:
+            make_planner(planner).plan(sc, np.random.default_rng(10_000))  # warm-up outside the deadline
             trials = [run_until(planner, sc, seed, deadline_s=horizon) for seed in seeds]
             for d in deadlines:
                 best = []
@@ -70,12 +81,13 @@ def deadline_costs(scenarios: list[str], deadlines: list[float], seeds: list[int
 
 
 def planner_perf(quick: bool) -> dict[str, Any]:
-    """quick: CE-RRT timing on paper-2 and paper-2-obstacles (3 seeds) and costs at 2 s on those two
-    (1 seed). Full: timing on all ten paper scenarios (5 seeds), costs at 2 s and 10 s on all ten (2 seeds)."""
+    """quick: single-run times on paper-2 and paper-2-obstacles (3 seeds) and costs at 2 s on those two
+    (1 seed). Full: single-run times on all ten paper scenarios (5 seeds), costs at 2 s and 5 s on all ten
+    (1 seed; about 200 s)."""
     paper = scenario_sets().get("paper", [])
     if quick:
         scen = [s for s in ("paper-2", "paper-2-obstacles") if s in paper]
-        return {"cerrt_timing": cerrt_timing(scen, [0, 1, 2]),
+        return {"single_runs": planner_timing(PLANNERS, scen, [0, 1, 2]),
                 "deadline_costs": deadline_costs(scen, [2.0], [0])}
-    return {"cerrt_timing": cerrt_timing(paper, [0, 1, 2, 3, 4]),
-            "deadline_costs": deadline_costs(paper, [2.0, 10.0], [0, 1])}
+    return {"single_runs": planner_timing(PLANNERS, paper, [0, 1, 2, 3, 4]),
+            "deadline_costs": deadline_costs(paper, [2.0, 5.0], [0])}
