@@ -78,7 +78,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner import kernel
-from planner.planners.base import register
+from planner.planners.base import Budget, PlanResult, register
 from planner.planners.cepp import coarse_objective, segments_to_controls
 from planner.planners.rrt import BRRTParams, GrowingTree, RRTBase
 
@@ -123,6 +123,13 @@ class CERRT(RRTBase):
     """Algorithm 2: rejection-sampled x_rand, D-nearest node, CE extension with two-layer elites."""
 
     kernel_parts = ("rollout", "ce")
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        result = super().plan(scenario, rng, budget)
+        raw = result.extras.get("ce_samples")
+        if raw:
+            result.extras["ce_samples"] = _sample_records(scenario.objective, raw, self.params.n_segments)
+        return result
 
     def new_stats(self) -> dict:
         return {"extensions": 0, "rollouts": 0, "failed_extensions": 0, "ce_extensions": 0,
@@ -182,9 +189,11 @@ class CERRT(RRTBase):
         k = int(ev.n_free[0])
         if k == 0:
             return None
-        if p.record_samples:
+        if p.record_samples:  # the segment vectors only; states for all extensions at the end of the run
+            rows = np.linspace(0, n - 1, min(p.record_samples, n)).round().astype(np.intp)
             stats.setdefault("ce_samples", []).append(
-                _sample_record(obj, tree.size, x_near, xs, length, elites, m, p.record_samples))
+                {"step": tree.size, "start": x_near.copy(), "samples": (xs[rows], length[rows]),
+                 "elites": (xs[elites], length[elites])})
         return u[:k].copy(), ev.states[0, : k + 1].copy(), float(ev.step_cost[0, :k].sum())
 
 
@@ -196,19 +205,23 @@ def _value_range(objective) -> tuple[float, float]:
     return cached
 
 
-def _sample_record(objective, step: int, start: np.ndarray, xs: np.ndarray, length: np.ndarray,
-                   elites: np.ndarray, n_segments: int, n_samples: int, n_points: int = 30) -> dict:
-    """The last CE iteration of an extension, for recordings: ``n_samples`` of its samples and its elites
-    as state trajectories (each held at its own end), decimated to at most ``n_points`` states."""
-
-    def trajectories(rows: np.ndarray) -> np.ndarray:
-        lens = length[rows]
-        u, _ = segments_to_controls(xs[rows], n_segments, objective.car.ts)
-        states = kernel.evaluate(objective, start, u[:, : max(int(lens.max()), 1)],
-                                 np.minimum(lens, u.shape[1])).states
-        k = np.linspace(0, int(lens.max()), min(n_points, int(lens.max()) + 1)).round().astype(np.intp)
-        idx = np.minimum(k[None, :], lens[:, None])
-        return states[np.arange(len(rows))[:, None], idx].astype(np.float32)
-
-    rows = np.linspace(0, len(length) - 1, min(n_samples, len(length))).round().astype(np.intp)
-    return {"step": int(step), "samples": trajectories(rows), "elites": trajectories(np.asarray(elites))}
+def _sample_records(objective, raw: list[dict], n_segments: int, n_points: int = 30) -> list[dict]:
+    """The recording form of the CE samples kept per extension (``PlanResult.extras["ce_samples"]``): for
+    each, its step, and its samples and elites as state trajectories (float32 (n, <= n_points, 3), each held
+    at its own end, decimated to at most ``n_points`` states). One kernel call for the whole run."""
+    groups = [(i, key, rec["start"], *rec[key]) for i, rec in enumerate(raw) for key in ("samples", "elites")]
+    xs = np.vstack([g[3] for g in groups])
+    lens = np.concatenate([g[4] for g in groups])
+    starts = np.repeat(np.array([g[2] for g in groups]), [len(g[4]) for g in groups], axis=0)
+    u, _ = segments_to_controls(xs, n_segments, objective.car.ts)
+    k = max(int(lens.max()), 1)
+    states = kernel.evaluate(objective, starts, u[:, :k], np.minimum(lens, k)).states
+    out = [{"step": int(rec["step"])} for rec in raw]
+    row = 0
+    for i, key, _, _, glens in groups:
+        top = int(glens.max())
+        idx = np.minimum(np.linspace(0, top, min(n_points, top + 1)).round().astype(np.intp)[None, :], glens[:, None])
+        rows = np.arange(row, row + len(glens))
+        out[i][key] = states[rows[:, None], idx].astype(np.float32)
+        row += len(glens)
+    return out

@@ -31,22 +31,26 @@ PLANNERS = ("b-rrt", "ca-rrt", "cepp", "ce-rrt")
 
 def planner_timing(planners: tuple[str, ...], scenarios: list[str], seeds: list[int]) -> list[dict[str, Any]]:
     """Wall time (s) of single runs (each planner to the goal or its own cap: 500 extensions for the RRTs,
-    100 iterations for CEPP), median and max over seeds, with extensions, rollouts and successes."""
+    100 iterations for CEPP), median and max over seeds, with extensions, rollouts and successes. The
+    median CPU time (s) beside it is what a quiet machine's wall time would be: on a loaded machine the
+    wall time also counts the time the process waited for a core."""
     rows = []
     for name in scenarios:
         sc = load_scenario(name)
         for planner in planners:
             make_planner(planner).plan(sc, np.random.default_rng(10_000))  # warm-up: kernel, caches
-            times, exts, rolls, succ = [], [], [], 0
+            times, cpu, exts, rolls, succ = [], [], [], [], 0
             for seed in seeds:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 r = make_planner(planner).plan(sc, np.random.default_rng(seed))
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
                 exts.append(r.stats.get("extensions", 0))
                 rolls.append(r.stats.get("rollouts", 0))
                 succ += bool(r.success)
             rows.append({"scenario": name, "planner": planner, "seeds": len(seeds),
                          "median_s": float(np.median(times)), "max_s": float(np.max(times)),
+                         "median_cpu_s": float(np.median(cpu)),
                          "median_extensions": float(np.median(exts)),
                          "rollouts_per_s": float(np.sum(rolls) / np.sum(times)), "successes": succ})
     return rows
