@@ -62,9 +62,15 @@ def _jit(fn):
     try:
         return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
     except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available"
-        warnings.warn(f"planner.kernel: no writable numba cache ({exc}); compiling in memory every run. "
-                      f"Set NUMBA_CACHE_DIR to a writable folder to keep the compiled kernel.", stacklevel=2)
+        if not _NO_CACHE:  # one warning per process, not one per function
+            warnings.warn(f"planner.kernel: no writable numba cache ({exc}); the kernel is compiled in memory "
+                          f"in every process (seconds). Set NUMBA_CACHE_DIR to a writable folder to keep it.",
+                          stacklevel=2)
+        _NO_CACHE.append(fn.__name__)
         return numba.njit(cache=False, nogil=True, error_model="numpy")(fn)
+
+
+_NO_CACHE: list[str] = []  # functions compiled without the on-disk cache (no writable location)
 
 
 # Layout of the parameter vector ``prm`` (float64) that every compiled function receives.
@@ -81,24 +87,24 @@ _I_START, _I_NFREE, _I_BAD, _I_GOAL, _I_EVAL = range(5)
 
 # ------------------------------------------------------------------------------------------ compiled core
 @_jit
-def _map_cell(x, y, grid, x0, x1, y0, y1, inv_hx, inv_hy):
-    """CostMap's bilinear cell rule at (x, y), clamped to the extent [x0, x1] x [y0, y1]: the offsets tx, ty
-    in the cell and its corner values g00, g01, g10, g11 (cell coordinates by multiplying with the inverse
-    spacings inv_hx, inv_hy (1/m), which moves the result by round-off only)."""
+def _map_value(x, y, grid, x0, x1, y0, y1, inv_hx, inv_hy):
+    """Bilinear C_map at (x, y), CostMap.values_xy's rule (clamped to the extent [x0, x1] x [y0, y1]; cell
+    coordinates by multiplying with the inverse spacings inv_hx, inv_hy (1/m), which moves the result by
+    round-off only), followed by the cell offsets tx, ty and corner values g00, g01, g10, g11 (for the
+    gradient)."""
     fx = (min(max(x, x0), x1) - x0) * inv_hx
     fy = (min(max(y, y0), y1) - y0) * inv_hy
     ix = min(int(fx), grid.shape[1] - 2)
     iy = min(int(fy), grid.shape[0] - 2)
-    return (fx - ix, fy - iy, grid[iy, ix], grid[iy, ix + 1], grid[iy + 1, ix], grid[iy + 1, ix + 1])
-
-
-@_jit
-def _map_value(x, y, grid, x0, x1, y0, y1, inv_hx, inv_hy):
-    """Bilinear C_map at (x, y), CostMap.values_xy's rule (see _map_cell)."""
-    tx, ty, g00, g01, g10, g11 = _map_cell(x, y, grid, x0, x1, y0, y1, inv_hx, inv_hy)
+    tx = fx - ix
+    ty = fy - iy
+    g00 = grid[iy, ix]
+    g01 = grid[iy, ix + 1]
+    g10 = grid[iy + 1, ix]
+    g11 = grid[iy + 1, ix + 1]
     bottom = g00 + tx * (g01 - g00)
     top = g10 + tx * (g11 - g10)
-    return bottom + ty * (top - bottom)
+    return bottom + ty * (top - bottom), tx, ty, g00, g01, g10, g11
 
 
 @_jit
@@ -128,26 +134,13 @@ def _obstacle_distance(x, y, circ, rect):
 
 
 @_jit
-def _phi(d, r, nu):
-    """World.phi of a signed distance d (m)."""
-    if d <= 0.0:
-        return 1.0
-    if d > r:
-        return 0.0
-    return 1.0 / (1.0 + math.exp(nu * (d - r / 2.0)))
-
-
-@_jit
-def _cos_sin_small(b):
-    """(cos b, sin b): Taylor polynomials for |b| < 0.05 rad (truncation below 1e-20, i.e. round-off
-    only), the library functions otherwise. CE and lattice periods have |b| <= u_max t_s / (2 S) ~ 0.02."""
-    if abs(b) >= 0.05:
-        return math.cos(b), math.sin(b)
-    b2 = b * b
-    c = 1.0 - b2 * (0.5 - b2 * (1.0 / 24.0 - b2 * (1.0 / 720.0 - b2 * (1.0 / 40320.0 - b2 / 3628800.0))))
-    s = b * (1.0 - b2 * (1.0 / 6.0 - b2 * (1.0 / 120.0 - b2 * (1.0 / 5040.0 - b2 * (1.0 / 362880.0
-                                                                                   - b2 / 39916800.0)))))
-    return c, s
+def _running_cost(x, y, d, grid, x0, x1, y0, y1, inv_hx, inv_hy, alpha, phiw, zone, nu):
+    """C = alpha + C_map(x, y) (+ w_Phi Phi(d), World.phi of the signed distance d (m), when w_Phi != 0)."""
+    c = alpha + _map_value(x, y, grid, x0, x1, y0, y1, inv_hx, inv_hy)[0]
+    if phiw != 0.0:
+        phi = 1.0 if d <= 0.0 else (0.0 if d > zone else 1.0 / (1.0 + math.exp(nu * (d - zone / 2.0))))
+        c = c + phiw * phi
+    return c
 
 
 REANCHOR_PERIODS = 32  # the heading's cos/sin are recomputed exactly every this many periods
@@ -193,9 +186,7 @@ def _trajectory(x0, y0, th0, u, klen, grid, prm, circ, rect, stop_bad, stop_goal
         d = _obstacle_distance(x0, y0, circ, rect)
     start_free = (x0 >= wx0) and (x0 <= wx1) and (y0 >= wy0) and (y0 <= wy1) and (d > zone)
     budget = d - zone - ZONE_EPS_M  # arc length (m) the next nodes may travel without an exact check
-    c_prev = alpha + _map_value(x0, y0, grid, mx0, mx1, my0, my1, inv_hx, inv_hy)
-    if use_phi:
-        c_prev = c_prev + phiw * _phi(d, zone, nu)
+    c_prev = _running_cost(x0, y0, d, grid, mx0, mx1, my0, my1, inv_hx, inv_hy, alpha, phiw, zone, nu)
     if not start_free and stop_bad:
         return False, 0, 0, -1, 0
 
@@ -226,7 +217,15 @@ def _trajectory(x0, y0, th0, u, klen, grid, prm, circ, rect, stop_bad, stop_goal
         phi = uk * ts
         if not (uk == u_prev):
             b = 0.5 * (uk * (ts / n_sub))
-            cb, sb = _cos_sin_small(b)
+            if abs(b) < 0.05:  # Taylor polynomials: truncation below 1e-20, i.e. round-off only
+                b2 = b * b
+                cb = 1.0 - b2 * (0.5 - b2 * (1.0 / 24.0 - b2 * (1.0 / 720.0 - b2 * (1.0 / 40320.0
+                                                                                  - b2 / 3628800.0))))
+                sb = b * (1.0 - b2 * (1.0 / 6.0 - b2 * (1.0 / 120.0 - b2 * (1.0 / 5040.0 - b2 * (1.0 / 362880.0
+                                                                                                  - b2 / 39916800.0)))))
+            else:  # the library functions (periods of fast turns: |u| t_s / (2 S) >= 0.05 rad)
+                cb = math.cos(b)
+                sb = math.sin(b)
             cj[0] = 1.0
             sj[0] = 0.0
             # chord to node j: (v t_s j / S) sin(j b) / (j b) = (v t_s / S) sin(j b) / b
@@ -280,9 +279,7 @@ def _trajectory(x0, y0, th0, u, klen, grid, prm, circ, rect, stop_bad, stop_goal
                     bad_node = k * n_sub + j
                 if stop_bad:
                     return start_free, n_free, bad_node, goal_state, evaluated
-            c_node = alpha + _map_value(xn, yn, grid, mx0, mx1, my0, my1, inv_hx, inv_hy)
-            if use_phi:
-                c_node = c_node + phiw * _phi(d, zone, nu)
+            c_node = _running_cost(xn, yn, d, grid, mx0, mx1, my0, my1, inv_hx, inv_hy, alpha, phiw, zone, nu)
             acc += simpson[j] * c_node
         sc[k] = h3 * (c_prev + acc)
         c_prev = c_node
@@ -646,8 +643,7 @@ def _map_value_and_gradient(x, y, grid, x0, x1, y0, y1, hx, hy, c_out, gx_out, g
     inv_hx = 1.0 / hx
     inv_hy = 1.0 / hy
     for p in range(x.shape[0]):
-        tx, ty, g00, g01, g10, g11 = _map_cell(x[p], y[p], grid, x0, x1, y0, y1, inv_hx, inv_hy)
-        c_out[p] = _map_value(x[p], y[p], grid, x0, x1, y0, y1, inv_hx, inv_hy)
+        c_out[p], tx, ty, g00, g01, g10, g11 = _map_value(x[p], y[p], grid, x0, x1, y0, y1, inv_hx, inv_hy)
         gx_out[p] = ((1.0 - ty) * (g01 - g00) + ty * (g11 - g10)) / hx
         gy_out[p] = ((1.0 - tx) * (g10 - g00) + tx * (g11 - g01)) / hy
 
@@ -896,8 +892,9 @@ def warm_up(*parts: str) -> None:
     """Compile (the first time on a machine, ~2-5 s of CPU per part) or load from the cache (~0.1 s) the
     compiled functions of ``parts`` ("rollout": :func:`evaluate`; "gradients": the refinement's distance and
     cost-map gradients; "ce": the CE sampling and extension; none given: all), on a tiny problem, with the
-    argument types of the real calls. Our planners call it when they are built, so that the cost is never
-    paid inside a planner's deadline (the protocol builds a planner before its clock starts)."""
+    argument types of the real calls. Our planners call it when they are built, so that the cost is not
+    paid inside a planner's deadline (the protocol builds a planner before its clock starts); only the
+    refinement's gradients are compiled at their first use (see planner.planners.refined)."""
     todo = [p for p in (parts or WARM_PARTS) if p not in _WARM]
     for part in todo:
         if part not in WARM_PARTS:

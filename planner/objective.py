@@ -13,6 +13,10 @@ bilinear grid map (piecewise smooth) the error is dominated by the kinks at cell
 h^2 |grad C| / 8 per crossing for grid spacing h, well below 1e-4 of J on the built-in maps (a test
 compares with a 64-point rule).
 
+This module is the reference implementation, in separate numpy passes; :mod:`planner.kernel` computes
+the same numbers (rollout, J, feasibility, goal entry) in one compiled pass per trajectory, and the
+planners use it. A test checks the two against each other to 1e-9.
+
 Feasibility: every sample node (every <= 0.05 m along the arc) lies inside the workspace and outside
 every soft-obstacle zone. Between two nodes a chord can dip into a circular zone of radius R by at most
 (0.05)^2 / (8 R) (0.2 mm for R = 1.5 m), negligible against the zone radius itself.

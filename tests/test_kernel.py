@@ -269,10 +269,13 @@ def test_distance_and_map_gradients_match_numpy(obstacles_scenario) -> None:
 
 def test_warm_up_compiles_what_the_planners_call(obstacles_scenario) -> None:
     """After a planner is built (which warms the kernel up), planning compiles nothing new: no compilation
-    inside a deadline."""
+    inside a deadline (except the refinement's gradients, left to their first use: ~0.4 s once per
+    machine, so that the default planner's first run stays short)."""
     from planner.planners import make_planner
 
-    compiled = [f for f in vars(kernel).values() if hasattr(f, "signatures") and hasattr(f, "py_func")]
+    lazy = {"_distance_and_gradient", "_map_value_and_gradient"}
+    compiled = [f for f in vars(kernel).values() if hasattr(f, "signatures") and hasattr(f, "py_func")
+                and f.__name__ not in lazy]
     for name in ("b-rrt", "ca-rrt", "cepp", "ce-rrt", "lattice-astar-refined"):
         planner = make_planner(name)
         before = {f.__name__: len(f.signatures) for f in compiled}

@@ -13,9 +13,10 @@ the heading and the turning limit: admissible up to its discretisation error (at
 by up to ~0.3 % next to zones, so the plan may be that much above the lattice optimum). Hybrid A*'s
 one-node-per-cell pruning is the other approximation; defaults (64 heading bins, 0.15 m cells, 0.4 /
 0.8 / 1.6 s primitives) were measured at 0.07-0.4 % above the lower bound in 2-11 s on the built-in
-maps, most of the largest gap (paper-4) being the start heading. Expansions are vectorised:
+maps, most of the largest gap (paper-4) being the start heading. Expansions are batched:
 the ``batch_size`` best open nodes are popped together, and every primitive of every popped node is
-rolled out, costed and checked at once from primitive shapes precomputed per heading bin.
+rolled out from the node's exact pose, costed and checked in one call of the compiled kernel
+(:func:`planner.kernel.evaluate`, each primitive stopped at its first infeasible node or goal entry).
 
 The plan ends at the first state (end of a control period) inside the goal disk: a primitive entering the
 disk is truncated there and becomes a goal entry of the open list; the search stops when a goal entry is
@@ -135,7 +136,7 @@ class _Nodes:
 class LatticeAStar:
     """Hybrid A* over Dubins motion primitives with a fast-marching heuristic (see the module docstring)."""
 
-    kernel_parts = ("rollout", "gradients")  # compiled functions it uses (planner.kernel.warm_up), refinement's too
+    kernel_parts = ("rollout",)  # compiled functions it warms up (planner.kernel.warm_up); see RefinedPlanner
 
     def __init__(self, params: LatticeParams | None = None, heuristic=None) -> None:
         """``heuristic``: an optional precomputed :class:`~planner.reference.CostToGo` of this scenario at

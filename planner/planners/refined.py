@@ -71,8 +71,10 @@ class RefinedPlanner:
 
     def __init__(self, params=None) -> None:
         self.params = params if params is not None else self._params_cls()()
-        # the inner planner is built inside the budget: compile or load its kernel functions now
-        kernel.warm_up(*getattr(self.inner_cls, "kernel_parts", ()), "rollout", "gradients")
+        # the inner planner is built inside the budget: compile or load its kernel functions now. The
+        # refinement's gradients ("gradients", ~0.4 s to compile, once per machine) are left to their first
+        # use, which keeps the first run of the default planner within ~3 s of a run without compilation
+        kernel.warm_up(*getattr(self.inner_cls, "kernel_parts", ()), "rollout")
 
     @classmethod
     def _params_cls(cls) -> type:
