@@ -19,12 +19,13 @@ Same rules as the reference:
   second is reused while u stays the same. The difference from the reference is round-off (~1e-15 m).
 * Cost: C = alpha + C_map (+ w_Phi Phi), C_map the cost map's bilinear interpolation (same cell rule, same
   clamping), integrated per period by composite Simpson's rule on the objective's S sub-intervals.
-* Feasibility: every node (the start and the S nodes of every period) inside the workspace (borders
-  included) and at signed distance > r_zone from every obstacle (circles and rotated rectangles, the same
-  formulas as :meth:`planner.world.World.signed_distance_xy`). Exact decisions with a cheap screen: the
-  signed distance is 1-Lipschitz and consecutive nodes are at most v t_s / S apart along the arc, so after
-  an exact evaluation with slack d - r_zone, the next floor((slack - 1e-9 m) / (v t_s / S)) nodes cannot
-  be in a zone and are not evaluated; away from obstacles most nodes cost nothing.
+* Feasibility: every node (the start and the S nodes of every period) inside the workspace less its
+  border margin (World.free_extent, borders included) and at signed distance > r_zone from every obstacle
+  (circles and rotated rectangles, the same formulas as :meth:`planner.world.World.signed_distance_xy`).
+  Exact decisions with a cheap screen: the signed distance is 1-Lipschitz and consecutive nodes are at
+  most v t_s / S apart along the arc, so after an exact evaluation with slack d - r_zone, the next
+  floor((slack - 1e-9 m) / (v t_s / S)) nodes cannot be in a zone and are not evaluated; away from
+  obstacles most nodes cost nothing.
 * Goal: a state (period end) is inside the goal disk when |p - p_goal| < goal_radius.
 
 Per trajectory the kernel reports whether the start is free, the number of leading feasible periods
@@ -75,7 +76,7 @@ _NO_CACHE: list[str] = []  # functions compiled without the on-disk cache (no wr
 
 # Layout of the parameter vector ``prm`` (float64) that every compiled function receives.
 _CX0, _CX1, _CY0, _CY1, _HX, _HY, _NX, _NY = range(8)  # cost-map grid: extent (m), spacing (m), nodes
-_WX0, _WX1, _WY0, _WY1 = 8, 9, 10, 11  # workspace (m)
+_WX0, _WX1, _WY0, _WY1 = 8, 9, 10, 11  # the workspace less its border margin (World.free_extent, m)
 _ZONE, _NU, _ALPHA, _PHIW = 12, 13, 14, 15  # zone radius (m), logistic slope (1/m), alpha, w_Phi
 _GX, _GY, _GR = 16, 17, 18  # goal centre and radius (m)
 _V, _TS, _S = 19, 20, 21  # speed (m/s), control period (s), Simpson sub-intervals per period
@@ -681,11 +682,10 @@ def kernel_problem(objective) -> KernelProblem:
     if cached is not None:
         return cached
     cm, world, car = objective.costmap, objective.world, objective.car
-    ws = world.workspace
     prm = np.zeros(_NPRM)
     prm[[_CX0, _CX1, _CY0, _CY1]] = cm.extent
     prm[[_HX, _HY, _NX, _NY]] = (cm.hx, cm.hy, cm.nx, cm.ny)
-    prm[[_WX0, _WX1, _WY0, _WY1]] = ws.extent
+    prm[[_WX0, _WX1, _WY0, _WY1]] = world.free_extent
     prm[[_ZONE, _NU, _ALPHA, _PHIW]] = (world.zone_radius, world.nu, objective.alpha, objective.phi_weight)
     prm[[_GX, _GY, _GR]] = (objective.goal[0], objective.goal[1], objective.goal_radius)
     prm[[_V, _TS, _S]] = (car.speed, car.ts, objective.substeps)

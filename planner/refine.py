@@ -1,10 +1,11 @@
-"""Whole-plan refinement: minimise J over a feasible plan's entire control sequence (issue 8).
+"""Whole-plan refinement: minimise J over a feasible plan's entire control sequence.
 
 Any planner's feasible plan (controls u_0..u_{K-1} at t_s, from the scenario's start) is polished by
 L-BFGS-B on
 
     F(u, s) = J(u, s) + w_zone sum_n max(R + m_zone - d(q_n), 0)^2          (soft-obstacle zones)
-                      + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border)
+                      + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border, less its
+                                                                             margin World.border_margin)
                       + w_goal max(|p_K - p_goal| - (r_goal - m_goal), 0)^2 (end inside the goal disk)
 
 Variables: the controls (in the heading basis below), and one shared duration scale s: every
@@ -12,7 +13,8 @@ control period lasts s t_s instead of t_s, so at the fixed speed the plan can ge
 a continuous amount. J is the objective's own rule (the exact arc rollout, composite Simpson's rule with
 the objective's substeps S on every period, the running cost alpha + C_map + w_Phi Phi); at s = 1 and zero
 penalty weights F equals :meth:`~planner.objective.Objective.plan_metrics`' J to round-off. q_n are the
-Simpson nodes, d the signed distance to the nearest obstacle, b the distance to the workspace border.
+Simpson nodes, d the signed distance to the nearest obstacle, b the distance to the border of the free
+extent (the workspace less its margin, :attr:`~planner.world.World.free_extent`).
 
 Gradient: exact, by reverse-mode differentiation through the exact arc rollout, written in complex
 numbers. With a_k = u_k s t_s and L = v s t_s, the node at fraction f of period k is
@@ -265,9 +267,9 @@ class PenalisedObjective:
                 if viol.any():
                     value += wz * float(np.sum(viol * viol))
                     g = g - 2.0 * wz * viol * (ddx + 1j * ddy)
-            ws = self.scenario.workspace
-            lo_x, hi_x = np.maximum(ws.xmin + mz - qx, 0.0), np.maximum(qx - (ws.xmax - mz), 0.0)
-            lo_y, hi_y = np.maximum(ws.ymin + mz - qy, 0.0), np.maximum(qy - (ws.ymax - mz), 0.0)
+            x0, x1, y0, y1 = self.world.free_extent  # the workspace less its border margin
+            lo_x, hi_x = np.maximum(x0 + mz - qx, 0.0), np.maximum(qx - (x1 - mz), 0.0)
+            lo_y, hi_y = np.maximum(y0 + mz - qy, 0.0), np.maximum(qy - (y1 - mz), 0.0)
             value += wz * float(np.sum(lo_x**2 + hi_x**2 + lo_y**2 + hi_y**2))
             g = g + 2.0 * wz * ((hi_x - lo_x) + 1j * (hi_y - lo_y))
         g_end = 0.0j

@@ -8,6 +8,12 @@ Note on Phi's sign: the paper prints 1 / (1 + exp(-nu (d - r/2))), which *increa
 and contradicts its own end values (Phi = 1 at d = 0, 0 for d > r). We use 1 / (1 + exp(nu (d - r/2))),
 which decreases from ~1 at the obstacle to ~0 at the zone's edge, as the text describes.
 
+The workspace border: a state is free only at least ``border_margin`` = 0.25 m inside it. The paper's
+field has no walls; our MuJoCo arena stands its walls on the border, and the robot's collision footprint
+has a radius of 0.195 m, so a plan that runs along the border (a node exactly on it was feasible) drove
+the robot into a wall (seen: a CE-RRT plan of smooth-1). 0.25 m leaves the footprint plus ~5 cm of
+tracking error (closed loop tracks to ~1 cm). ``border_margin`` = 0 gives the paper's workspace.
+
 This module knows geometry only: no cost map, no robot dynamics.
 """
 
@@ -20,6 +26,7 @@ import numpy as np
 __all__ = ["CircleObstacle", "RectObstacle", "Workspace", "World"]
 
 DISTANCE_GRID_M = 0.1  # spacing of the cached signed-distance grid that screens feasibility queries
+BORDER_MARGIN_M = 0.25  # free states stay this far inside the workspace border (module docstring)
 
 
 @dataclass(frozen=True)
@@ -69,12 +76,14 @@ class RectObstacle:
 
 @dataclass(frozen=True)
 class World:
-    """Workspace plus obstacles plus soft-obstacle zone (radius ``zone_radius`` m, logistic slope ``nu`` 1/m)."""
+    """Workspace plus obstacles plus soft-obstacle zone (radius ``zone_radius`` m, logistic slope ``nu`` 1/m);
+    free states keep ``border_margin`` (m) from the workspace border (module docstring)."""
 
     workspace: Workspace
     obstacles: tuple[CircleObstacle | RectObstacle, ...] = ()
     zone_radius: float = 1.5
     nu: float = 5.0
+    border_margin: float = BORDER_MARGIN_M
     _circles: np.ndarray = field(init=False, repr=False, compare=False)
     _rects: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -114,14 +123,27 @@ class World:
         p = np.asarray(points, dtype=float)
         return self.signed_distance_xy(p[..., 0], p[..., 1])
 
+    @property
+    def free_extent(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) (m) of the part of the workspace a free state may occupy: the workspace
+        less ``border_margin`` on every side (borders included)."""
+        ws, m = self.workspace, self.border_margin
+        return (ws.xmin + m, ws.xmax - m, ws.ymin + m, ws.ymax - m)
+
+    def inside_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """True where a point is at least ``border_margin`` inside the workspace."""
+        x0, x1, y0, y1 = self.free_extent
+        return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+
     def is_free_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """True where a point is inside the workspace and outside every soft-obstacle zone.
+        """True where a point is at least ``border_margin`` inside the workspace and outside every
+        soft-obstacle zone.
 
         Exact, but fast: the signed distance is 1-Lipschitz, so its bilinear interpolation on a grid of
         spacing h is within h / sqrt(2) of the truth. Points whose interpolated distance is more than h
         from the zone's edge are decided by the grid; only the few in that band get the exact distance.
         """
-        free = self.workspace.contains_xy(x, y)
+        free = self.inside_xy(x, y)
         if not len(self.obstacles):
             return free
         grid = self._distance_grid()
@@ -130,7 +152,7 @@ class World:
         free &= approx > self.zone_radius
         band = np.abs(approx - self.zone_radius) <= h
         if band.any():
-            free[band] = self.workspace.contains_xy(x[band], y[band]) & (
+            free[band] = self.inside_xy(x[band], y[band]) & (
                 self.signed_distance_xy(x[band], y[band]) > self.zone_radius)
         return free
 

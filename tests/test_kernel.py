@@ -82,7 +82,7 @@ def test_random_batch_agrees_with_reference(obstacles_scenario) -> None:
     ref, kb = _assert_agree(obj, all_starts, all_u)
     # the batch exercises what it claims to
     assert (kb.goal_state > 0).sum() >= 20
-    border = ~sc.workspace.contains_xy(ref.states[..., 0], ref.states[..., 1])
+    border = ~sc.world.inside_xy(ref.states[..., 0], ref.states[..., 1])
     assert border[n + 20: n + 30].any(axis=1).all()
     graze = slice(n + 30, n + 30 + len(g_in[0]))
     assert not kb.step_free[graze, 9].any()  # the 10th period ends 1e-7 m inside a zone
@@ -101,12 +101,18 @@ def test_zone_graze_decisions_are_exact(obstacles_scenario) -> None:
 
 
 def test_border_node_is_inside_and_exit_is_reported() -> None:
+    from planner.objective import Objective
+    from planner.world import World
+
     sc = load_scenario("paper-1")
-    # period ends at x = 44.2, ..., 45.0 (on the border: inside), then outside
-    kb = kernel.evaluate(sc.objective, np.array([44.0, 0.0, 0.0]), np.zeros((1, 10)))
-    assert kb.n_free[0] == 5 and kb.bad_node[0] == 5 * sc.objective.substeps + 1
-    ev = sc.objective.evaluate(np.array([44.0, 0.0, 0.0]), np.zeros((1, 10)))
-    assert ev.feasible_prefix()[0] == 5
+    # the paper's workspace: period ends at x = 44.2, ..., 45.0 (on the border: inside), then outside
+    paper = Objective(sc.costmap, World(sc.workspace, border_margin=0.0), sc.car, sc.goal, sc.goal_radius)
+    kb = kernel.evaluate(paper, np.array([44.0, 0.0, 0.0]), np.zeros((1, 10)))
+    assert kb.n_free[0] == 5 and kb.bad_node[0] == 5 * paper.substeps + 1
+    assert paper.evaluate(np.array([44.0, 0.0, 0.0]), np.zeros((1, 10))).feasible_prefix()[0] == 5
+    # the scenario's 0.25 m border margin: x <= 44.75; nodes every 0.05 m from 43.97
+    kb = kernel.evaluate(sc.objective, np.array([43.97, 0.0, 0.0]), np.zeros((1, 10)))
+    assert kb.n_free[0] == 3 and kb.bad_node[0] == 3 * sc.objective.substeps + 4
 
 
 def test_phi_weight_and_no_obstacles_agree() -> None:

@@ -60,13 +60,20 @@ def test_feasibility_catches_a_zone_clipped_between_control_periods():
 
 def test_feasibility_workspace_and_prefix():
     sc = load_scenario("paper-1")
-    obj = sc.objective
+    # the paper's workspace (no border margin): periods end at x = 44.2 ... 45.0 (on the border: inside)
+    paper = Objective(sc.costmap, World(sc.workspace, border_margin=0.0), sc.car, sc.goal, sc.goal_radius)
     start = np.array([44.0, 0.0, 0.0])
-    ev = obj.evaluate(start, np.zeros((1, 10)))
+    ev = paper.evaluate(start, np.zeros((1, 10)))
     assert not ev.feasible[0]
-    assert ev.feasible_prefix()[0] == 5  # periods end at x = 44.2 ... 45.0 (on the border: inside), then out
-    ev2 = obj.evaluate(np.array([0.0, 0.0, 0.0]), np.zeros((1, 10)))
+    assert ev.feasible_prefix()[0] == 5
+    # the scenario's world keeps 0.25 m from the border (the arena's walls): x <= 44.75
+    assert sc.world.border_margin == 0.25
+    ev = sc.objective.evaluate(np.array([43.97, 0.0, 0.0]), np.zeros((1, 10)))
+    assert ev.feasible_prefix()[0] == 3  # periods end at 44.17, 44.37, 44.57, then 44.77 is outside
+    ev2 = sc.objective.evaluate(np.array([0.0, 0.0, 0.0]), np.zeros((1, 10)))
     assert ev2.feasible[0]
+    free = sc.world.is_free_xy(np.array([-44.76, -44.75, 44.75, 0.0]), np.array([0.0, 0.0, 0.0, 44.8]))
+    np.testing.assert_array_equal(free, [False, True, True, False])
 
 
 def test_terminal_cost_and_goal_region():
@@ -94,7 +101,7 @@ def test_is_free_grid_screen_equals_exact_check():
     world = sc.world
     rng = np.random.default_rng(3)
     pts = rng.uniform(-46, 46, (200_000, 2))
-    exact = world.workspace.contains_xy(pts[:, 0], pts[:, 1]) & (world.signed_distance(pts) > world.zone_radius)
+    exact = world.inside_xy(pts[:, 0], pts[:, 1]) & (world.signed_distance(pts) > world.zone_radius)
     np.testing.assert_array_equal(world.is_free(pts), exact)
 
 
