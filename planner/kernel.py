@@ -14,9 +14,12 @@ Same rules as the reference:
   direction theta_k + phi/2 (:mod:`planner.dubins`); headings and positions are running sums from the
   start, as the reference's cumulative sums. The node at fraction f = j/S of the period has chord
   (v t_s f) sin(j b) / (j b) and direction theta_k + j b, b = phi / (2 S). cos and sin of theta_k + j b
-  are expanded by the angle-addition identities from cos/sin theta_k and cos/sin(j b), and cos/sin(j b)
-  come from cos/sin b by complex multiplication: two sin/cos pairs per period instead of 3 S, and the
-  second is reused while u stays the same. The difference from the reference is round-off (~1e-15 m).
+  are expanded by the angle-addition identities from cos/sin theta_k and cos/sin(j b); cos/sin b come from
+  Taylor polynomials (|b| < 0.05 rad, exact to round-off; library functions beyond) and cos/sin(j b) by
+  doubling and adding, only when u changes; cos/sin theta_k are carried from period to period by the
+  rotation by u t_s and recomputed exactly every REANCHOR_PERIODS = 32 periods. So most periods call no
+  library sin/cos at all, where the reference evaluates 3 S pairs. The difference from the reference is
+  round-off (~1e-14 m).
 * Cost: C = alpha + C_map (+ w_Phi Phi), C_map the cost map's bilinear interpolation (same cell rule, same
   clamping), integrated per period by composite Simpson's rule on the objective's S sub-intervals.
 * Feasibility: every node (the start and the S nodes of every period) inside the workspace less its
