@@ -1,10 +1,11 @@
-"""Whole-plan refinement: minimise J over a feasible plan's entire control sequence (issue 8).
+"""Whole-plan refinement: minimise J over a feasible plan's entire control sequence.
 
 Any planner's feasible plan (controls u_0..u_{K-1} at t_s, from the scenario's start) is polished by
 L-BFGS-B on
 
     F(u, s) = J(u, s) + w_zone sum_n max(R + m_zone - d(q_n), 0)^2          (soft-obstacle zones)
-                      + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border)
+                      + w_zone sum_n max(m_zone - b(q_n), 0)^2              (workspace border, less its
+                                                                             margin World.border_margin)
                       + w_goal max(|p_K - p_goal| - (r_goal - m_goal), 0)^2 (end inside the goal disk)
 
 Variables: the controls (in the heading basis below), and one shared duration scale s: every
@@ -12,7 +13,8 @@ control period lasts s t_s instead of t_s, so at the fixed speed the plan can ge
 a continuous amount. J is the objective's own rule (the exact arc rollout, composite Simpson's rule with
 the objective's substeps S on every period, the running cost alpha + C_map + w_Phi Phi); at s = 1 and zero
 penalty weights F equals :meth:`~planner.objective.Objective.plan_metrics`' J to round-off. q_n are the
-Simpson nodes, d the signed distance to the nearest obstacle, b the distance to the workspace border.
+Simpson nodes, d the signed distance to the nearest obstacle, b the distance to the border of the free
+extent (the workspace less its margin, :attr:`~planner.world.World.free_extent`).
 
 Gradient: exact, by reverse-mode differentiation through the exact arc rollout, written in complex
 numbers. With a_k = u_k s t_s and L = v s t_s, the node at fraction f of period k is
@@ -60,6 +62,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import optimize
+
+from planner import kernel
 
 if TYPE_CHECKING:  # planner.planners imports this module (the refined planners); no import cycle at run time
     from planner.planners.base import Budget, PlanResult
@@ -129,39 +133,10 @@ def signed_distance_and_gradient(world, x: np.ndarray, y: np.ndarray) -> tuple[n
     """Signed distance d (m) to the nearest obstacle and its gradient (dd/dx, dd/dy) (unitless).
 
     Same distance as :meth:`~planner.world.World.signed_distance_xy`; the gradient is the analytic one of
-    the nearest obstacle (a unit vector away from it; zero where there are no obstacles). Vectorised over
-    points; one pass per obstacle.
+    the nearest obstacle (a unit vector away from it; zero where there are no obstacles). One compiled pass
+    over the points (:func:`planner.kernel.distance_and_gradient`).
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    best = np.full(x.shape, np.inf)
-    gx = np.zeros(x.shape)
-    gy = np.zeros(x.shape)
-    for ob in world.obstacles:
-        dx, dy = x - ob.cx, y - ob.cy
-        if hasattr(ob, "radius"):
-            rho = np.hypot(dx, dy)
-            d = rho - ob.radius
-            safe = np.where(rho > 0, rho, 1.0)
-            ox, oy = np.where(rho > 0, dx / safe, 1.0), np.where(rho > 0, dy / safe, 0.0)
-        else:
-            c, s = math.cos(ob.angle), math.sin(ob.angle)
-            lx, ly = c * dx + s * dy, -s * dx + c * dy
-            sx, sy = np.where(lx >= 0, 1.0, -1.0), np.where(ly >= 0, 1.0, -1.0)
-            qx, qy = np.abs(lx) - ob.half_x, np.abs(ly) - ob.half_y
-            mx, my = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
-            outside = np.hypot(mx, my)
-            d = outside + np.minimum(np.maximum(qx, qy), 0.0)
-            out = outside > 0
-            safe = np.where(out, outside, 1.0)
-            ux = np.where(out, mx / safe, np.where(qx > qy, 1.0, 0.0)) * sx
-            uy = np.where(out, my / safe, np.where(qx > qy, 0.0, 1.0)) * sy
-            ox, oy = c * ux - s * uy, s * ux + c * uy
-        closer = d < best
-        best = np.where(closer, d, best)
-        gx = np.where(closer, ox, gx)
-        gy = np.where(closer, oy, gy)
-    return best, gx, gy
+    return kernel.distance_and_gradient(world, x, y)
 
 
 def _expm1_over(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,9 +189,7 @@ class PenalisedObjective:
         if self.surface == "exact" and cm.model is not None:
             c, gx, gy = _model_value_and_gradient(cm, x, y)
         else:
-            c = cm.values_xy(x, y)
-            g = cm.gradient(np.stack([x, y], axis=-1))
-            gx, gy = g[..., 0], g[..., 1]
+            c, gx, gy = kernel.map_value_and_gradient(cm, x, y)
         c = obj.alpha + c
         if obj.phi_weight and len(self.world.obstacles):
             d, dx, dy = signed_distance_and_gradient(self.world, x, y)
@@ -294,9 +267,9 @@ class PenalisedObjective:
                 if viol.any():
                     value += wz * float(np.sum(viol * viol))
                     g = g - 2.0 * wz * viol * (ddx + 1j * ddy)
-            ws = self.scenario.workspace
-            lo_x, hi_x = np.maximum(ws.xmin + mz - qx, 0.0), np.maximum(qx - (ws.xmax - mz), 0.0)
-            lo_y, hi_y = np.maximum(ws.ymin + mz - qy, 0.0), np.maximum(qy - (ws.ymax - mz), 0.0)
+            x0, x1, y0, y1 = self.world.free_extent  # the workspace less its border margin
+            lo_x, hi_x = np.maximum(x0 + mz - qx, 0.0), np.maximum(qx - (x1 - mz), 0.0)
+            lo_y, hi_y = np.maximum(y0 + mz - qy, 0.0), np.maximum(qy - (y1 - mz), 0.0)
             value += wz * float(np.sum(lo_x**2 + hi_x**2 + lo_y**2 + hi_y**2))
             g = g + 2.0 * wz * ((hi_x - lo_x) + 1j * (hi_y - lo_y))
         g_end = 0.0j
@@ -375,15 +348,12 @@ def _cut_and_check(scenario, u: np.ndarray) -> tuple[np.ndarray, float] | None:
     obj = scenario.objective
     u_max = scenario.car.max_turn_rate
     u = np.clip(np.asarray(u, dtype=float), -u_max, u_max)
-    start = np.array(scenario.start)
-    ev = obj.evaluate(start, u[None, :])
-    inside = np.nonzero(ev.goal_distance[0, 1:] < scenario.goal_radius)[0]
-    if not len(inside):
+    ev = kernel.evaluate(obj, np.array(scenario.start), u, stop_at_infeasible=True, stop_at_goal=True,
+                         keep_states=False)
+    n = int(ev.goal_state[0])
+    if n < 0:  # never entered the goal disk, or left the free space before it
         return None
-    n = int(inside[0]) + 1
-    if not (ev.start_free[0] and ev.step_free[0, :n].all()):
-        return None
-    return u[:n].copy(), float(ev.step_cost[0, :n].sum())
+    return u[:n].copy(), float(ev.cost[0])
 
 
 # ------------------------------------------------------------------------------------ the optimiser

@@ -3,13 +3,25 @@ trajectory from start to goal, plus the CE machinery CE-RRT reuses.
 
 Parametrisation (the paper leaves it open): a trajectory is M segments of (angular velocity u_j rad/s,
 duration d_j s), the vector X = (u_1..u_M, d_1..d_M); controls at t_s are u_j over the periods whose
-midpoints fall in segment j. p(X; v) is a Gaussian N(mu, Sigma) (full covariance); iteration 0 draws
-from a uniform distribution (Algorithm 1, step 2): u_j ~ U(-u_max, u_max), d_j ~ U(0.5, 2) T_0 / M with
-T_0 the straight-line time |p_start - p_goal| / v. Samples are clipped to |u| <= u_max and
-d_min <= d_j <= d_max before use, and the update uses the clipped (effective) samples so the mean stays
-admissible. Update: mu <- a mu_elite + (1 - a) mu, Sigma <- a Sigma_elite + (1 - a) Sigma + reg I with
-smoothing a = 0.7 (Kroese et al.'s usual range 0.5-0.9). Stop when every standard deviation is below
-``collapse_std`` (the distribution is a delta, step 6) or at ``max_iterations``.
+midpoints fall in segment j. p(X; v) is a Gaussian N(mu, Sigma); iteration 0 draws from a uniform
+distribution (Algorithm 1, step 2): u_j ~ U(-u_max, u_max), d_j ~ U(0.5, 2) T_0 / M with T_0 the
+straight-line time |p_start - p_goal| / v. Samples are clipped to |u| <= u_max and d_min <= d_j <= d_max
+before use, and the update uses the clipped (effective) samples so the mean stays admissible. Update:
+mu <- a mu_elite + (1 - a) mu, Sigma <- a Sigma_elite + (1 - a) Sigma + reg I with smoothing a = 0.7
+(Kroese et al.'s usual range 0.5-0.9). Stop when every standard deviation is below ``collapse_std`` (the
+distribution is a delta, step 6) or at ``max_iterations``.
+
+``covariance`` = "diagonal": Sigma_elite is the elites' per-component variance (independent components,
+the textbook CE for continuous optimisation), not their full covariance. The paper does not say; with
+rho N = 10 elites a full 16 x 16 covariance has rank at most 9, so after the first update only 9 of 16
+eigenvalues exceed 1e-4 (measured, median over 200 runs) and the sampling collapses onto a 9-dimensional
+subspace of the segment space it can never leave. Measured (single runs, seeds 0-19 on the ten paper
+scenarios): "diagonal" reaches the goal in 100 of 100 runs without obstacles and 93 of 100 with them,
+"full" in 81 and 24 (mean J of the successful runs 31.18 / 36.19 against 32.36 / 32.79; median run time
+0.28 / 0.21 s against 0.23 / 0.18 s). So the paper's finding that CEPP fails with obstacles (Fig. 4,
+Table IV) is reproduced by the full covariance and largely disappears with the diagonal one; the default
+is the diagonal (a comparison should not rest on a degenerate baseline), ``--param covariance=full``
+gives the other.
 
 Every sample is cut at its first infeasible period (so it is feasible by construction: a sample that
 runs into an obstacle "stops" there) and at its first state inside the goal disk. The goal is handled
@@ -17,12 +29,16 @@ as in (8): samples that reach the goal rank first, by their mean running cost J 
 terminal cost C_T. M = 8 segments (Kobilarov used a handful of primitives; 8 gives ~7 s per segment on a
 60 s trajectory, enough to bend around one or two obstacles), N = 100 samples, rho = 0.1.
 
-With obstacles CEPP gets stuck (Fig. 4): its best sample then stops short of the goal and the result is
-a feasible, unsuccessful plan. Failures are returned as such, never hidden.
+When CEPP gets stuck (Fig. 4; with the full covariance, most runs with obstacles), its best sample stops
+short of the goal and the result is a feasible, unsuccessful plan. Failures are returned as such, never
+hidden.
 
 Ranking inside CE uses a coarser Simpson rule (``ce_resolution_m`` = 0.1 m between cost nodes instead of
 0.05 m) to halve the cost of a CE iteration; the returned controls are re-scored by the exact objective
-(result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test.
+(result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test. Samples are
+evaluated by the compiled kernel (:func:`planner.kernel.evaluate_segments`), the Gaussian's update and
+sampling by :func:`planner.kernel.ce_update` and :func:`planner.kernel.ce_sample`, the same functions
+CE-RRT's compiled extension uses.
 """
 
 from __future__ import annotations
@@ -32,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import kernel
 from planner.dubins import PAPER_MAX_TURN_RATE
 from planner.planners.base import Budget, PlanResult, register, result_from_controls
 
@@ -40,10 +57,14 @@ __all__ = ["CEBatch", "CEPPParams", "CrossEntropyPlanner", "GaussianCE", "coarse
 
 
 def coarse_objective(objective, resolution_m: float):
-    """The same objective with a coarser quadrature / feasibility spacing (m), for ranking CE samples."""
+    """The same objective with a coarser quadrature / feasibility spacing (m), for ranking CE samples (made
+    once per objective and resolution)."""
     if resolution_m <= objective.resolution_m:
         return objective
-    return dataclasses.replace(objective, resolution_m=resolution_m)
+    cache = objective.__dict__.setdefault("_coarse", {})  # a frozen dataclass: the cache goes in its __dict__
+    if resolution_m not in cache:
+        cache[resolution_m] = dataclasses.replace(objective, resolution_m=resolution_m)
+    return cache[resolution_m]
 
 
 def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -51,106 +72,72 @@ def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.
 
     Period k carries the control of the segment containing its midpoint (k + 1/2) t_s; periods beyond a
     sample's own length K_i = round(sum d / t_s) (at least 1) repeat its last control and are masked by
-    the caller.
+    the caller. (:func:`planner.kernel.segment_controls`, the rule the compiled evaluation uses.)
     """
-    u = x[:, :n_segments]
-    ends = np.cumsum(x[:, n_segments:], axis=1)
-    k = np.maximum(1, np.rint(ends[:, -1] / ts).astype(np.intp))
-    kmax = int(k.max())
-    t = (np.arange(kmax) + 0.5) * ts
-    seg = (t[None, :, None] >= ends[:, None, :]).sum(axis=2)
-    np.minimum(seg, n_segments - 1, out=seg)
-    return np.take_along_axis(u, seg, axis=1), k
+    return kernel.segment_controls(x, n_segments, ts)
 
 
-@dataclass
-class CEBatch:
-    """One evaluated CE batch. length (N,) periods kept (feasible, cut at goal entry); cost (N,) J of the
-    kept part (cost x s); mean_cost J / T (inf for empty); end (N, 3) final state; end_dist (N,) distance
-    (m) of the end to the target; reached (N,) True where the kept part entered the goal disk."""
-
-    controls: np.ndarray
-    states: np.ndarray
-    step_cost: np.ndarray
-    length: np.ndarray
-    cost: np.ndarray
-    mean_cost: np.ndarray
-    end: np.ndarray
-    end_dist: np.ndarray
-    reached: np.ndarray
-    collided: np.ndarray
+CEBatch = kernel.SegmentBatch
 
 
 def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: int,
                       target: np.ndarray) -> CEBatch:
-    """Roll out and score segment vectors (N, 2M) from ``start``, vectorised over samples and periods."""
-    ts = objective.car.ts
-    u, k = segments_to_controls(x, n_segments, ts)
-    ev = objective.evaluate(start, u)
-    n, kmax = u.shape
-    prefix = ev.feasible_prefix()
-    length = np.minimum(prefix, k)
-    # cut at the first state inside the goal disk (a sample that passes through the goal is a solution)
-    inside = ev.goal_distance[:, 1:] < objective.goal_radius
-    idx = np.arange(kmax)[None, :]
-    inside &= idx < length[:, None]
-    reached = inside.any(axis=1)
-    length = np.where(reached, inside.argmax(axis=1) + 1, length)
-    csum = np.concatenate([np.zeros((n, 1)), np.cumsum(ev.step_cost, axis=1)], axis=1)
-    rows = np.arange(n)
-    cost = csum[rows, length]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean_cost = np.where(length > 0, cost / (length * ts), np.inf)
-    end = ev.states[rows, length]
-    end_dist = np.hypot(end[:, 0] - target[0], end[:, 1] - target[1])
-    collided = (prefix < k) & ~reached
-    return CEBatch(u, ev.states, ev.step_cost, length, cost, mean_cost, end, end_dist, reached, collided)
+    """Roll out and score segment vectors (N, 2M) from ``start``, each cut at its first infeasible period
+    and its first state in the goal disk (:func:`planner.kernel.evaluate_segments`)."""
+    return kernel.evaluate_segments(objective, start, x, n_segments, target)
 
 
 class GaussianCE:
-    """The sampling distribution p(X; v) over segment vectors, with clipping to the admissible box."""
+    """The sampling distribution p(X; v) over segment vectors, with clipping to the admissible box.
+
+    ``diagonal``: fit independent components (a diagonal covariance) instead of the full covariance.
+    """
 
     def __init__(self, n_segments: int, u_max: float, d_min: float, d_max: float, d_init: tuple[float, float],
-                 smoothing: float, reg: float = 1e-6) -> None:
+                 smoothing: float, reg: float = 1e-6, diagonal: bool = False) -> None:
         self.m = n_segments
         self.lo = np.concatenate([np.full(n_segments, -u_max), np.full(n_segments, d_min)])
         self.hi = np.concatenate([np.full(n_segments, u_max), np.full(n_segments, d_max)])
         self.d_init = d_init
         self.smoothing = smoothing
         self.reg = reg
+        self.diagonal = diagonal
         self.mu: np.ndarray | None = None
         self.cov: np.ndarray | None = None
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.mu is None:  # iteration 0: uniform (Algorithm 1, step 2)
-            u = rng.uniform(self.lo[0], self.hi[0], (n, self.m))
-            d = rng.uniform(self.d_init[0], self.d_init[1], (n, self.m))
-            x = np.concatenate([u, d], axis=1)
-        else:
-            chol = np.linalg.cholesky(self.cov)
-            x = self.mu + rng.standard_normal((n, 2 * self.m)) @ chol.T
-        return np.clip(x, self.lo, self.hi)
+            r = rng.random((n, 2 * self.m))
+            x = np.concatenate([self.lo[0] + (self.hi[0] - self.lo[0]) * r[:, : self.m],
+                                self.d_init[0] + (self.d_init[1] - self.d_init[0]) * r[:, self.m:]], axis=1)
+            return np.clip(x, self.lo, self.hi)
+        x = np.empty((n, 2 * self.m))
+        kernel.ce_sample(self.mu, self.cov, rng.standard_normal((n, 2 * self.m)), self.lo, self.hi, x,
+                         np.empty_like(self.cov))
+        return x
 
     def update(self, elites: np.ndarray) -> None:
-        mu = elites.mean(axis=0)
-        diff = elites - mu
-        cov = diff.T @ diff / max(len(elites) - 1, 1)
-        a = self.smoothing
-        if self.mu is None:
-            self.mu, self.cov = mu, cov
-        else:
-            self.mu = a * mu + (1 - a) * self.mu
-            self.cov = a * cov + (1 - a) * self.cov
-        self.cov = 0.5 * (self.cov + self.cov.T) + self.reg * np.eye(len(mu))
+        first = self.mu is None
+        if first:
+            self.mu = np.zeros(2 * self.m)
+            self.cov = np.zeros((2 * self.m, 2 * self.m))
+        x = np.ascontiguousarray(elites, dtype=float)
+        kernel.ce_update(x, np.arange(len(x)), self.mu, self.cov, not first, self.smoothing, self.reg,
+                         self.diagonal)
 
     def max_std(self) -> float:
         return float(np.sqrt(np.max(np.diag(self.cov)))) if self.cov is not None else np.inf
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the current covariance (ascending); empty before the first update."""
+        return np.linalg.eigvalsh(self.cov) if self.cov is not None else np.empty(0)
 
 
 @dataclass(frozen=True)
 class CEPPParams:
     """CEPP parameters (module docstring): N samples, elite fraction rho, M segments, iteration cap,
-    smoothing a, collapse threshold (rad/s and s), segment duration bounds (s), coarse ranking spacing (m)."""
+    smoothing a, collapse threshold (rad/s and s), segment duration bounds (s), coarse ranking spacing (m),
+    covariance of the sampling distribution ("diagonal" or "full")."""
 
     n_samples: int = 100
     rho: float = 0.1
@@ -163,6 +150,11 @@ class CEPPParams:
     d_init: tuple[float, float] = (0.5, 2.0)
     d_max_factor: float = 3.0
     ce_resolution_m: float = 0.1
+    covariance: str = "diagonal"
+
+    def __post_init__(self) -> None:
+        if self.covariance not in ("full", "diagonal"):
+            raise ValueError(f"covariance: expected 'full' or 'diagonal', got {self.covariance!r}")
 
 
 def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
@@ -175,8 +167,11 @@ def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
 class CrossEntropyPlanner:
     """Algorithm 1 from the start to the goal over the whole trajectory."""
 
+    kernel_parts = ("rollout", "ce")  # compiled functions it uses (planner.kernel.warm_up)
+
     def __init__(self, params: CEPPParams) -> None:
         self.params = params
+        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         p = self.params
@@ -188,7 +183,8 @@ class CrossEntropyPlanner:
         t0 = max(np.hypot(*(goal - start[:2])) / scenario.car.speed, scenario.car.ts)
         seg = t0 / p.n_segments
         dist = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min,
-                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
+                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing,
+                          diagonal=p.covariance == "diagonal")
         n_elite = max(2, int(round(p.rho * p.n_samples)))
         best_u = np.empty(0)
         best_key: tuple | None = None
@@ -206,13 +202,13 @@ class CrossEntropyPlanner:
             key = (not batch.reached[i], batch.mean_cost[i] if batch.reached[i] else batch.end_dist[i])
             if best_key is None or key < best_key:
                 best_key = key
-                best_u = batch.controls[i, : batch.length[i]].copy()
+                best_u = segments_to_controls(x[i: i + 1], p.n_segments, scenario.car.ts)[0][0, : batch.length[i]]
             dist.update(x[order[:n_elite]])
             if dist.max_std() < p.collapse_std:
                 stats["collapsed"] = True
                 break
         if len(best_u):  # the exact feasibility test (finer than the ranking's) has the last word
-            k = int(obj.evaluate(start, best_u[None, :]).feasible_prefix()[0])
+            k = int(kernel.evaluate(obj, start, best_u, stop_at_infeasible=True).n_free[0])
             best_u = best_u[:k]
         stats["wall_time_s"] = budget.elapsed()
         return result_from_controls(self.name, p, scenario, best_u, stats=stats)

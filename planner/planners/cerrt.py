@@ -6,15 +6,16 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    soft-obstacle zone) is accepted with probability max(floor, (C_max - C(p)) / (C_max - C_min)), so
    low-cost regions get more samples. ``accept_floor`` = 0.1 keeps the most expensive regions reachable
    (at most a 10:1 density ratio), which RRT's probabilistic completeness needs. With probability
-   ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate;
-   0.2 rather than B-RRT's 0.1 because a CE extension makes far more progress per goal sample).
+   ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate; B-RRT and
+   CA-RRT use the same rate, see :mod:`planner.planners.rrt` for the measurements behind 0.2).
 2. The extension from x_near (nearest by D) towards x_rand is the modified Algorithm 1: segment vectors
    as in :mod:`planner.planners.cepp` (``n_segments`` = 3: turn, run, turn is enough to reach any point
    with a Dubins car), N_t = 50 samples and N_iter = 20 iterations (100 and 50 when x_rand is the goal),
    two-layer elites: the eta_a = 25 samples with the smallest C_T (distance to x_rand), then the
    eta_b = 10 of those with the smallest running cost (J / T of the sample, the discrete-time objective of
    (8)). The CE stops early once the distribution has collapsed (every std < ``collapse_std``).
-   Samples are cut at their first infeasible period, so every candidate is feasible.
+   Samples are cut at their first infeasible period, so every candidate is feasible. A sample's total
+   turn sum_j |u_j| d_j is limited to ``max_turn`` = pi (see "Full loops" below).
 3. Only the first tau seconds of the best trajectory (the first of the eta_b elites of the last
    iteration; a sample that entered the goal disk wins over those that did not) are added to the tree,
    re-checked with the exact feasibility test. tau = 4 s (8 m, ~6 turning radii): long enough that about
@@ -22,15 +23,45 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    branching. A trajectory that reaches the goal region is added whole (``connect_goal``): truncating a
    solution of (8) would only force more extensions to re-find it.
 
+Speed: one extension is one compiled call (:func:`planner.kernel.ce_extension`): sampling (the random
+numbers come from the run's generator, in numpy's order), segment-to-control conversion, the fused
+rollout / cost / feasibility of every sample, both elite layers and the Gaussian update, with no Python
+between iterations. The parameters are the paper's; only the implementation is faster.
+
+Full loops. CE-RRT plans used to contain full 360-degree turns. Counted as plans whose heading range
+(max - min of the unwrapped heading) reaches 2 pi, single runs, seeds 0-19 on the ten paper scenarios (200
+plans): 70 with the numpy implementation, 78 with the compiled one before the turn limit (the same
+algorithm; other random streams). A loop at the minimum radius takes 4.0 s, about tau, and most loop
+windows spanned two consecutive tree edges, each turning 2-5 rad in its kept 4 s, often towards an x_rand
+straight ahead. Where they come from:
+
+* The paper's: the second elite layer ranks by J / T, the running cost of (8). A sample that circles in
+  the cheap ground around x_near before heading for x_rand has a lower mean cost than the direct one
+  whenever its start is cheaper than its route, the first layer (the 25 closest of 50 ends) does not
+  exclude it, and tau keeps exactly the circling part. Ranking by J instead (``elite_key`` = "cost", not
+  the paper's) left 12 loops in 200 (mean J of successful runs without / with obstacles 33.87 / 37.69,
+  measured before the turn limit). The paper's ranking is kept.
+* Ours: the segment parametrisation allowed any turn. With d_max = 2 T_0 / M one segment could turn
+  u_max d_max ~ 5.2 rad and a sample 15.6 rad. A point outside the car's turning circles is reached by
+  turning less than pi towards it and going straight (closer points get the basic extension below), so
+  the admissible set now limits a sample's total turn to ``max_turn`` = pi: samples outside it are scaled
+  back onto it (all u_j by one factor, like the box clipping; the update uses the effective samples).
+  Measured: 13 loops in 200 plans (each now spread over three or more edges), successes 198 of 200 (200
+  before), mean J without / with obstacles 33.49 / 37.63 against 33.75 / 39.48. Limiting each segment's
+  turn to pi only: 71 loops; the total to 1.5 pi: 46; shorter segments (d_max = T_0 / M): 57. The cost
+  of the limit: a point behind the car next to a wall may need the long way round (up to 2 pi); other
+  nodes and the basic extension get there instead (the two failures above used their 500 extensions).
+* x_rand behind or beside the car (369 of 3496 path edges extend towards a target behind the node) needs
+  a turn of up to pi, which the limit allows: not a loop source by itself.
+
 Choices where the paper is silent (all parameters):
 
 * ``steer_distance`` = 10 m: a target farther than this is moved onto the segment x_near -> x_rand at
   that distance. The CE horizon, and so its cost, grows with the target distance, and only tau = 4 s of
   it is kept; 10 m (5 s) still lets the optimiser see the cost map well beyond the kept part.
 * ``elite_key`` = "mean_cost": the second elite layer ranks by the sample's J / T, the discrete-time
-  objective of (8), as the paper says. Ranking by J instead was measured worse (mean J over 6 seeds:
-  32.7 vs 30.0 on paper-2, 38.0 vs 37.7 on paper-2-obstacles, 30.1 vs 29.2 on paper-4-obstacles, and
-  1.5-1.8x slower): per extension J favours the shortest sample, not the one through cheap ground.
+  objective of (8), as the paper says; "cost" ranks by J (see "Full loops").
+* ``max_turn`` = pi rad: the limit on a sample's total turn (see "Full loops"); inf removes it.
 * ``record_samples`` = 12: the last CE iteration of each successful extension (12 of its samples and its
   elites, as state trajectories) is kept in ``PlanResult.extras["ce_samples"]`` for recordings; 0 keeps
   nothing.
@@ -41,12 +72,14 @@ Choices where the paper is silent (all parameters):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from planner.planners.base import register
-from planner.planners.cepp import GaussianCE, coarse_objective, evaluate_segments
+from planner import kernel
+from planner.planners.base import Budget, PlanResult, register
+from planner.planners.cepp import coarse_objective, segments_to_controls
 from planner.planners.rrt import BRRTParams, GrowingTree, RRTBase
 
 __all__ = ["CERRT", "CERRTParams"]
@@ -57,7 +90,8 @@ class CERRTParams(BRRTParams):
     """CE-RRT parameters. Paper values: max_extensions 500, N_t 50 / 100, N_iter 20 / 50, eta_a 25,
     eta_b 10, the 99 fixed controls of the basic extension. Our choices (module docstring): tau (s),
     n_segments, steer_distance (m), close_distance (m), accept_floor, goal_bias, smoothing, collapse_std
-    (rad/s and s), segment duration bounds (s, and factors of T_0 / M), ce_resolution_m (m)."""
+    (rad/s and s), segment duration bounds (s, and factors of T_0 / M), ce_resolution_m (m), max_turn
+    (rad, a sample's total turn)."""
 
     n_samples: int = 50
     n_iterations: int = 20
@@ -81,11 +115,21 @@ class CERRTParams(BRRTParams):
     elite_key: str = "mean_cost"
     extension_duration: float = 1.0
     record_samples: int = 12
+    max_turn: float = math.pi
 
 
 @register("ce-rrt", CERRTParams)
 class CERRT(RRTBase):
     """Algorithm 2: rejection-sampled x_rand, D-nearest node, CE extension with two-layer elites."""
+
+    kernel_parts = ("rollout", "ce")
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        result = super().plan(scenario, rng, budget)
+        raw = result.extras.get("ce_samples")
+        if raw:
+            result.extras["ce_samples"] = _sample_records(scenario.objective, raw, self.params.n_segments)
+        return result
 
     def new_stats(self) -> dict:
         return {"extensions": 0, "rollouts": 0, "failed_extensions": 0, "ce_extensions": 0,
@@ -95,7 +139,7 @@ class CERRT(RRTBase):
         p = self.params
         if rng.random() < p.goal_bias:
             return np.array(scenario.goal, dtype=float), True
-        lo, hi = scenario.costmap.value_range
+        lo, hi = _value_range(scenario.objective)
         span = max(hi - lo, 1e-12)
         while True:  # rejection sampling on the cost map, 32 candidates at a time
             cand = scenario.world.sample_free(rng, 32)
@@ -109,6 +153,7 @@ class CERRT(RRTBase):
                rng: np.random.Generator, stats: dict):
         p = self.params
         obj = scenario.objective
+        car = scenario.car
         x_near = tree.nodes[near]
         delta = target[:2] - x_near[:2]
         dist = float(np.hypot(*delta))
@@ -121,54 +166,62 @@ class CERRT(RRTBase):
         stats["ce_extensions"] += 1
         stats["goal_extensions"] += int(is_goal)
         n, iters = (p.n_samples_goal, p.n_iterations_goal) if is_goal else (p.n_samples, p.n_iterations)
-        seg = dist / scenario.car.speed / p.n_segments
-        ce = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min, p.d_max_factor * seg,
-                        (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing)
-        coarse = coarse_objective(obj, p.ce_resolution_m)
+        m = p.n_segments
+        seg = dist / car.speed / m
+        u_max = min(p.u_max, car.max_turn_rate)
+        lo = np.concatenate([np.full(m, -u_max), np.full(m, p.d_min)])
+        hi = np.concatenate([np.full(m, u_max), np.full(m, p.d_max_factor * seg)])
         eta_a, eta_b = min(p.eta_a, n), min(p.eta_b, p.eta_a, n)
-        for _ in range(iters):
-            x = ce.sample(rng, n)
-            batch = evaluate_segments(coarse, x_near, x, p.n_segments, target)
-            stats["rollouts"] += n
-            stats["ce_iterations"] += 1
-            # layer 1: closest ends to x_rand (C_T); layer 2: cheapest running cost among them
-            # (a collision is a constraint violation: colliding samples rank after every free one)
-            first = np.lexsort((batch.end_dist, batch.collided))[:eta_a]
-            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
-            elites = first[np.lexsort((running[first], batch.collided[first]))[:eta_b]]
-            ce.update(x[elites])
-            if ce.max_std() < p.collapse_std:
-                break
-        if batch.reached.any():
-            reached = np.flatnonzero(batch.reached)
-            running = batch.cost if p.elite_key == "cost" else batch.mean_cost
-            best = int(reached[np.argmin(running[reached])])
-        else:
-            best = int(elites[0])
-        keep = int(batch.length[best])
-        if not (batch.reached[best] and p.connect_goal):
-            keep = min(keep, max(1, round(p.tau / scenario.car.ts)))
+        coarse = coarse_objective(obj, p.ce_resolution_m)
+        xs, length, reached, elites, best, n_iter = kernel.ce_extension(
+            coarse, x_near, target, lo, hi, (p.d_init[0] * seg, p.d_init[1] * seg), m, iters, eta_a, eta_b,
+            p.smoothing, p.collapse_std, rng, n, rank_by_cost=p.elite_key == "cost", max_turn=p.max_turn)
+        stats["rollouts"] += n * n_iter
+        stats["ce_iterations"] += n_iter
+        keep = int(length[best])
+        if not (reached[best] and p.connect_goal):
+            keep = min(keep, max(1, round(p.tau / car.ts)))
         if keep == 0:
             return None
-        u = batch.controls[best, :keep]
-        ev = obj.evaluate(x_near, u[None, :])  # exact feasibility (the ranking used a coarser spacing)
-        k = int(ev.feasible_prefix()[0])
+        u = segments_to_controls(xs[best: best + 1], m, car.ts)[0][0, :keep]
+        # exact feasibility (the ranking used a coarser spacing)
+        ev = kernel.evaluate(obj, x_near, u, stop_at_infeasible=True)
+        k = int(ev.n_free[0])
         if k == 0:
             return None
-        if p.record_samples:
-            stats.setdefault("ce_samples", []).append(_sample_record(tree.size, batch, elites, p.record_samples))
+        if p.record_samples:  # the segment vectors only; states for all extensions at the end of the run
+            rows = np.linspace(0, n - 1, min(p.record_samples, n)).round().astype(np.intp)
+            stats.setdefault("ce_samples", []).append(
+                {"step": tree.size, "start": x_near.copy(), "samples": (xs[rows], length[rows]),
+                 "elites": (xs[elites], length[elites])})
         return u[:k].copy(), ev.states[0, : k + 1].copy(), float(ev.step_cost[0, :k].sum())
 
 
-def _sample_record(step: int, batch, elites: np.ndarray, n_samples: int, n_points: int = 30) -> dict:
-    """The last CE iteration of an extension, for recordings: ``n_samples`` of its samples and its elites
-    as state trajectories (each held at its own end), decimated to at most ``n_points`` states."""
+def _value_range(objective) -> tuple[float, float]:
+    """(C_min, C_max) of the cost map, computed once per objective (a full pass over the grid)."""
+    cached = objective.__dict__.get("_value_range")
+    if cached is None:
+        cached = objective.__dict__["_value_range"] = objective.costmap.value_range
+    return cached
 
-    def trajectories(rows: np.ndarray) -> np.ndarray:
-        length = batch.length[rows]
-        k = np.linspace(0, int(length.max()), min(n_points, int(length.max()) + 1)).round().astype(np.intp)
-        idx = np.minimum(k[None, :], length[:, None])
-        return batch.states[rows[:, None], idx].astype(np.float32)
 
-    rows = np.linspace(0, len(batch.length) - 1, min(n_samples, len(batch.length))).round().astype(np.intp)
-    return {"step": int(step), "samples": trajectories(rows), "elites": trajectories(np.asarray(elites))}
+def _sample_records(objective, raw: list[dict], n_segments: int, n_points: int = 30) -> list[dict]:
+    """The recording form of the CE samples kept per extension (``PlanResult.extras["ce_samples"]``): for
+    each, its step, and its samples and elites as state trajectories (float32 (n, <= n_points, 3), each held
+    at its own end, decimated to at most ``n_points`` states). One kernel call for the whole run."""
+    groups = [(i, key, rec["start"], *rec[key]) for i, rec in enumerate(raw) for key in ("samples", "elites")]
+    xs = np.vstack([g[3] for g in groups])
+    lens = np.concatenate([g[4] for g in groups])
+    starts = np.repeat(np.array([g[2] for g in groups]), [len(g[4]) for g in groups], axis=0)
+    u, _ = segments_to_controls(xs, n_segments, objective.car.ts)
+    k = max(int(lens.max()), 1)
+    states = kernel.evaluate(objective, starts, u[:, :k], np.minimum(lens, k)).states
+    out = [{"step": int(rec["step"])} for rec in raw]
+    row = 0
+    for i, key, _, _, glens in groups:
+        top = int(glens.max())
+        idx = np.minimum(np.linspace(0, top, min(n_points, top + 1)).round().astype(np.intp)[None, :], glens[:, None])
+        rows = np.arange(row, row + len(glens))
+        out[i][key] = states[rows[:, None], idx].astype(np.float32)
+        row += len(glens)
+    return out
