@@ -28,7 +28,6 @@ from sim_fixtures import (
 
 from sim.execution.arena import (
     ROBOT_PREFIX,
-    WALL_MARGIN_M,
     arena_spec,
     arena_xml,
     nominal_robot_params,
@@ -297,7 +296,5 @@ def test_collision_with_wall_detected() -> None:
     r = execute(w, running_cost, (5.0, 5.0, 0.0), np.zeros(50), TS_S, SPEED_MPS,
                 goal=(5.0, 0.5), goal_radius=GOAL_RADIUS_M)
     assert r.collided and r.collision is not None and r.collision.geom_name == "wall_east"
-    # the wall's face stands footprint + WALL_MARGIN_M outside the workspace; the front of the chassis is
-    # shorter than the footprint radius (its largest extent), hence the tolerance
-    x_contact = 10.0 + WALL_MARGIN_M
+    x_contact = 10.0 - nominal_robot_params().footprint_radius_m
     assert r.collision.position_m[0] == pytest.approx(x_contact, abs=0.1)

@@ -5,12 +5,8 @@ The arena contains
 * a floor plane ``floor`` covering the workspace rectangle (z = 0, friction 1.0,
   contact priority 1 so that its friction is the wheel/floor friction);
 * four boundary walls ``wall_east``, ``wall_west``, ``wall_north``, ``wall_south``:
-  boxes ``WALL_THICKNESS_M`` thick and ``WALL_HEIGHT_M`` high whose inner faces stand
-  ``wall_offset_m(footprint)`` = the robot's footprint radius + ``WALL_MARGIN_M`` outside
-  the workspace boundary. The workspace bounds the chassis centre (the planning model's
-  constraint, as in the paper, where a point is feasible when it lies inside it), so a
-  robot whose centre stays inside, tracked to within the margin, never touches a wall;
-  walls on the boundary itself would be hit by any plan that skirts it;
+  boxes ``WALL_THICKNESS_M`` thick and ``WALL_HEIGHT_M`` high whose inner faces lie
+  exactly on the workspace boundary (so they are just outside the workspace);
 * one geom per obstacle, ``obstacle_<i>`` in the order of ``world.obstacles``: an
   upright cylinder for a circle (``radius``), a box rotated by ``angle`` about z for a
   rectangle (``half_x``, ``half_y``), both ``OBSTACLE_HEIGHT_M`` high, standing on the
@@ -44,7 +40,6 @@ WALL_HEIGHT_M: float = 0.5
 WALL_THICKNESS_M: float = 0.1
 FLOOR_FRICTION: float = 1.0  # sliding friction coefficient of the floor (wheel/floor)
 FLOOR_PRIORITY: int = 1  # above the wheels (0), below the frictionless casters (2)
-WALL_MARGIN_M: float = 0.1  # tracking margin between the robot's body and a wall (m); closed loop tracks to ~1 cm
 
 _WHEEL_SIDES = ("left", "right")
 
@@ -230,11 +225,6 @@ def check_zone_radius(world: Any, footprint_radius_m: float | None = None) -> No
         )
 
 
-def wall_offset_m(footprint_radius_m: float) -> float:
-    """How far (m) the walls' inner faces stand outside the workspace boundary for a robot of this footprint."""
-    return footprint_radius_m + WALL_MARGIN_M
-
-
 def arena_spec(
     world: Any,
     *,
@@ -281,18 +271,18 @@ def arena_spec(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         pos=[cx, cy, 0.0],
-        size=[hx + wall_offset_m(footprint), hy + wall_offset_m(footprint), 0.05],
+        size=[hx, hy, 0.05],
         friction=[FLOOR_FRICTION * floor_friction_scale, 0.005, 0.0001],
         priority=FLOOR_PRIORITY,
         rgba=[0.85, 0.85, 0.8, 1.0],
     )
 
-    t, h, g = WALL_THICKNESS_M, WALL_HEIGHT_M, wall_offset_m(footprint)
+    t, h = WALL_THICKNESS_M, WALL_HEIGHT_M
     walls = {
-        "wall_east": ([xmax + g + t / 2, cy, h / 2], [t / 2, hy + g + t, h / 2]),
-        "wall_west": ([xmin - g - t / 2, cy, h / 2], [t / 2, hy + g + t, h / 2]),
-        "wall_north": ([cx, ymax + g + t / 2, h / 2], [hx + g + t, t / 2, h / 2]),
-        "wall_south": ([cx, ymin - g - t / 2, h / 2], [hx + g + t, t / 2, h / 2]),
+        "wall_east": ([xmax + t / 2, cy, h / 2], [t / 2, hy + t, h / 2]),
+        "wall_west": ([xmin - t / 2, cy, h / 2], [t / 2, hy + t, h / 2]),
+        "wall_north": ([cx, ymax + t / 2, h / 2], [hx + t, t / 2, h / 2]),
+        "wall_south": ([cx, ymin - t / 2, h / 2], [hx + t, t / 2, h / 2]),
     }
     for name, (pos, size) in walls.items():
         wb.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size, rgba=[0.5, 0.5, 0.5, 1.0])

@@ -37,7 +37,7 @@ tick), ends the run as a failure; time, chassis position and geom names are repo
 Clearance: ``min_clearance_m`` = min over ticks of world.signed_distance(chassis
 centre) - robot footprint radius (so it is a lower bound on the true geometric
 clearance of the robot's collision geoms to obstacles); ``min_wall_clearance_m`` is
-the same w.r.t. the arena's walls (which stand outside the workspace, see sim.execution.arena).
+the same w.r.t. the workspace boundary.
 """
 
 from __future__ import annotations
@@ -59,7 +59,6 @@ from sim.execution.arena import (
     nominal_robot_params,
     obstacle_geom_names,
     robot_params,
-    wall_offset_m,
 )
 from sim.execution.control import (
     DEFAULT_GAINS,
@@ -544,6 +543,6 @@ def _result(world: Any, running_cost: RunningCost, mode: str, ref: _Reference, r
         max_heading_error_rad=float(np.abs(head_err).max()),
         max_cross_track_error_m=float(np.abs(xte).max()),
         min_clearance_m=float(sd.min() - footprint) if sd.size else math.inf,
-        min_wall_clearance_m=float(wall_d.min() + wall_offset_m(footprint) - footprint),
+        min_wall_clearance_m=float(wall_d.min() - footprint),
         saturation_fraction=float(sat[:-1].mean()) if n > 1 else 0.0,
     )
