@@ -227,6 +227,9 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     for label, x, y in (("start", st["x"], st["y"]), ("goal", gl["x"], gl["y"])):
         if not workspace.contains_xy(np.array(x), np.array(y)):
             raise ScenarioError(src, label, f"({x}, {y}) is outside the workspace {workspace.extent}")
+        if not world.inside_xy(np.array(x), np.array(y)):
+            raise ScenarioError(src, label, f"({x}, {y}) is within {world.border_margin} m of the workspace border "
+                                "(free states keep that margin so that the robot's body stays inside)")
         d = float(world.signed_distance_xy(np.array(x), np.array(y)))
         if d <= world.zone_radius:
             raise ScenarioError(src, label, f"({x}, {y}) is inside a soft-obstacle zone (distance {d:.3g} m "

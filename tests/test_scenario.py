@@ -86,6 +86,7 @@ BAD_CASES = [
     ("NaN", lambda: _bad(start={"x": float("nan"), "y": 0.0, "theta": 0.0}), "start.x", "finite"),
     ("infinite", lambda: _bad(goal={"x": 8.0, "y": float("inf"), "radius": 1.0}), "goal.y", "finite"),
     ("start outside", lambda: _bad(start={"x": -11.0, "y": 0.0, "theta": 0.0}), "start", "outside the workspace"),
+    ("start on the border margin", lambda: _bad(start={"x": -9.9, "y": 0.0, "theta": 0.0}), "start", "border"),
     ("goal in a zone", lambda: _bad(goal={"x": 3.0, "y": 0.0, "radius": 1.0}), "goal", "soft-obstacle zone"),
     ("start inside an obstacle", lambda: _bad(start={"x": 0.5, "y": 0.0, "theta": 0.0}), "start", "zone"),
     ("non-positive goal radius", lambda: _bad(goal={"x": 8.0, "y": 8.0, "radius": 0.0}), "goal.radius", "> 0"),
