@@ -26,6 +26,7 @@ resolutions and chooses: ``"converged"`` (finest value) when the map has no zone
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -45,12 +46,16 @@ __all__ = ["BoundEstimate", "CostToGo", "cost_to_come", "cost_to_go", "lower_bou
 class CostToGo:
     """A fast-marching cost-to-go field T (cost x s) on the node grid ``values[iy, ix]`` of spacing h (m)
     over ``extent``: 0 inside the goal disk; zone nodes hold the smallest value of a free neighbour (so a
-    free point next to a zone interpolates to a finite, optimistic value)."""
+    free point next to a zone interpolates to a finite, optimistic value). ``free``: the node mask the
+    front marched on (None when not kept); ``clearance``: how far (m) beyond the zones and the border
+    margin that mask kept it (0: the planners' own free set)."""
 
     values: np.ndarray
     extent: tuple[float, float, float, float]
     h: float
     wall_time_s: float
+    free: np.ndarray | None = None
+    clearance: float = 0.0
 
     def at_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bilinear interpolation of T at coordinate arrays (points outside the extent are clamped)."""
@@ -99,11 +104,25 @@ def _node_axes(scenario, h: float) -> tuple[np.ndarray, np.ndarray, float]:
 _BLOCK_NODES = 1 << 19  # grid nodes evaluated per block (running cost, free space)
 
 
-def _march(scenario, resolution: float, order: int, center, radius: float) -> tuple:
+def _cleared_world(world, clearance: float):
+    """``world`` with every zone and the border margin grown by ``clearance`` (m); the same obstacles, so
+    the signed-distance grid is shared."""
+    if clearance == 0:
+        return world
+    grown = dataclasses.replace(world, zone_radius=world.zone_radius + clearance,
+                                border_margin=world.border_margin + clearance)
+    if world.obstacles:
+        object.__setattr__(grown, "_sd_grid", world._distance_grid())
+    return grown
+
+
+def _march(scenario, resolution: float, order: int, center, radius: float, clearance: float = 0.0) -> tuple:
     """Fast marching of |grad T| = (alpha + C_map) / v outward from the circle |p - center| = radius (m) on
-    the node grid (zones and the outside masked). Returns (values, phi, free, running, h, extent): values
-    are inf on free nodes the front never reached, and meaningless inside the circle (phi <= 0) and in the
-    zones; phi the signed distance to the circle (m); free the node mask; running alpha + C_map."""
+    the node grid (zones and the outside masked, grown by ``clearance`` m). Returns (values, phi, free,
+    running, h, extent): values are inf on free nodes the front never reached, and meaningless inside the
+    circle (phi <= 0) and in the zones; phi the signed distance to the circle (m); free the node mask;
+    running alpha + C_map."""
+    world = _cleared_world(scenario.world, clearance)
     xs, ys, h = _node_axes(scenario, resolution)
     gx, gy = np.meshgrid(xs, ys)
     # In blocks of rows: the same numbers, but no single numpy call long enough to delay Ctrl-C on a big grid.
@@ -113,7 +132,7 @@ def _march(scenario, resolution: float, order: int, center, radius: float) -> tu
     for i in range(0, len(ys), step):
         rows = slice(i, i + step)
         running[rows] = scenario.objective.running_cost_xy(gx[rows], gy[rows])
-        free[rows] = scenario.world.is_free_xy(gx[rows], gy[rows])
+        free[rows] = world.is_free_xy(gx[rows], gy[rows])
     if np.any(running <= 0):
         raise ValueError("lower bound: the running cost alpha + C_map must be positive everywhere "
                          f"(min {running.min():.3g}); the eikonal speed v / C is undefined")
@@ -145,16 +164,19 @@ def _spread_into_zones(values: np.ndarray, free: np.ndarray) -> np.ndarray:
     return values
 
 
-def cost_to_go(scenario, resolution: float, order: int = 2) -> CostToGo:
+def cost_to_go(scenario, resolution: float, order: int = 2, clearance: float = 0.0) -> CostToGo:
     """Solve |grad T| = (alpha + C_map) / v from the goal circle on a node grid of spacing ``resolution``.
 
-    Nodes inside a soft-obstacle zone or outside the workspace are masked (``World.is_free_xy``).
+    Nodes inside a soft-obstacle zone or outside the workspace are masked (``World.is_free_xy``); with
+    ``clearance`` (m) > 0 the zones and the border margin are grown by it first (no longer a lower bound:
+    a field whose geodesics keep that distance, for :mod:`planner.geodesic`). The mask is kept in ``free``.
     """
     t0 = time.perf_counter()
-    values, phi, free, _, h, extent = _march(scenario, resolution, order, scenario.goal[:2], scenario.goal_radius)
+    values, phi, free, _, h, extent = _march(scenario, resolution, order, scenario.goal[:2], scenario.goal_radius,
+                                             clearance)
     values[phi <= 0] = 0.0  # free nodes the front never reached (walled-off pockets) stay at inf
     values = _spread_into_zones(values, free)
-    return CostToGo(values, extent, h, time.perf_counter() - t0)
+    return CostToGo(values, extent, h, time.perf_counter() - t0, free, float(clearance))
 
 
 def cost_to_come(scenario, resolution: float, order: int = 2) -> CostToGo:
@@ -174,7 +196,7 @@ def cost_to_come(scenario, resolution: float, order: int = 2) -> CostToGo:
     values = values + c_min * r0 / v
     values[inside] = c_min * (phi[inside] + r0) / v
     values = _spread_into_zones(values, free)
-    return CostToGo(values, extent, h, time.perf_counter() - t0)
+    return CostToGo(values, extent, h, time.perf_counter() - t0, free)
 
 
 def lower_bound(scenario, resolution: float, order: int = 2) -> float:

@@ -61,7 +61,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import optimize
 
 from planner import kernel
 
@@ -372,16 +371,100 @@ class BudgetLess:
     def elapsed(self) -> float:
         return self.budget.elapsed()
 
-    def expired(self) -> bool:
-        b = self.budget
-        return b.seconds is not None and b.elapsed() >= b.seconds - self.margin_s
+    def expired(self, ahead_s: float = 0.0) -> bool:
+        """True when the budget less the margin is over, or would be after ``ahead_s`` (s) more."""
+        return self.budget.expired(ahead_s=ahead_s + self.margin_s)
+
+
+def _two_loop(g: np.ndarray, pairs: list[tuple[np.ndarray, np.ndarray, float]]) -> np.ndarray:
+    """The L-BFGS direction -H g from the stored (s, y, 1 / y.s) pairs (Nocedal & Wright, Alg. 7.4)."""
+    q = g.copy()
+    alphas = []
+    for s, y, rho in reversed(pairs):
+        a = rho * float(s @ q)
+        alphas.append(a)
+        q -= a * y
+    if pairs:
+        s, y, _ = pairs[-1]
+        q *= float(s @ y) / float(y @ y)
+    for (s, y, rho), a in zip(pairs, reversed(alphas), strict=True):
+        q += (a - rho * float(y @ q)) * s
+    return -q
+
+
+def lbfgs(fg, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iter: int, stop=None,
+          memory: int = 20, max_ls: int = 20, first_step: float = 0.02, ftol: float = 2.2e-9,
+          gtol: float = 1e-5) -> tuple[np.ndarray, float, int, str]:
+    """Minimise ``fg(x) -> (f, grad)`` from ``x0`` within the box [lower, upper] (inf for no bound).
+
+    Projected limited-memory BFGS: the two-loop direction on the variables not held at a bound, a step
+    along it projected onto the box, and a bracketing line search for the weak Wolfe conditions (so every
+    stored pair has s.y > 0). ``stop()`` is asked before every evaluation: when it says True the search
+    ends with the last accepted iterate (one evaluation is the longest it waits). ``first_step``: the
+    length (inf-norm) of the first step, in the units of x. Stops after ``max_iter`` iterations, when the
+    relative decrease falls below ``ftol`` or the projected gradient below ``gtol``. Returns (x, f,
+    iterations, status)."""
+    x = np.clip(np.asarray(x0, dtype=float), lower, upper)
+    f, g = fg(x)
+    pairs: list[tuple[np.ndarray, np.ndarray, float]] = []
+    it = 0
+    status = "iterations"
+    c1, c2 = 1e-4, 0.9
+    while it < max_iter:
+        held = ((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0))
+        gf = np.where(held, 0.0, g)
+        if not np.any(np.abs(gf) > gtol):
+            status = "converged"
+            break
+        d = _two_loop(gf, pairs)
+        d[held] = 0.0
+        slope = float(gf @ d)
+        if not slope < 0:  # not a descent direction: restart from the gradient
+            pairs.clear()
+            d, slope = -gf, -float(gf @ gf)
+        step = 1.0 if pairs else first_step / float(np.max(np.abs(d)))
+        lo, hi = 0.0, math.inf
+        accepted = None
+        for _ in range(max_ls):
+            if stop is not None and stop():
+                return x, f, it, "stopped"
+            xn = np.clip(x + step * d, lower, upper)
+            fn, gn = fg(xn)
+            if not (np.isfinite(fn) and fn <= f + c1 * step * slope):
+                hi = step
+            elif float(gn @ d) < c2 * slope:
+                lo = step
+            else:
+                accepted = (xn, fn, gn)
+                break
+            step = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * step
+            if math.isfinite(fn) and fn < f:  # a decrease without the curvature condition: keep the best
+                accepted = (xn, fn, gn)
+        if accepted is None:
+            status = "line search"
+            break
+        xn, fn, gn = accepted
+        s, y = xn - x, gn - g
+        sy = float(s @ y)
+        if sy > 1e-12 * float(np.sqrt((s @ s) * (y @ y))):
+            pairs.append((s, y, 1.0 / sy))
+            if len(pairs) > memory:
+                pairs.pop(0)
+        it += 1
+        decrease = f - fn
+        x, f, g = xn, fn, gn
+        if decrease <= ftol * max(abs(f), abs(fn), 1.0):
+            status = "converged"
+            break
+    return x, f, it, status
 
 
 def _stage(fun: PenalisedObjective, u: np.ndarray, scale: float, block: int, free_scale: bool,
            scale_bounds: tuple[float, float], iterations: int, bound_weight: float, bound: float,
-           deadline) -> tuple[np.ndarray, float, int]:
-    """One L-BFGS-B stage in the heading basis, on controls held constant over blocks of ``block`` periods
-    (variables: the headings at block ends, linear in between), and on the scale if ``free_scale``."""
+           deadline) -> tuple[np.ndarray, float, int, bool]:
+    """One L-BFGS stage (:func:`lbfgs`) in the heading basis, on controls held constant over blocks of
+    ``block`` periods (variables: the headings at block ends, linear in between), and on the scale if
+    ``free_scale``. Returns the controls, the scale, the iterations and whether ``deadline`` stopped it."""
     k = len(u)
     ts = fun.car.ts
     h0 = scale * ts
@@ -409,54 +492,79 @@ def _stage(fun: PenalisedObjective, u: np.ndarray, scale: float, block: int, fre
         return val, gz
 
     x0 = np.append(z0, scale / sc_unit) if free_scale else z0
-    bounds = [(None, None)] * n_z
+    lower = np.full(len(x0), -np.inf)
+    upper = np.full(len(x0), np.inf)
     if free_scale:
-        bounds.append((scale_bounds[0] / sc_unit, scale_bounds[1] / sc_unit))
-    state = {"x": x0.copy(), "nit": 0}
-
-    def callback(intermediate_result) -> None:
-        state["x"] = np.array(intermediate_result.x)
-        state["nit"] += 1
-        if deadline():
-            raise StopIteration
-
-    res = optimize.minimize(f, x0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback,
-                            options={"maxiter": int(iterations), "maxcor": 20, "maxls": 50})
-    x = res.x if res.success or state["nit"] == 0 else state["x"]
+        lower[-1], upper[-1] = scale_bounds[0] / sc_unit, scale_bounds[1] / sc_unit
+    x, _, nit, status = lbfgs(f, x0, lower, upper, int(iterations), deadline)
     if not np.all(np.isfinite(x)):
         x = x0
     th, ss = expand(np.asarray(x, dtype=float))
     uu = np.diff(np.concatenate([[fun.theta0], th])) / (ss * ts)
     u_max = fun.car.max_turn_rate
-    return np.clip(uu, -u_max, u_max), float(ss), int(res.nit)
+    return np.clip(uu, -u_max, u_max), float(ss), int(nit), status == "stopped"
+
+
+class _Stopper:
+    """The refinement's deadline test, asked before every evaluation of F: True once the budget (and
+    ``time_limit_s``) would be over before one more evaluation and the closing work are done. The closing
+    work (cutting, checking and scoring the result: the caller's :func:`result_from_controls` too) is
+    taken as ``closing_s`` (s, measured by the caller: twice the input's scoring time); one evaluation as
+    twice the longest recent gap between two asks. So a refinement ends before its budget, under load too
+    (the gaps grow with it), instead of overrunning it by an iteration's line search."""
+
+    def __init__(self, budget, time_limit_s: float | None, closing_s: float) -> None:
+        self.budget = budget
+        self.time_limit_s = time_limit_s
+        self.closing_s = float(closing_s)
+        self.t0 = time.perf_counter()
+        self.last = budget.elapsed() if budget is not None else 0.0
+        self.step = 0.0
+
+    def __call__(self) -> bool:
+        if self.time_limit_s is not None and time.perf_counter() - self.t0 >= self.time_limit_s:
+            return True
+        if self.budget is None or self.budget.seconds is None:
+            return False
+        now = self.budget.elapsed()
+        self.step = max(now - self.last, 0.9 * self.step)  # a slowly forgotten maximum
+        self.last = now
+        return bool(self.budget.expired(ahead_s=2.0 * self.step + self.closing_s))
 
 
 def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None,
-                    params: RefineParams | None = None) -> RefineOutcome:
+                    params: RefineParams | None = None, *, partial: bool = True,
+                    on_improve=None, repair: bool = False) -> RefineOutcome:
     """Refine one plan's controls (K,) rad/s; see the module docstring.
 
     Returns the input unchanged (``improved`` False) when it is not a feasible plan that reaches the goal,
-    or when no candidate is feasible and cheaper. Stops within ``budget`` (and ``params.time_limit_s``).
+    or when no candidate is feasible and cheaper. Stops within ``budget`` (and ``params.time_limit_s``):
+    the deadline is tested before every evaluation of F, with the time one more evaluation and the closing
+    work take (:class:`_Stopper`). ``partial``: when the deadline stops a stage, still consider the stage's
+    last iterate (True, the default), or drop it (False: then the result depends only on the work finished
+    before the deadline was first seen, what an anytime planner's curve needs). ``on_improve(controls,
+    cost)``: called each time a cheaper candidate is found. ``repair``: also take an input that is not
+    feasible or does not reach the goal disk (e.g. a tracked path that cut a zone's corner): the penalties
+    push it out of the zones and into the goal disk, and any feasible candidate is an improvement.
     """
     p = params if params is not None else RefineParams()
     t0 = time.perf_counter()
+    tb0 = budget.elapsed() if budget is not None else 0.0
     u0 = np.asarray(controls, dtype=float).ravel()
     obj = scenario.objective
     stats: dict = {"refine_stages": [], "refine_candidates": 0}
     base = obj.plan_metrics(np.array(scenario.start), u0) if len(u0) else None
-    if base is None or not (base.feasible and base.reached_goal):
+    usable = base is not None and ((base.feasible and base.reached_goal) or (repair and np.isfinite(base.cost)))
+    if not usable:
         stats["refine_status"] = "input not a feasible plan"
         stats["refine_time_s"] = time.perf_counter() - t0
         return RefineOutcome(u0, float(base.cost) if base else float("nan"), False,
                              float(base.cost) if base else float("nan"), stats)
-
-    def deadline() -> bool:
-        if budget is not None and budget.expired():
-            return True
-        return p.time_limit_s is not None and time.perf_counter() - t0 >= p.time_limit_s
+    scoring_s = (budget.elapsed() - tb0) if budget is not None else 0.0
+    deadline = _Stopper(budget, p.time_limit_s, 2.0 * scoring_s)
 
     fun = PenalisedObjective(scenario, p.surface, p.zone_weight, p.goal_weight, p.zone_margin, p.goal_margin)
-    best_u, best_cost = u0, float(base.cost)
+    best_u, best_cost = u0, float(base.cost) if base.feasible and base.reached_goal else math.inf
     ts = scenario.car.ts
     bound = scenario.car.max_turn_rate - p.bound_margin
 
@@ -468,6 +576,8 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
         if got is not None and got[1] < best_cost:
             best_u, best_cost = got
             stats["refine_best_stage"] = label
+            if on_improve is not None:
+                on_improve(best_u, best_cost)
 
     u, scale = u0.copy(), 1.0
     status = "done"
@@ -476,25 +586,33 @@ def refine_controls(scenario, controls: np.ndarray, budget: Budget | None = None
             status = "budget expired"
             break
         b = min(int(block), len(u))
-        u, scale, nit = _stage(fun, u, scale, b, True, p.scale_bounds, p.iterations, p.bound_weight,
-                               bound, deadline)
-        stats["refine_stages"].append({"block": b, "iterations": nit, "scale": scale})
-        consider(resample_to_grid(u, scale, ts), f"block {b}")
+        u, scale, nit, stopped = _stage(fun, u, scale, b, True, p.scale_bounds, p.iterations, p.bound_weight,
+                                        bound, deadline)
+        stats["refine_stages"].append({"block": b, "iterations": nit, "scale": scale, "cost": None})
+        if stopped:
+            status = "budget expired"
+        if partial or not stopped:
+            consider(resample_to_grid(u, scale, ts), f"block {b}")
+        if stopped:
+            break
     # the fixed-grid stage polishes the better of: the last scaled stage on the grid, the best so far
     if status == "done" and p.polish_iterations and not deadline():
         grid_u = resample_to_grid(u, scale, ts)
         got = _cut_and_check(scenario, grid_u)
         start_u = got[0] if got is not None else best_u
-        u_pol, _, nit = _stage(fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations,
-                               p.bound_weight, bound, deadline)
-        stats["refine_stages"].append({"block": 1, "iterations": nit, "scale": 1.0})
-        consider(u_pol, "grid polish")
-    elif status == "done" and deadline():
+        u_pol, _, nit, stopped = _stage(fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations,
+                                        p.bound_weight, bound, deadline)
+        stats["refine_stages"].append({"block": 1, "iterations": nit, "scale": 1.0, "cost": None})
+        if stopped:
+            status = "budget expired"
+        if partial or not stopped:
+            consider(u_pol, "grid polish")
+    elif status == "done" and p.polish_iterations and deadline():
         status = "budget expired"
     improved = best_u is not u0
     stats.update(refine_status=status, refine_time_s=time.perf_counter() - t0, refine_improved=improved,
                  unrefined_cost=float(base.cost))
-    return RefineOutcome(best_u, best_cost, improved, float(base.cost), stats)
+    return RefineOutcome(best_u, best_cost if improved else float(base.cost), improved, float(base.cost), stats)
 
 
 def refine_result(scenario, result: PlanResult, budget: Budget | None = None,

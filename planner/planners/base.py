@@ -37,8 +37,10 @@ class Budget:
     def elapsed(self) -> float:
         return self._clock() - self.started
 
-    def expired(self) -> bool:
-        return self.seconds is not None and self.elapsed() >= self.seconds
+    def expired(self, ahead_s: float = 0.0) -> bool:
+        """True when the deadline has passed, or would have after ``ahead_s`` (s) more: a step that takes
+        that long may start only while this is False."""
+        return self.seconds is not None and self.elapsed() + ahead_s >= self.seconds
 
 
 @dataclass

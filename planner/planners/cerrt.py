@@ -136,9 +136,13 @@ class CERRT(RRTBase):
                 "basic_extensions": 0, "goal_extensions": 0, "ce_iterations": 0}
 
     def sample(self, scenario, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
-        p = self.params
-        if rng.random() < p.goal_bias:
+        if rng.random() < self.params.goal_bias:
             return np.array(scenario.goal, dtype=float), True
+        return self.sample_costmap(scenario, rng), False
+
+    def sample_costmap(self, scenario, rng: np.random.Generator) -> np.ndarray:
+        """x_rand (x, y) by rejection sampling on the cost map (item 1 of the module docstring)."""
+        p = self.params
         lo, hi = _value_range(scenario.objective)
         span = max(hi - lo, 1e-12)
         while True:  # rejection sampling on the cost map, 32 candidates at a time
@@ -147,7 +151,7 @@ class CERRT(RRTBase):
             accept = np.maximum(p.accept_floor, (hi - c) / span)
             ok = rng.random(len(cand)) < accept
             if ok.any():
-                return cand[int(np.argmax(ok))], False
+                return cand[int(np.argmax(ok))]
 
     def extend(self, scenario, tree: GrowingTree, near: int, target: np.ndarray, is_goal: bool,
                rng: np.random.Generator, stats: dict):

@@ -237,8 +237,13 @@ class LatticeAStar:
         heap: list[tuple[float, int, int]] = [(w * h0, int(r), 0) for r in roots]
         goal_id = -1
         status = "exhausted"
+        batch_s = 0.0  # the longest recent batch (s): the next one starts only if it can end in time
+        t_prev = budget.elapsed()
         while heap:
-            if budget.expired():
+            now = budget.elapsed()
+            batch_s = max(now - t_prev, 0.9 * batch_s)
+            t_prev = now
+            if budget.expired(ahead_s=1.5 * batch_s):
                 status = "budget expired"
                 break
             if stats["expansions"] >= p.max_expansions:

@@ -26,7 +26,7 @@ with ``--resume``), and, made from them, ``summary.json``, ``table.md`` and ``pl
 scenario and an overview). Every row records the load average at its start.
 
 Route statistics: each row holds the route signature (which side of each obstacle,
-:func:`sim.app.bench.refine_perf.route_signature`) of the plan it reports; the summary counts, per planner
+:func:`planner.routes.route_signature`) of the plan it reports; the summary counts, per planner
 and budget, how often a plan follows the best route known for its scenario (the route of the cheapest
 plan of the whole campaign) and how many distinct routes the seeds found.
 """
@@ -134,7 +134,7 @@ class _Recorder:
 
 
 def _route(scenario, states) -> str | None:
-    from sim.app.bench.refine_perf import route_signature
+    from planner.routes import route_signature
 
     return None if states is None else str(route_signature(scenario, states))
 

@@ -27,6 +27,7 @@ from planner.planners import Budget, make_planner, planner_names
 from planner.planners.base import budget_use
 from planner.protocol import run_generator, run_until
 from planner.reference import lower_bound_estimate
+from planner.routes import route_signature
 from planner.scenario import load_scenario, scenario_sets
 
 __all__ = ["PLANNERS", "refinement_benchmark", "refinement_timing", "route_signature", "route_statistics"]
@@ -135,27 +136,6 @@ def refinement_timing(scenarios: list[str], planner: str = "ce-rrt", seeds: tupl
                          "refine_time_s": time.perf_counter() - t0, "cost_before": out.initial_cost,
                          "cost_after": out.cost, "improved": out.improved})
     return rows
-
-
-def route_signature(scenario, states: np.ndarray) -> tuple[int, ...]:
-    """Homotopy signature of a path: for each obstacle, the whole number of turns by which the path's
-    winding angle around the obstacle's centre differs from the straight start-goal segment's. Two paths
-    with the same signature pass every obstacle on the same side (same homotopy class, for convex
-    obstacles with the path's end joined to the goal)."""
-    p = np.asarray(states, dtype=float)[:, :2]
-    p = np.vstack([p, np.asarray(scenario.goal, dtype=float)[None, :]])  # close the path at the goal centre
-    start, goal = p[0], p[-1]
-    sig = []
-    for ob in scenario.world.obstacles:
-        c = np.array([ob.cx, ob.cy])
-
-        def winding(path: np.ndarray, c: np.ndarray = c) -> float:
-            ang = np.arctan2(path[:, 1] - c[1], path[:, 0] - c[0])
-            return float(np.sum(np.angle(np.exp(1j * np.diff(ang)))))
-
-        straight = winding(np.linspace(start, goal, 200))
-        sig.append(int(round((winding(p) - straight) / (2 * math.pi))))
-    return tuple(sig)
 
 
 def route_statistics(scenario_name: str, planner: str = "ce-rrt-refined", n_runs: int = 12,

@@ -1,0 +1,236 @@
+"""``geodesic-refined``: a first plan within a fraction of a second, improved until the budget ends.
+
+An anytime planner (one call keeps improving its plan; ``budget_use = "anytime"``, its best-so-far curve in
+``stats["anytime"]``, see :mod:`planner.anytime`). Its phases, each started only while the budget allows
+and each offering its plans to the incumbent (the cheapest feasible plan so far, by the objective's J):
+
+1. **Geodesic** (:mod:`planner.geodesic`): the fast-marching cost-to-go field at ``field_resolution`` =
+   0.2 m (0.1-0.3 s on the built-in maps), its steepest-descent geodesic from the start (heading-free, the
+   lower bound's own curve), tracked by pure pursuit with each of ``lookaheads`` = 1, 1.5, 2, 3 m; the
+   cheapest feasible tracked plan is the first answer. When none is feasible (the tracker cut a zone's
+   corner) the field is marched again with the zones grown by each of ``clearances`` = 0.3, 0.6, 1.0 m in
+   turn. Measured on eight built-in maps: tracked plans 0.7-2.6 % above the lower bound, about 0.3 s for
+   the whole phase.
+2. **Refinement** of the incumbent (:func:`planner.refine.refine_controls` with the ``refine_`` parameters,
+   the same defaults as every refined planner): 0.1-0.5 s, to 0.05-1 % above the bound on those maps.
+3. **Deep refinement**: the refinement once more from its own result, with ``deep_blocks`` = (2, 1) and
+   ``deep_iterations`` = 300 per stage (0 skips it): the first pass stops at its iteration limits, well
+   before L-BFGS has converged on plans of 400-600 periods.
+4. **Lattices**: the route the geodesic follows is the heading-free optimum; the start heading can make
+   another route cheaper, and the refinement cannot change routes. So the lattice A* of
+   ``lattice-astar-refined`` runs next (``lattice_passes``: "coarse" then "fine": 32 heading bins and
+   0.3 m cells on the geodesic's own field, then lattice-astar's 64 bins and 0.15 m cells on a 0.1 m
+   field), each plan refined like the geodesic's. These take seconds; they are what a 10 s budget buys.
+
+Every phase checks the budget before each of its steps (an L-BFGS evaluation, a batch of lattice
+expansions) with the time the step takes, and a long step that cannot end in time (the 0.1 m field) is not
+started: the run returns within its budget, with its incumbent. The phases' order and work never depend on
+the budget's length, which is what makes one long run's curve the result of every shorter budget
+(:mod:`planner.anytime`; tests/test_anytime_planners.py checks it). Without a budget every phase runs to
+its end (iteration limits, the lattice's exhaustion): deterministic, bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from planner import kernel
+from planner.anytime import AnytimeBudget, Incumbent
+from planner.planners.base import NON_NEGATIVE, Budget, PlanResult, register, result_from_controls
+from planner.planners.refined import _with_refinement
+from planner.refine import RefineParams
+
+__all__ = ["GeodesicRefined", "GeodesicRefinedParams"]
+
+_PREFIX = "refine_"
+
+
+@dataclass(frozen=True)
+class _GeodesicParams:
+    """field_resolution (m): node spacing of the cost-to-go field the geodesic descends;
+    lookaheads (m): pure-pursuit look-ahead distances tried together;
+    clearances (m): zone growths tried in turn when no tracked plan is feasible (0 first, always);
+    deep_iterations: L-BFGS iterations per stage of the deep refinement (0: none); deep_blocks: its stages;
+    lattice_passes: "coarse", "fine", both (in that order, "coarse,fine") or "none";
+    reserve_s (s): kept at the end of the budget for returning the plan."""
+
+    field_resolution: float = 0.2
+    lookaheads: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0)
+    clearances: tuple[float, ...] = (0.3, 0.6, 1.0)
+    deep_iterations: int = 300
+    deep_blocks: tuple[int, ...] = (2, 1)
+    lattice_passes: str = "coarse,fine"
+    reserve_s: float = 0.05
+
+    RANGES: ClassVar[dict] = {"deep_iterations": NON_NEGATIVE, "clearances": NON_NEGATIVE,
+                              "reserve_s": NON_NEGATIVE,
+                              "lattice_passes": ("coarse,fine", "coarse", "fine", "none")}
+
+
+GeodesicRefinedParams = _with_refinement(_GeodesicParams, "GeodesicRefinedParams")
+GeodesicRefinedParams.__module__ = __name__
+
+
+def refine_params_of(params, prefix: str = _PREFIX) -> RefineParams:
+    """The RefineParams held in ``params``' prefixed fields."""
+    return RefineParams(**{f.name: getattr(params, prefix + f.name) for f in dataclasses.fields(RefineParams)})
+
+
+@register("geodesic-refined", GeodesicRefinedParams)
+class GeodesicRefined:
+    """Geodesic tracking, refinement, deep refinement, refined lattice passes (see the module docstring)."""
+
+    budget_use: ClassVar[str] = "anytime"
+    kernel_parts: ClassVar[tuple[str, ...]] = ("rollout",)
+
+    def __init__(self, params=None) -> None:
+        self.params = params if params is not None else GeodesicRefinedParams()
+        # compile or load the kernel now, not inside a deadline; the refinement's gradients (~0.4 s to compile
+        # once per machine) are left to their first use, as the refined planners do
+        kernel.warm_up(*self.kernel_parts)
+
+    def refine_params(self) -> RefineParams:
+        """The first refinement's parameters (checked when the planner is made)."""
+        return refine_params_of(self.params)
+
+    def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
+        from planner.geodesic import geodesic_plans
+        from planner.reference import cost_to_go
+
+        budget = budget if budget is not None else Budget(None)
+        p = self.params
+        t0 = budget.elapsed()
+        clock = AnytimeBudget(budget, p.reserve_s)
+        inc = Incumbent(clock)
+        obj = scenario.objective
+        start = np.array(scenario.start, dtype=float)
+        stats: dict = {"phases": []}
+
+        def phase(name: str, t_start: float) -> None:
+            stats["phases"].append({"phase": name, "start_s": t_start - t0, "end_s": budget.elapsed() - t0,
+                                    "cost": inc.cost if inc.controls is not None else None})
+
+        def offer(u: np.ndarray, cost: float, label: str) -> None:
+            if inc.offer(u, cost, label):
+                t = budget.elapsed()
+                obj.plan_metrics(start, inc.controls)  # what returning it costs: keep twice that in reserve
+                clock.reserve(2.0 * (budget.elapsed() - t))
+
+        # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone)
+        ts = budget.elapsed()
+        field = cost_to_go(scenario, p.field_resolution)
+        field_s = budget.elapsed() - ts
+        stats["field_time_s"] = field_s
+        refined = False
+        for clearance in (0.0, *p.clearances):
+            f = field
+            if clearance:
+                if clock.expired(ahead_s=field_s):
+                    break
+                f = cost_to_go(scenario, p.field_resolution, clearance=clearance)
+            tg = budget.elapsed()
+            cands = geodesic_plans(scenario, f, p.lookaheads)
+            feasible = [c for c in cands if c.feasible]
+            if feasible:
+                best = min(feasible, key=lambda c: c.cost)
+                offer(best.controls, best.cost, f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)")
+                stats["geodesic"] = {"clearance": clearance, "lookahead": best.lookahead, "repaired": False}
+                phase("geodesic", ts)
+                break
+            if cands and not clock.expired(ahead_s=budget.elapsed() - tg):
+                # every tracked plan cut a corner: the refinement's penalties push the shortest look-ahead's out
+                worst = min(cands, key=lambda c: c.lookahead)
+                before = inc.cost
+                self._refine(scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired",
+                             repair=True)
+                if inc.cost < before:
+                    stats["geodesic"] = {"clearance": clearance, "lookahead": worst.lookahead, "repaired": True}
+                    refined = True
+                    phase("geodesic repaired", ts)
+                    break
+            if clock.expired():
+                break
+
+        # 2. and 3. refinement (unless the repair was it), then deep refinement
+        if inc.controls is not None:
+            self._improve(scenario, inc.controls, offer, clock, "", refined, phase)
+
+        # 4. lattice passes, each plan refined and deep refined
+        passes = [] if p.lattice_passes == "none" else p.lattice_passes.split(",")
+        for which in passes:
+            if clock.expired():
+                break
+            ts = budget.elapsed()
+            controls = self._lattice(scenario, which, field, field_s, clock)
+            phase(f"lattice {which}", ts)
+            if controls is not None and not clock.expired():
+                m = obj.plan_metrics(start, controls)
+                if m.feasible and m.reached_goal:  # refined on its own: it may be on another route
+                    offer(controls, m.cost, f"lattice {which}")
+                    self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase)
+
+        stats.update(anytime=[list(c) for c in inc.curve], anytime_labels=list(inc.labels),
+                     unfinished=clock.stopped and inc.controls is None, wall_time_s=budget.elapsed() - t0,
+                     stopped_by_budget=clock.stopped, reserve_s=clock.reserve_s)
+        controls = inc.controls if inc.controls is not None else np.zeros(0)
+        return result_from_controls(self.name, p, scenario, controls, stats=stats,
+                                    extras={"anytime_controls": list(inc.plans)})
+
+    def _improve(self, scenario, controls: np.ndarray, offer, clock: AnytimeBudget, label: str,
+                 refined: bool, phase) -> None:
+        """Refine ``controls`` (unless ``refined``), then deep refine the result."""
+        p = self.params
+        budget = clock.budget
+        best = {"u": controls}
+
+        def take(u: np.ndarray, cost: float, what: str) -> None:
+            best["u"] = u
+            offer(u, cost, what)
+
+        if not refined:
+            ts = budget.elapsed()
+            self._refine(scenario, controls, take, clock, self.refine_params(), label + "refined")
+            phase(label + "refine", ts)
+        if p.deep_iterations:
+            ts = budget.elapsed()
+            deep = dataclasses.replace(self.refine_params(), blocks=tuple(p.deep_blocks),
+                                       iterations=p.deep_iterations, polish_iterations=p.deep_iterations)
+            self._refine(scenario, best["u"], take, clock, deep, label + "deep refined")
+            phase(label + "deep refine", ts)
+
+    @staticmethod
+    def _refine(scenario, controls: np.ndarray, offer, clock: AnytimeBudget, params: RefineParams,
+                label: str, repair: bool = False) -> None:
+        """Refine ``controls`` within ``clock``, offering every cheaper candidate it finds (partial stages
+        dropped: the result must not depend on where the budget cut the work)."""
+        from planner.refine import refine_controls
+
+        if clock.expired():
+            return
+        refine_controls(scenario, controls, clock, params, partial=False, repair=repair,
+                        on_improve=lambda u, cost: offer(u, cost, label))
+
+    def _lattice(self, scenario, which: str, field, field_s: float, clock: AnytimeBudget) -> np.ndarray | None:
+        """The coarse or fine lattice search's controls (None: none found, or the budget ended)."""
+        from planner.planners.lattice import LatticeAStar, LatticeParams
+        from planner.planners.refined import RefinedLatticeParams
+        from planner.reference import cost_to_go
+
+        if which == "coarse":
+            d = RefinedLatticeParams()
+            params = LatticeParams(heading_bins=d.heading_bins, cell_size=d.cell_size,
+                                   heuristic_resolution=self.params.field_resolution)
+            heuristic = field
+        else:
+            params = LatticeParams()
+            # a finer field: ~(0.2 / 0.1)^2 = 4 times the nodes, ~5 times the time; not started if it cannot end
+            ratio = (self.params.field_resolution / params.heuristic_resolution) ** 2
+            if clock.expired(ahead_s=1.25 * ratio * field_s):
+                return None
+            heuristic = cost_to_go(scenario, params.heuristic_resolution)
+        controls, _ = LatticeAStar(params, heuristic=heuristic).search(scenario, heuristic, clock)
+        return controls
