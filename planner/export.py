@@ -5,8 +5,11 @@
 - ``grid`` (ny, nx): C_map on the cost map's node grid, ``grid[iy, ix]`` at x = xmin + ix hx,
   y = ymin + iy hy, nodes on both borders (``indexing = "xy"``);
 - ``extent`` (4,): ``[xmin, xmax, ymin, ymax]``, the workspace;
-- ``free`` (ny, nx) bool, on the same nodes as ``grid``: True where the node is inside the workspace and
-  outside every soft-obstacle zone, by the planners' own exact test (:meth:`planner.world.World.is_free_xy`);
+- ``border_margin`` (): a free state keeps this distance (m) from the workspace border, so that the robot's
+  body stays inside it;
+- ``free`` (ny, nx) bool, on the same nodes as ``grid``: True where the node is at least ``border_margin``
+  inside the workspace and outside every soft-obstacle zone, by the planners' own exact test
+  (:meth:`planner.world.World.is_free_xy`);
 - ``obstacles`` (K, 3): circles ``cx, cy, radius`` with the zone radius *included* (the disk a
   trajectory must not enter);
 - ``rectangles`` (M, 5): ``cx, cy, half_x, half_y, angle``: centre, half-length along the rectangle's own
@@ -33,7 +36,7 @@ from planner.world import RectObstacle
 
 __all__ = ["EXPORT_KEYS", "scenario_arrays"]
 
-EXPORT_KEYS = ("grid", "extent", "free", "obstacles", "rectangles", "zone_radius", "start", "goal",
+EXPORT_KEYS = ("grid", "extent", "border_margin", "free", "obstacles", "rectangles", "zone_radius", "start", "goal",
                "goal_radius", "turn_radius", "alpha", "speed", "ts", "indexing")
 
 
@@ -48,7 +51,8 @@ def scenario_arrays(scenario: Any) -> dict[str, np.ndarray]:
     gx, gy = np.meshgrid(cmap.xs, cmap.ys)  # "xy": gx[iy, ix] = x of node ix, gy[iy, ix] = y of node iy
     free = np.asarray(world.is_free_xy(gx, gy), dtype=bool)
     return {
-        "grid": cmap.grid, "extent": np.array(cmap.extent, dtype=float), "free": free, "obstacles": circles,
+        "grid": cmap.grid, "extent": np.array(cmap.extent, dtype=float),
+        "border_margin": np.array(float(world.border_margin)), "free": free, "obstacles": circles,
         "rectangles": rects, "zone_radius": np.array(float(world.zone_radius)),
         "start": np.array(scenario.start, dtype=float), "goal": np.array(scenario.goal, dtype=float),
         "goal_radius": np.array(float(scenario.goal_radius)), "turn_radius": np.array(float(scenario.car.turn_radius)),

@@ -18,7 +18,8 @@ SCENARIOS = sorted(builtin_scenarios())
 def _free_from_export(z, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The free test a consumer writes from the documented format alone (no costaware code)."""
     xmin, xmax, ymin, ymax = z["extent"]
-    free = (x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax)
+    m = float(z["border_margin"])
+    free = (x >= xmin + m) & (x <= xmax - m) & (y >= ymin + m) & (y <= ymax - m)
     for cx, cy, r in z["obstacles"]:  # zone included
         free &= np.hypot(x - cx, y - cy) > r
     zone = float(z["zone_radius"])
@@ -75,8 +76,10 @@ def test_every_builtin_scenario_exports_and_free_matches_the_planners_test(name,
     if sc.has_obstacles:
         blocked = ~z["free"][iy, ix]
         assert 0 < blocked.sum() < len(blocked)  # the sample meets zones and free space
-    else:
-        assert z["free"].all()
+    else:  # only the border margin is blocked
+        gx, gy = np.meshgrid(np.linspace(xmin, xmax, nx), np.linspace(ymin, ymax, ny))
+        np.testing.assert_array_equal(z["free"], _free_from_export(z, gx, gy))
+        assert z["free"][ny // 2, nx // 2] and not z["free"][0, 0]
 
     # the exported geometry reproduces the planners' test at random (off-node) points
     inside = pts[(pts[:, 0] > xmin) & (pts[:, 0] < xmax) & (pts[:, 1] > ymin) & (pts[:, 1] < ymax)]

@@ -981,14 +981,28 @@ def main(argv: Sequence[str] | None = None) -> int:
               "README)", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:
-        terminated = isinstance(exc, Terminated)
-        print(f"costaware: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
-        code = 128 + (signal.SIGTERM if terminated else signal.SIGINT)
-        if console:  # everything is cleaned up by now; skip the interpreter's slow teardown of big modules
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(code)
-        return code
+        return _interrupted(exc, console)
+    except SystemError as exc:
+        # A signal that arrives while a compiled (numba) function runs surfaces as a SystemError ("returned a
+        # result with an exception set") whose cause is the KeyboardInterrupt / Terminated the handler raised.
+        cause: BaseException | None = exc
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        return _interrupted(cause, console)
+
+
+def _interrupted(exc: KeyboardInterrupt, console: bool) -> int:
+    """Ctrl-C (exit 130) or SIGTERM (143), after the cleanup the unwinding did: one line on stderr."""
+    terminated = isinstance(exc, Terminated)
+    print(f"costaware: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+    code = 128 + (signal.SIGTERM if terminated else signal.SIGINT)
+    if console:  # everything is cleaned up by now; skip the interpreter's slow teardown of big modules
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":
