@@ -5,9 +5,10 @@ The scenario has a deliberately asymmetric cost map (cheap top-left corner, expe
 bottom corners in between: no mirror or rotation of the square maps it onto itself), start and goal in known
 corners and one obstacle off-centre. ``costaware sim`` plans, executes and records it; the test then writes
 the same run again with another layout: the recording's own map view (:func:`sim.recording.record.map_view`,
-the camera and contents users get) beside a text view, with the time panel set where the check needs it. The
-data are what users see; the layout keeps the pointer of the virtual display on the text view, off the map
-(a blueprint passed as a separate ``.rbl`` file races with the recording's own and does not always win).
+the camera and contents users get) between two text views, with the time panel set where the check needs it.
+The data are what users see; the layout keeps the pointer of the virtual display and the viewer's start-up
+notices on the text views, off the map (a blueprint passed as a separate ``.rbl`` file races with the
+recording's own and does not always win).
 
 Skips (with the reason) only where the viewer cannot start: no ``xvfb-run`` or no Vulkan device (``.ci/run``
 installs ``xvfb mesa-vulkan-drivers libvulkan1`` where it can).
@@ -112,8 +113,12 @@ def _rewrite(recorded: dict, path: Path, timeline: str, play_state: str) -> Path
 
     def layout(scenario, **_):
         return rrb.Blueprint(
+            # The map in the middle: the virtual display's pointer rests at a quarter of the window's width and
+            # height (Xvfb's centre at 2 pixels per point), on the legend; the viewer's start-up notices
+            # (software renderer, running in a container) stack up in the top-right corner, on the summary.
             rrb.Horizontal(rrb.TextDocumentView(origin="/info/legend", name="Legend"), record.map_view(scenario),
-                           column_shares=[1.1, 1.0]),
+                           rrb.TextDocumentView(origin="/info/summary_text", name="Summary"),
+                           column_shares=[1.0, 1.5, 0.8]),
             rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
             rrb.TimePanel(state="collapsed", timeline=timeline, play_state=play_state))
 
