@@ -18,27 +18,36 @@ Two posterior solvers give the same numbers (a test checks both against a dense 
   kernels. The solve costs O(n_x^3 + n_y^3) instead of O((n_x n_y)^3); nothing is inverted explicitly.
 
 Grid evaluation uses separability for both solvers: mean[j, i] = sum_s a_s k_y(y_j, y_s) k_x(x_i, x_s),
-one matrix product.
+one matrix product. The exact scattered-site solver is capped at :data:`EXACT_MAX_SITES`; large surveys
+use :mod:`planner.scalable_gp` (structured kernel interpolation), checked against it in the tests.
+
+A risk-aware map plans on :class:`RiskAdjustedModel`, the posterior mean plus kappa posterior standard
+deviations (:func:`std_on_grid` evaluates the latter on the node grid).
 
 This module knows points and values, nothing of robots or planners.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg, optimize
+from scipy.spatial import cKDTree
 
 __all__ = [
+    "EXACT_MAX_SITES",
     "CostMap",
     "GaussianProcess",
     "Hyperparameters",
     "LatticeGaussianProcess",
+    "RiskAdjustedModel",
     "fit_hyperparameters",
     "sample_prior_lattice",
     "sample_prior_sites",
     "se_kernel",
+    "std_on_grid",
 ]
 
 
@@ -88,16 +97,22 @@ def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return arr
 
 
+EXACT_MAX_SITES = 10_000  # the exact solver's cap: its n x n kernel matrix takes 8 n^2 bytes (0.8 GB here)
+
+
 class GaussianProcess:
     """GP posterior on scattered sites, eq. (2) and (3), by Cholesky solves.
 
     The prior mean is the constant ``prior_mean`` (for measurements, their sample mean, so the map reverts
     to the data's level away from the data instead of to zero; the paper's eq. 2 is the special case 0).
+    At most :data:`EXACT_MAX_SITES` sites (ValueError above; :mod:`planner.scalable_gp` scales further).
     """
 
     def __init__(self, sites: np.ndarray, values: np.ndarray, hyper: Hyperparameters,
                  prior_mean: float = 0.0) -> None:
         self.sites = _as_points(sites, "sites")
+        if len(self.sites) > EXACT_MAX_SITES:
+            raise ValueError(f"sites: the exact GP takes at most {EXACT_MAX_SITES} sites, got {len(self.sites)}")
         self.values = np.asarray(values, dtype=float).ravel()
         if self.values.shape[0] != self.sites.shape[0]:
             raise ValueError(f"values: expected {self.sites.shape[0]} values, got {self.values.shape[0]}")
@@ -112,10 +127,14 @@ class GaussianProcess:
         k_star = se_kernel(_as_points(points), self.sites, self.hyper.sigma_f2, self.hyper.length_scale2)
         return self.prior_mean + k_star @ self.weights
 
-    def variance(self, points: np.ndarray) -> np.ndarray:
-        k_star = se_kernel(_as_points(points), self.sites, self.hyper.sigma_f2, self.hyper.length_scale2)
-        v = linalg.solve_triangular(self._chol[0], k_star.T, lower=True)
-        return self.hyper.sigma_f2 - np.sum(v * v, axis=0)
+    def variance(self, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        p = _as_points(points)
+        out = np.empty(len(p))
+        for a in range(0, len(p), chunk):  # chunks bound the (chunk x n) cross-kernel's memory
+            k_star = se_kernel(p[a:a + chunk], self.sites, self.hyper.sigma_f2, self.hyper.length_scale2)
+            v = linalg.solve_triangular(self._chol[0], k_star.T, lower=True)
+            out[a:a + chunk] = self.hyper.sigma_f2 - np.sum(v * v, axis=0)
+        return out
 
     def mean_on_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Posterior mean on the node grid ys x xs, shape (len(ys), len(xs)), by separability."""
@@ -126,6 +145,38 @@ class GaussianProcess:
 
     def log_marginal_likelihood(self) -> float:
         return _dense_lml(self.sites, self.values - self.prior_mean, self.hyper)
+
+
+def _dense_neg_lml_and_gradient(d2: np.ndarray, centred: np.ndarray,
+                                log_theta: np.ndarray) -> tuple[float, np.ndarray]:
+    """-log marginal likelihood and its gradient in log(sigma_f^2, sigma_l^2, sigma_w^2).
+
+    ``d2`` is the sites' squared-distance matrix. d(-LML)/d theta = -1/2 tr((a a^T - K^-1) dK/d theta) with
+    a = K^-1 y; dK/d log sigma_f^2 = sigma_f^2 R, dK/d log sigma_l^2 = sigma_f^2 R * d2 / (2 sigma_l^2),
+    dK/d log sigma_w^2 = sigma_w^2 I, where R is the unit-variance kernel matrix.
+    """
+    sf2, l2, sn2 = np.exp(log_theta)
+    unit = np.exp(-d2 / (2.0 * l2))
+    gram = sf2 * unit
+    gram[np.diag_indices_from(gram)] += sn2
+    try:  # in place where possible: four n x n arrays at most (d2, unit, the factor, a a^T - K^-1)
+        chol = linalg.cholesky(gram, lower=True, overwrite_a=True, check_finite=False)
+    except linalg.LinAlgError:
+        return np.inf, np.zeros(3)
+    alpha = linalg.cho_solve((chol, True), centred, check_finite=False)
+    n = centred.size
+    nll = float(0.5 * centred @ alpha + np.sum(np.log(np.diag(chol))) + 0.5 * n * np.log(2 * np.pi))
+    inv, info = linalg.lapack.dpotri(chol, lower=1, overwrite_c=1)  # K^-1, lower triangle
+    if info != 0:
+        return np.inf, np.zeros(3)
+    inner = np.outer(alpha, alpha)
+    lower = np.tril_indices(n)
+    inner[lower] -= inv[lower]
+    inner.T[lower] = inner[lower]  # a a^T - K^-1, symmetric
+    grad = -0.5 * np.array([sf2 * np.einsum("ij,ij->", inner, unit),
+                            sf2 * np.einsum("ij,ij,ij->", inner, unit, d2) / (2.0 * l2),
+                            sn2 * np.trace(inner)])
+    return nll, grad
 
 
 def _dense_lml(sites: np.ndarray, centred: np.ndarray, hyper: Hyperparameters) -> float:
@@ -213,7 +264,9 @@ def fit_hyperparameters(sites: np.ndarray | tuple[np.ndarray, np.ndarray], value
     (the data variance, a tenth of the extent, one percent noise) and ``restarts`` starts drawn uniformly
     in the log-bounds from ``rng``; the best optimum wins. Default bounds, relative to the data:
     sigma_f^2 in [1e-3, 1e2] var(y); sigma_l^2 in [(spacing / 2)^2, extent^2]; sigma_w^2 in
-    [1e-8, 1] var(y), where spacing is the smallest site spacing and extent the largest side.
+    [1e-8, 1] var(y), where spacing is the smallest site spacing and extent the largest side. For
+    scattered sites the gradient is analytic (one Cholesky factor and inverse per step); at most
+    :data:`EXACT_MAX_SITES` sites (:func:`planner.scalable_gp.fit_hyperparameters_vecchia` scales further).
     """
     values = np.asarray(values, dtype=float)
     var_y = float(np.var(values)) or 1.0
@@ -223,6 +276,7 @@ def fit_hyperparameters(sites: np.ndarray | tuple[np.ndarray, np.ndarray], value
         spacing = min(np.min(np.diff(xs)), np.min(np.diff(ys)))
         extent = max(np.ptp(xs), np.ptp(ys))
         qx_cache: dict[float, tuple] = {}
+        jac = False
 
         def neg_lml(log_theta: np.ndarray) -> float:
             hyper = Hyperparameters.from_log_vector(log_theta)
@@ -236,14 +290,16 @@ def fit_hyperparameters(sites: np.ndarray | tuple[np.ndarray, np.ndarray], value
             return -_lattice_lml(rotated, lx, ly, hyper)
     else:
         pts = _as_points(sites, "sites")
-        d = np.sqrt(_sq_dist_1d(pts[:, 0], pts[:, 0]) + _sq_dist_1d(pts[:, 1], pts[:, 1]))
-        d[np.diag_indices_from(d)] = np.inf
-        spacing = float(np.min(d))
+        if len(pts) > EXACT_MAX_SITES:
+            raise ValueError(f"sites: the exact fit takes at most {EXACT_MAX_SITES} sites, got {len(pts)}")
+        d2 = _sq_dist_1d(pts[:, 0], pts[:, 0]) + _sq_dist_1d(pts[:, 1], pts[:, 1])
+        spacing = float(cKDTree(pts).query(pts, k=2)[0][:, 1].min())
         extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1])))
         centred = values.ravel() - prior_mean
+        jac = True
 
-        def neg_lml(log_theta: np.ndarray) -> float:
-            return -_dense_lml(pts, centred, Hyperparameters.from_log_vector(log_theta))
+        def neg_lml(log_theta: np.ndarray) -> tuple[float, np.ndarray]:
+            return _dense_neg_lml_and_gradient(d2, centred, log_theta)
 
     spacing = max(spacing, 1e-6)
     b = {
@@ -260,7 +316,7 @@ def fit_hyperparameters(sites: np.ndarray | tuple[np.ndarray, np.ndarray], value
         starts.append(np.array([rng.uniform(lo, hi) for lo, hi in log_bounds]))
     best: optimize.OptimizeResult | None = None
     for x0 in starts:
-        res = optimize.minimize(neg_lml, x0, method="L-BFGS-B", bounds=log_bounds)
+        res = optimize.minimize(neg_lml, x0, method="L-BFGS-B", jac=jac, bounds=log_bounds)
         if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
             best = res
     if best is None:
@@ -288,6 +344,66 @@ def sample_prior_sites(sites: np.ndarray, sigma_f2: float, length_scale2: float,
     return (vecs * np.sqrt(vals)) @ rng.standard_normal(len(vals))
 
 
+def _linear_weights(fine: np.ndarray, coarse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For sorted coarse indices into the fine axis (first and last included): cell index and weight."""
+    c = np.clip(np.searchsorted(coarse, fine, side="right") - 1, 0, len(coarse) - 2)
+    return c, (fine - coarse[c]) / (coarse[c + 1] - coarse[c])
+
+
+def std_on_grid(model, xs: np.ndarray, ys: np.ndarray, spacing: float | None = None) -> np.ndarray:
+    """Posterior standard deviation of a GP ``model`` on the node grid ys x xs, shape (len(ys), len(xs)).
+
+    The variance is evaluated by ``model.variance`` on every k-th node in each direction (and the last
+    one), k = floor(spacing / node spacing), and the standard deviation is interpolated bilinearly in
+    between: a pointwise variance costs O(n^2) for the exact GP. The standard deviation varies on the
+    scale of sigma_l, except in the dip at each measurement, about sigma_l sigma_w / sigma_f wide, so the
+    default ``spacing`` (m) is sigma_l / 16 x min(1, 4 sigma_w / sigma_f) (a test measures the error).
+    """
+    xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+    if spacing is None:
+        h = model.hyper
+        spacing = math.sqrt(h.length_scale2) / 16 * min(1.0, 4 * math.sqrt(h.noise_var / h.sigma_f2))
+    hx = (xs[-1] - xs[0]) / max(len(xs) - 1, 1)
+    hy = (ys[-1] - ys[0]) / max(len(ys) - 1, 1)
+    cx = np.unique(np.append(np.arange(0, len(xs), max(1, int(spacing / hx))), len(xs) - 1))
+    cy = np.unique(np.append(np.arange(0, len(ys), max(1, int(spacing / hy))), len(ys) - 1))
+    gx, gy = np.meshgrid(xs[cx], ys[cy])
+    coarse = np.sqrt(np.clip(model.variance(np.column_stack([gx.ravel(), gy.ravel()])), 0.0, None))
+    coarse = coarse.reshape(len(cy), len(cx))
+    if len(cx) > 1:
+        c, t = _linear_weights(np.arange(len(xs)), cx)
+        coarse = coarse[:, c] * (1 - t) + coarse[:, c + 1] * t
+    if len(cy) > 1:
+        c, t = _linear_weights(np.arange(len(ys)), cy)
+        coarse = coarse[c, :] * (1 - t)[:, None] + coarse[c + 1, :] * t[:, None]
+    return coarse
+
+
+class RiskAdjustedModel:
+    """mean + kappa x standard deviation of a GP model: the raw surface of a risk-aware cost map.
+
+    Planning on it (Suh & Oh plan on the mean only) makes ground that the data barely constrain look
+    expensive in proportion to kappa (dimensionless, >= 0). ``mean`` is the pointwise exact surface,
+    ``mean_on_grid`` uses :func:`std_on_grid`.
+    """
+
+    def __init__(self, base, kappa: float) -> None:
+        if not (math.isfinite(kappa) and kappa >= 0):
+            raise ValueError(f"kappa: expected a finite number >= 0, got {kappa}")
+        self.base = base
+        self.kappa = float(kappa)
+        self.hyper = base.hyper
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        return self.base.mean(points) + self.kappa * np.sqrt(np.clip(self.base.variance(points), 0.0, None))
+
+    def variance(self, points: np.ndarray) -> np.ndarray:
+        return self.base.variance(points)
+
+    def mean_on_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        return self.base.mean_on_grid(xs, ys) + self.kappa * std_on_grid(self.base, xs, ys)
+
+
 class CostMap:
     """A continuous cost map C_map: (N, 2) points in m -> (N,) cost values.
 
@@ -299,7 +415,7 @@ class CostMap:
     """
 
     def __init__(self, grid: np.ndarray, extent: tuple[float, float, float, float],
-                 model: GaussianProcess | LatticeGaussianProcess | CostMap | None = None,
+                 model: GaussianProcess | LatticeGaussianProcess | RiskAdjustedModel | CostMap | None = None,
                  offset: float = 0.0, scale: float = 1.0) -> None:
         self.grid = np.ascontiguousarray(grid, dtype=float)
         if self.grid.ndim != 2 or min(self.grid.shape) < 2:

@@ -3,10 +3,20 @@
 * ``gp-prior``: a draw from the GP prior (synthetic scenarios; the paper uses sigma_f^2 = 1.0,
   sigma_l^2 = 5.0). The prior is sampled exactly at a lattice of sites (or at random sites), and the map
   is the GP posterior mean given those samples.
-* ``measurements``: a CSV of ``x, y, value`` rows; hyperparameters are learned by maximising the log
-  marginal likelihood unless the scenario gives all three.
+* ``measurements``: scattered ``x, y, value`` measurements (m, m, cost) in a CSV (comma-separated, an
+  optional header line, ``#`` comments), a ``.npy`` array of shape (n, 3) or a ``.npz`` of three equal
+  1-D arrays ``x``, ``y`` and ``value``; a million rows read in about a second. Hyperparameters are
+  learned by maximising the log marginal likelihood unless the scenario gives all three. Up to
+  :data:`~planner.scalable_gp.SCALABLE_ABOVE` measurements (``solver = "auto"``) the exact GP
+  regresses them; above, the scalable one of :mod:`planner.scalable_gp` (SKI posterior mean, Vecchia
+  hyperparameters); ``solver = "exact"`` or ``"scalable"`` forces either.
 * ``raster``: a ``.npy`` array ``grid[iy, ix]`` on a node grid over ``extent``, either smoothed by the same
   GP regression (``interpolation = "gp"``) or used as-is with bilinear interpolation (``"bilinear"``).
+
+A risk-aware map (``risk_kappa`` = kappa > 0, any GP source) is the posterior mean plus kappa posterior
+standard deviations, so that a planner avoids ground the data barely constrain; the standard deviation is
+evaluated on a sub-grid of the nodes (spacing about sigma_l / 16) and interpolated bilinearly
+(:func:`~planner.costmap.std_on_grid`).
 
 Maps are normalised to [0, 1] over the workspace unless the scenario sets ``normalize = false``, and
 cached on disk under a key made of the spec and the data files' bytes, so a later command loads a map in
@@ -18,6 +28,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import math
 import os
 import tempfile
 from dataclasses import asdict, dataclass
@@ -26,18 +37,22 @@ from pathlib import Path
 import numpy as np
 
 from planner.costmap import (
+    EXACT_MAX_SITES,
     CostMap,
     GaussianProcess,
     Hyperparameters,
     LatticeGaussianProcess,
+    RiskAdjustedModel,
     fit_hyperparameters,
     sample_prior_lattice,
     sample_prior_sites,
 )
+from planner.scalable_gp import SCALABLE_ABOVE, SKIGaussianProcess, fit_hyperparameters_vecchia
 
-__all__ = ["CostMapSpec", "MapSourceError", "build_costmap", "cache_dir"]
+__all__ = ["CostMapSpec", "MapSourceError", "build_costmap", "cache_dir", "read_measurements"]
 
-CACHE_FORMAT = 1  # bump when the map-building code changes what it produces
+CACHE_FORMAT = 2  # bump when the map-building code changes what it produces
+MEASUREMENT_COLUMNS = ("x", "y", "value")
 
 
 class MapSourceError(ValueError):
@@ -66,6 +81,8 @@ class CostMapSpec:
     file: str | None = None
     extent: tuple[float, float, float, float] | None = None  # raster extent; default the workspace
     interpolation: str = "gp"  # raster: "gp" or "bilinear"
+    solver: str = "auto"  # measurements: "auto", "exact" or "scalable"
+    risk_kappa: float = 0.0  # map = posterior mean + risk_kappa x posterior standard deviation
 
     @property
     def hyperparameters(self) -> Hyperparameters | None:
@@ -115,15 +132,20 @@ def _build(spec: CostMapSpec, workspace: tuple[float, float, float, float]) -> C
     if spec.source == "gp-prior":
         model = _prior_model(spec, workspace)
     elif spec.source == "measurements":
-        model = _measurement_model(spec)
+        model = _measurement_model(spec, workspace)
     elif spec.source == "raster":
         raster, extent = _read_raster(spec, workspace)
         if spec.interpolation == "bilinear":
+            if spec.risk_kappa:
+                raise MapSourceError("costmap.risk_kappa", "needs a GP posterior; a raster used as-is "
+                                     "(interpolation = \"bilinear\") has none")
             raw = CostMap(raster, extent)
             return _normalised(raw.values_xy(*np.meshgrid(xs, ys)), workspace, raw, spec.normalize)
         model = _raster_model(spec, raster, extent)
     else:
         raise MapSourceError("costmap.source", f"unknown source {spec.source!r}")
+    if spec.risk_kappa:
+        model = RiskAdjustedModel(model, spec.risk_kappa)
     return _normalised(model.mean_on_grid(xs, ys), workspace, model, spec.normalize)
 
 
@@ -149,44 +171,164 @@ def _prior_model(spec: CostMapSpec, workspace) -> GaussianProcess | LatticeGauss
         sx, sy = _node_grid(workspace, spec.site_spacing)
         samples = sample_prior_lattice(sx, sy, spec.sigma_f2, spec.length_scale2, rng)
         return LatticeGaussianProcess(sx, sy, samples, spec.hyperparameters)
+    if spec.n_sites > EXACT_MAX_SITES:
+        raise MapSourceError("costmap.n_sites", f"random prior sites are regressed by the exact GP, at most "
+                             f"{EXACT_MAX_SITES}; got {spec.n_sites} (use sites = \"lattice\" for more)")
     sites = np.column_stack([rng.uniform(xmin, xmax, spec.n_sites), rng.uniform(ymin, ymax, spec.n_sites)])
     samples = sample_prior_sites(sites, spec.sigma_f2, spec.length_scale2, rng)
     return GaussianProcess(sites, samples, spec.hyperparameters)
 
 
-def _measurement_model(spec: CostMapSpec) -> GaussianProcess:
+def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGaussianProcess:
     data = read_measurements(spec.file)
+    n = len(data)
+    scalable = spec.solver == "scalable" or (spec.solver == "auto" and n > SCALABLE_ABOVE)
+    if not scalable and n > EXACT_MAX_SITES:
+        raise MapSourceError("costmap.solver", f"the exact GP takes at most {EXACT_MAX_SITES} measurements, "
+                             f"{spec.file} has {n} (use solver = \"auto\" or \"scalable\")")
+    rng = np.random.default_rng(spec.seed)
+    sites, values, prior_mean = data[:, :2], data[:, 2], float(np.mean(data[:, 2]))
     hyper = spec.hyperparameters
+    if not scalable:
+        if hyper is None:
+            hyper = fit_hyperparameters(sites, values, rng, spec.restarts)
+        return GaussianProcess(sites, values, hyper, prior_mean=prior_mean)
     if hyper is None:
-        hyper = fit_hyperparameters(data[:, :2], data[:, 2], np.random.default_rng(spec.seed), spec.restarts)
-    return GaussianProcess(data[:, :2], data[:, 2], hyper, prior_mean=float(np.mean(data[:, 2])))
+        hyper = fit_hyperparameters_vecchia(sites, values, rng, spec.restarts)
+    try:
+        return SKIGaussianProcess(sites, values, hyper, prior_mean=prior_mean, extent=tuple(workspace))
+    except ValueError as exc:
+        raise MapSourceError("costmap.length_scale2", str(exc)) from None
 
 
 def read_measurements(path: str) -> np.ndarray:
-    """Read a CSV of x, y, value (m, m, cost) with an optional header; returns (n, 3)."""
-    rows = []
+    """Measurements x, y, value (m, m, cost) as an (n, 3) float array, n >= 3.
+
+    ``.npy``: an array of shape (n, 3); ``.npz``: three equal 1-D arrays ``x``, ``y``, ``value``; any
+    other name: CSV, comma-separated x, y, value, an optional header line, blank lines and ``#`` comments
+    (to the end of a line) ignored. Raises :class:`MapSourceError` (key ``costmap.file``) whose message
+    names the file, the line or row and field, and the problem.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npy":
+        data = _read_npy_measurements(path)
+    elif suffix == ".npz":
+        data = _read_npz_measurements(path)
+    else:
+        data = _read_csv_measurements(path)
+    if len(data) < 3:
+        raise MapSourceError("costmap.file", f"{path}: needs at least 3 measurements, found {len(data)}")
+    return data
+
+
+def _file_error(path: str, where: str, problem: str) -> MapSourceError:
+    return MapSourceError("costmap.file", f"{path}: {where}{': ' if where else ''}{problem}")
+
+
+def _check_finite(path: str, data: np.ndarray, row_label: str = "row {} (0-based)") -> np.ndarray:
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = (int(i) for i in np.argwhere(bad)[0])
+        raise _file_error(path, f"{row_label.format(r)}, field {MEASUREMENT_COLUMNS[c]}",
+                          f"NaN or infinite value ({data[r, c]})")
+    return data
+
+
+def _read_npy_measurements(path: str) -> np.ndarray:
     try:
-        with open(path, newline="") as fh:
-            for lineno, row in enumerate(csv.reader(fh), start=1):
-                if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise _file_error(path, "", f"not a readable .npy array: {exc}") from None
+    if not isinstance(arr, np.ndarray) or arr.ndim != 2 or arr.shape[1] != 3 \
+            or not np.issubdtype(arr.dtype, np.number):
+        raise _file_error(path, "", f"expected a numeric array of shape (n, 3) with columns x, y, value, got "
+                          f"shape {getattr(arr, 'shape', '?')} dtype {getattr(arr, 'dtype', '?')}")
+    return _check_finite(path, arr.astype(float))
+
+
+def _read_npz_measurements(path: str) -> np.ndarray:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = list(z.keys())
+            missing = [c for c in MEASUREMENT_COLUMNS if c not in names]
+            if missing:
+                raise _file_error(path, f"array {missing[0]}", f"missing (expected arrays x, y, value; found "
+                                  f"{', '.join(names) or 'none'})")
+            cols = [z[c] for c in MEASUREMENT_COLUMNS]
+    except MapSourceError:
+        raise
+    except (OSError, ValueError, EOFError) as exc:
+        raise _file_error(path, "", f"not a readable .npz archive: {exc}") from None
+    for name, col in zip(MEASUREMENT_COLUMNS, cols, strict=True):
+        if col.ndim != 1 or not np.issubdtype(col.dtype, np.number):
+            raise _file_error(path, f"array {name}", f"expected a numeric 1-D array, got shape {col.shape} "
+                              f"dtype {col.dtype}")
+        if len(col) != len(cols[0]):
+            raise _file_error(path, f"array {name}", f"has {len(col)} entries, x has {len(cols[0])}")
+    return _check_finite(path, np.column_stack(cols).astype(float))
+
+
+def _read_csv_measurements(path: str) -> np.ndarray:
+    """Fast path: numpy's C parser; on anything it cannot take, the line-by-line reader decides (and
+    names the offending line)."""
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as fh:
+            skip = 0
+            for line in fh:  # the first line that holds data: a header if it is not numeric
+                skip += 1
+                text = line.split("#", 1)[0].strip()
+                if text:
+                    try:
+                        [float(c) for c in text.split(",")]
+                    except ValueError:
+                        break  # a header: skip through it
+                    skip -= 1
+                    break
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": the slow path reports it
+            data = np.loadtxt(path, delimiter=",", comments="#", skiprows=skip, ndmin=2, dtype=float,
+                              encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError, ValueError):
+        return _read_csv_lines(path)
+    if data.shape[1] != 3 or not np.all(np.isfinite(data)):
+        return _read_csv_lines(path)
+    return data
+
+
+def _read_csv_lines(path: str) -> np.ndarray:
+    """The reference CSV reader: line by line, with the error messages."""
+    rows = []
+    header_allowed = True
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as fh:
+            for lineno, line in enumerate(fh, start=1):
+                text = line.split("#", 1)[0]
+                row = next(csv.reader([text]), [])
+                if not row or all(not c.strip() for c in row):
                     continue
                 if len(row) != 3:
-                    raise MapSourceError("costmap.file", f"{path}: line {lineno}: expected 3 columns "
-                                         f"x, y, value, found {len(row)}")
-                try:
-                    vals = [float(c) for c in row]
-                except ValueError:
-                    if not rows and lineno == 1:
-                        continue  # header
-                    raise MapSourceError("costmap.file", f"{path}: line {lineno}: non-numeric value") from None
-                if not all(np.isfinite(vals)):
-                    raise MapSourceError("costmap.file", f"{path}: line {lineno}: NaN or infinite value")
-                rows.append(vals)
+                    raise _file_error(path, f"line {lineno}", f"expected 3 columns x, y, value, found {len(row)}")
+                vals = []
+                for name, cell in zip(MEASUREMENT_COLUMNS, row, strict=True):
+                    try:
+                        vals.append(float(cell))
+                    except ValueError:
+                        if header_allowed:
+                            vals = None
+                            break
+                        raise _file_error(path, f"line {lineno}, field {name}",
+                                          f"non-numeric value {cell.strip()!r}") from None
+                    if not math.isfinite(vals[-1]):
+                        raise _file_error(path, f"line {lineno}, field {name}",
+                                          f"NaN or infinite value ({cell.strip()})")
+                header_allowed = False
+                if vals is not None:
+                    rows.append(vals)
     except (OSError, UnicodeDecodeError) as exc:
         raise MapSourceError("costmap.file", f"{path}: cannot read: {exc}") from None
-    if len(rows) < 3:
-        raise MapSourceError("costmap.file", f"{path}: needs at least 3 measurements, found {len(rows)}")
-    return np.array(rows, dtype=float)
+    return np.array(rows, dtype=float).reshape(-1, 3)
 
 
 def _read_raster(spec: CostMapSpec, workspace):
@@ -213,19 +355,55 @@ def _raster_model(spec: CostMapSpec, raster: np.ndarray, extent) -> LatticeGauss
     return LatticeGaussianProcess(xs, ys, raster, hyper, prior_mean=float(np.mean(raster)))
 
 
-def _save(cmap: CostMap, path: Path) -> None:
-    model = cmap.model
-    arrays = {"grid": cmap.grid, "extent": np.array(cmap.extent), "affine": np.array([cmap.offset, cmap.scale])}
+def _hyper_array(hyper: Hyperparameters) -> np.ndarray:
+    return np.array([hyper.sigma_f2, hyper.length_scale2, hyper.noise_var])
+
+
+def _model_arrays(model, prefix: str) -> dict[str, np.ndarray]:
+    """The arrays that rebuild ``model`` without recomputation, keys prefixed (nested models nest)."""
+    if isinstance(model, RiskAdjustedModel):
+        return {prefix + "kind": np.array("risk"), prefix + "kappa": np.array(model.kappa),
+                **_model_arrays(model.base, prefix + "base_")}
     if isinstance(model, LatticeGaussianProcess):
-        arrays |= {"kind": np.array("lattice"), "xs": model.xs, "ys": model.ys, "values": model.values,
-                   "hyper": np.array([model.hyper.sigma_f2, model.hyper.length_scale2, model.hyper.noise_var]),
-                   "prior_mean": np.array(model.prior_mean)}
+        out = {"kind": np.array("lattice"), "xs": model.xs, "ys": model.ys, "values": model.values,
+               "hyper": _hyper_array(model.hyper), "prior_mean": np.array(model.prior_mean)}
     elif isinstance(model, GaussianProcess):
-        arrays |= {"kind": np.array("sites"), "sites": model.sites, "values": model.values,
-                   "hyper": np.array([model.hyper.sigma_f2, model.hyper.length_scale2, model.hyper.noise_var]),
-                   "prior_mean": np.array(model.prior_mean)}
+        out = {"kind": np.array("sites"), "sites": model.sites, "values": model.values,
+               "hyper": _hyper_array(model.hyper), "prior_mean": np.array(model.prior_mean)}
+    elif isinstance(model, SKIGaussianProcess):
+        out = {"kind": np.array("ski"), "sites": model.sites, "values": model.values,
+               "hyper": _hyper_array(model.hyper), "prior_mean": np.array(model.prior_mean),
+               "ux": model.ux, "uy": model.uy, "lattice_mean": model.lattice_mean}
     elif isinstance(model, CostMap):
-        arrays |= {"kind": np.array("raster"), "raw_grid": model.grid, "raw_extent": np.array(model.extent)}
+        out = {"kind": np.array("raster"), "raw_grid": model.grid, "raw_extent": np.array(model.extent)}
+    else:
+        out = {"kind": np.array("none")}
+    return {prefix + k: v for k, v in out.items()}
+
+
+def _model_from(z, prefix: str):
+    kind = str(z[prefix + "kind"])
+    if kind == "risk":
+        return RiskAdjustedModel(_model_from(z, prefix + "base_"), float(z[prefix + "kappa"]))
+    if kind == "raster":
+        return CostMap(z[prefix + "raw_grid"], tuple(z[prefix + "raw_extent"]))
+    if kind == "none":
+        return None
+    hyper = Hyperparameters(*map(float, z[prefix + "hyper"]))
+    mean = float(z[prefix + "prior_mean"])
+    if kind == "lattice":
+        return LatticeGaussianProcess(z[prefix + "xs"], z[prefix + "ys"], z[prefix + "values"], hyper, mean)
+    if kind == "sites":
+        return GaussianProcess(z[prefix + "sites"], z[prefix + "values"], hyper, mean)
+    if kind == "ski":
+        return SKIGaussianProcess.from_state(z[prefix + "sites"], z[prefix + "values"], hyper, mean,
+                                             z[prefix + "ux"], z[prefix + "uy"], z[prefix + "lattice_mean"])
+    raise ValueError(f"unknown cached model kind {kind!r}")
+
+
+def _save(cmap: CostMap, path: Path) -> None:
+    arrays = {"grid": cmap.grid, "extent": np.array(cmap.extent), "affine": np.array([cmap.offset, cmap.scale])}
+    arrays |= _model_arrays(cmap.model, "model_")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
@@ -238,16 +416,6 @@ def _save(cmap: CostMap, path: Path) -> None:
 
 def _load(path: Path) -> CostMap:
     with np.load(path, allow_pickle=False) as z:
-        kind = str(z["kind"])
         offset, scale = z["affine"]
-        extent = tuple(z["extent"])
-        model: GaussianProcess | LatticeGaussianProcess | CostMap | None = None
-        if kind == "raster":
-            model = CostMap(z["raw_grid"], tuple(z["raw_extent"]))
-        elif kind in ("lattice", "sites"):
-            hyper = Hyperparameters(*map(float, z["hyper"]))
-            if kind == "lattice":
-                model = LatticeGaussianProcess(z["xs"], z["ys"], z["values"], hyper, float(z["prior_mean"]))
-            else:
-                model = GaussianProcess(z["sites"], z["values"], hyper, float(z["prior_mean"]))
-        return CostMap(z["grid"], extent, model, float(offset), float(scale))
+        model = _model_from(z, "model_")
+        return CostMap(z["grid"], tuple(z["extent"]), model, float(offset), float(scale))

@@ -103,7 +103,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
                 "sigma_f2": (_NUM, None), "length_scale2": (_NUM, None), "noise_var": (_NUM, None),
                 "seed": (int, 0), "sites": (str, "lattice"), "site_spacing": (_NUM, 1.0),
                 "n_sites": (int, 1500), "restarts": (int, 5), "file": (str, None), "extent": (list, None),
-                "interpolation": (str, "gp")},
+                "interpolation": (str, "gp"), "solver": (str, "auto"), "risk_kappa": (_NUM, 0.0)},
     "planner": {"name": (str, None), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
 }
 OBSTACLE_SCHEMA = {
@@ -115,7 +115,7 @@ POSITIVE = {"goal.radius", "robot.speed", "robot.max_turn_rate", "robot.ts", "zo
             "costmap.resolution", "costmap.sigma_f2", "costmap.length_scale2", "costmap.site_spacing",
             "costmap.n_sites"}
 NON_NEGATIVE = {"objective.alpha", "objective.beta", "objective.phi_weight", "costmap.noise_var",
-                "costmap.restarts"}
+                "costmap.restarts", "costmap.risk_kappa"}
 PRIOR_DEFAULTS = {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 1e-4}
 
 
@@ -262,6 +262,14 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
     if cm["interpolation"] not in ("gp", "bilinear"):
         raise ScenarioError(src, "costmap.interpolation",
                             f"expected \"gp\" or \"bilinear\", got {cm['interpolation']!r}")
+    if cm["solver"] not in ("auto", "exact", "scalable"):
+        raise ScenarioError(src, "costmap.solver",
+                            f"expected \"auto\", \"exact\" or \"scalable\", got {cm['solver']!r}")
+    if "solver" in given and source != "measurements":
+        raise ScenarioError(src, "costmap.solver", f"only used by source \"measurements\", not \"{source}\"")
+    if cm["risk_kappa"] > 0 and source == "raster" and cm["interpolation"] == "bilinear":
+        raise ScenarioError(src, "costmap.risk_kappa", "needs a GP posterior; a raster used as-is "
+                            "(interpolation = \"bilinear\") has none (use interpolation = \"gp\")")
     extent = cm["extent"]
     if extent is not None:
         if len(extent) != 4 or not all(isinstance(e, _NUM) and not isinstance(e, bool) and math.isfinite(e)
@@ -274,7 +282,7 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
                        sigma_f2=cm["sigma_f2"], length_scale2=cm["length_scale2"], noise_var=cm["noise_var"],
                        seed=cm["seed"], sites=cm["sites"], site_spacing=cm["site_spacing"],
                        n_sites=cm["n_sites"], restarts=cm["restarts"], file=cm["file"], extent=extent,
-                       interpolation=cm["interpolation"])
+                       interpolation=cm["interpolation"], solver=cm["solver"], risk_kappa=cm["risk_kappa"])
 
 
 def _canonical(data, tables, spec: CostMapSpec, obstacles) -> dict[str, Any]:
@@ -299,6 +307,10 @@ def _canonical(data, tables, spec: CostMapSpec, obstacles) -> dict[str, Any]:
         if spec.source == "measurements":
             cm.pop("interpolation", None)
             cm.pop("extent", None)
+        elif spec.interpolation == "bilinear":
+            cm.pop("risk_kappa", None)
+    if spec.source != "measurements":
+        cm.pop("solver", None)
     out["costmap"] = {k: v for k, v in cm.items() if v is not None}
     out["planner"] = {k: v for k, v in tables["planner"].items() if v is not None}
     obs = []
