@@ -98,6 +98,7 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
         trial_seed = int(rng_or_seed.integers(0, 2**63 - 1))
     else:
         trial_seed = int(rng_or_seed)
+    _ = scenario.objective  # build (or load) the cost map before the clock starts: a cold cache is not planning
     t0 = clock()
     out = ProtocolResult(planner=planner.name, trial_seed=trial_seed, key=key, best=None, best_index=None,
                          deadline_s=deadline_s)
