@@ -133,12 +133,18 @@ def test_bilinear_map_and_gradient():
 
 @pytest.mark.parametrize("name", list(builtin_scenarios()))
 def test_builtin_maps_normalised_and_interpolation_bounded(name):
-    """Bilinear interpolation at 0.1 m is within 1e-3 of the exact GP mean on every built-in map."""
-    cmap = load_scenario(name).costmap
+    """The bilinear node grid (<= 0.1 m) is within 1e-3 of the exact GP surface on every built-in GP map.
+
+    A raster used as-is (``terrain-slope``) has no GP: its node grid resamples the raster's own bilinear
+    surface, whose kinks every 0.5-0.6 m cost up to about 0.015 at 0.05 m nodes (bound 0.03).
+    """
+    sc = load_scenario(name)
+    cmap = sc.costmap
     lo, hi = cmap.value_range
     assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(1.0, abs=1e-12)
     assert cmap.hx <= 0.1 + 1e-12
-    assert cmap.interpolation_error(np.random.default_rng(0), 5000) < 1e-3
+    as_is = sc.costmap_spec.source == "raster" and sc.costmap_spec.interpolation == "bilinear"
+    assert cmap.interpolation_error(np.random.default_rng(0), 5000) < (3e-2 if as_is else 1e-3)
 
 
 def test_measurement_csv_source(tmp_path):

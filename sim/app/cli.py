@@ -553,7 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
     scs = sc.add_subparsers(dest="action", required=True, parser_class=_Parser)
     a = scs.add_parser("list", help="list the built-in scenarios")
     a.add_argument("--json", action="store_true")
-    a.add_argument("--set", help="only this set (paper, smooth)")
+    a.add_argument("--set", help="only this set (paper, smooth, terrain)")
     a.set_defaults(func=cmd_scenario_list)
     a = scs.add_parser("show", help="print a scenario as a complete TOML file")
     a.add_argument("name", help="built-in name or path to a TOML file")
