@@ -17,34 +17,37 @@ against the exact GP.
   eigenbasis, preconditioned by the exact inverse for a uniform survey, diag(s + (n / m) Lambda); off
   the lattice the mean is interpolated like the data (cubic convolution). Lattice spacing sigma_l / 6,
   relative residual 1e-8: on 2 000 measurements of the paper's prior (sigma_l^2 = 5 m^2, 1 % noise) on
-  the 90 m workspace the normalised map is within 3.1e-4 of the exact GP's (max over the 901 x 901 node
-  grid; 1.0e-3 at sigma_l / 4). The error grows as the noise vanishes (the kernel's interpolation error
-  is amplified by up to sigma_f^2 / sigma_w^2). Binning the measurements to cell centres (the
-  sufficient-statistics alternative) moves each one by up to h / 2, a first-order error in the map;
-  cubic convolution errs to third order, for the same lattice and solver. Conjugate gradients took 183
-  iterations there, 69-82 on dense surveys (50 000 and 100 000 measurements).
+  the 90 m workspace the normalised map is within 4.4e-4 of the exact GP's (max over the 901 x 901 node
+  grid; 2.9e-4 on a 30 m square, 3.6e-4 for sigma_l^2 = 64 m^2; about 1e-3 at sigma_l / 4). The error
+  grows as the noise vanishes (the kernel's interpolation error is amplified by up to
+  sigma_f^2 / sigma_w^2). Binning the measurements to cell centres (the sufficient-statistics
+  alternative) moves each one by up to h / 2, a first-order error in the map; cubic convolution errs
+  to third order, for the same lattice and solver. Conjugate gradients took 193
+  iterations there, 69-120 on dense surveys (50 000 to 1 000 000 measurements).
 * **Hyperparameters: the grouped Vecchia approximation of the likelihood** (Vecchia 1988; Guinness
-  2018): the measurements are cut into blocks of 32 neighbours, the blocks put in maximin order, and
-  each block is modelled jointly given the 192 measurements of its 6 nearest earlier blocks, so the log
-  likelihood is a sum of Gaussian terms of size 224, batched, deterministic and smooth, O(n) per
+  2018): the measurements are cut into blocks of 64 neighbours, the blocks put in maximin order, and
+  each block is modelled jointly given the 384 measurements of its 6 nearest earlier blocks, so the log
+  likelihood is a sum of Gaussian terms of size 448, batched, deterministic and smooth, O(n) per
   evaluation. sigma_f^2 is profiled out in closed form; L-BFGS-B works on (sigma_l^2, s / sigma_f^2)
   from the best local minima of a coarse grid search. On three 2 000-measurement cases (the paper's
-  prior on 90 m and 30 m squares, and sigma_l^2 = 64 m^2) its optimum was within 2.6 % of the exact
-  maximum-likelihood hyperparameters in every component, over 3 block orders each; one-point Vecchia
-  with 30 random-order neighbours erred by up to 6.8 %, with 60 neighbours 2.1 % at three times the
-  cost. (The likelihood is flat along sigma_f^2 ~ sigma_l^2: 4 % of sigma_f^2 moved the exact log
-  likelihood by less than one nat, so the approximation must be close.) The SKI likelihood was rejected
+  prior on 90 m and 30 m squares, and sigma_l^2 = 64 m^2 on 90 m) its optimum was within 2.1 % of the
+  exact maximum-likelihood hyperparameters in every component, over 3 block orders each. Measured and
+  rejected: blocks of 32 given 192 (up to 6.9 %, sigma_f^2 of the smooth field), one-point Vecchia with
+  30 random-order neighbours (6.8 %) or 60 (2.1 % at the cost of blocks of 64). The likelihood is flat
+  along sigma_f^2 ~ sigma_l^2 (4 % of sigma_f^2 moved the exact log likelihood by less than one nat),
+  so the approximation must be close. The SKI likelihood was rejected
   for the fit: its quadratic term needs a conjugate-gradient solve per evaluation (~180 iterations on
   2 000 sparse measurements) and its log determinant a stochastic Lanczos estimate on top, against one
   batched Cholesky per Vecchia evaluation; the uniform-density Kronecker eigenvalue estimate of the
   determinant is wrong for sparse surveys (for isolated measurements it tends to n sigma_f^2 / s
   instead of n log(1 + sigma_f^2 / s)). Above :data:`FIT_POINTS` measurements the fit uses all the
-  measurements of randomly chosen tiles (an eighth of the survey's extent on a side) until it has
-  enough: a random thinning would lower the density, and for a real field, to which the SE kernel is
-  only an approximation, the maximum-likelihood length scale and noise depend on it (the terrain
-  scenario's 50 000-point slope survey: tiles sigma_l = 0.82 m, noise variance 1.10e-3 (the true
-  measurement noise is 0.9e-3); random 8 000 points 1.14 m and 1.95e-3; random 16 000 0.90 m and
-  1.34e-3).
+  measurements of randomly chosen tiles (a sixteenth of the survey's extent on a side), as long as
+  that covers an eighth of the survey (beyond, the tiles are thinned at random): a uniform thinning
+  would lower the density, and for a real field, to which the SE kernel is only an approximation, the
+  maximum-likelihood length scale and noise depend on it (the terrain scenario's 50 000-point slope
+  survey, larger tiles: sigma_l = 0.82 m, noise variance 1.10e-3 (the true measurement noise is
+  0.9e-3); random 8 000 points 1.14 m and 1.95e-3; random 16 000 0.90 m and 1.34e-3). The eighth
+  matters for a million measurements: 8 000 in two tiles overestimated sigma_f^2 by 35 %.
 * **Posterior variance (risk-aware maps): the local exact posterior.** The variance at x is computed
   exactly from the :data:`VARIANCE_NEIGHBOURS` measurements nearest to x. Conditioning on fewer data can
   only increase a Gaussian's variance, so this is an upper bound of the exact posterior variance (the
@@ -60,11 +63,13 @@ This module knows points and values, nothing of robots or planners.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from scipy import optimize, sparse
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 from planner.costmap import Hyperparameters, _as_points, _sym_eig, se_kernel_1d
 
@@ -84,10 +89,25 @@ SCALABLE_ABOVE = 1000  # measurements; "auto" uses the exact GP up to this many,
 LATTICE_RATIO = 6.0  # SKI lattice spacing = sigma_l / LATTICE_RATIO
 MAX_LATTICE = 700  # SKI lattice nodes per side at most (a CG iteration costs ~8 MAX_LATTICE^3 flops)
 FIT_POINTS = 8000  # measurements used by the hyperparameter fit at most
-VECCHIA_BLOCK = 32  # Vecchia fit: points per block
-VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (192 points)
+VECCHIA_BLOCK = 64  # Vecchia fit: points per block
+VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
 VARIANCE_NEIGHBOURS = 64
-_GRID_POINTS = 2000  # measurements of the coarse grid search that seeds the fit
+_GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
+_CHUNK = 500_000  # measurements interpolated at a time (bounds the memory of W to ~100 MB)
+
+
+def _one_blas_thread(fn):
+    """Run ``fn`` with one BLAS thread. Its matrices are small (448 x 448 factors, ~250 x 250 products):
+    on this 2-core machine under load, two BLAS threads made the 100 000-measurement map 31 times slower
+    (430 s against 13.7 s; 1 000 000: 78 s against 15.7 s; Vecchia blocks of 32), and on an idle machine
+    they gain little."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
 
 
 # ------------------------------------------------------------------------------------ interpolation
@@ -193,13 +213,17 @@ class SKIGaussianProcess:
         self.iterations, self.relative_residual = 0, float("nan")
         return self
 
+    @_one_blas_thread
     def _solve(self, tol: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
         hyp = self.hyper
         mx, my = len(self.ux), len(self.uy)
-        w = _interpolation_matrix(self.sites, self.ux, self.uy)
-        s_mat = (w.T @ w).tocsr()
-        b = (w.T @ (self.values - self.prior_mean)).reshape(my, mx)
-        del w
+        s_mat = sparse.csr_matrix((mx * my, mx * my))
+        b = np.zeros(mx * my)
+        for a in range(0, len(self.values), _CHUNK):  # S = W^T W and W^T y, a chunk of rows of W at a time
+            w = _interpolation_matrix(self.sites[a:a + _CHUNK], self.ux, self.uy)
+            s_mat = s_mat + (w.T @ w).tocsr()
+            b += w.T @ (self.values[a:a + _CHUNK] - self.prior_mean)
+        b = b.reshape(my, mx)
         lx, qx = _sym_eig(se_kernel_1d(self.ux, self.ux, hyp.length_scale2))
         ly, qy = _sym_eig(se_kernel_1d(self.uy, self.uy, hyp.length_scale2))
         root = np.sqrt(hyp.sigma_f2 * np.outer(ly, lx))  # Lambda^1/2, eigenvalues of K_UU^1/2, (my, mx)
@@ -255,6 +279,7 @@ class SKIGaussianProcess:
 
 
 # ------------------------------------------------------------------------------------ local variance
+@_one_blas_thread
 def local_variance(sites: np.ndarray, hyper: Hyperparameters, points: np.ndarray,
                    neighbours: int = VARIANCE_NEIGHBOURS, chunk: int = 2048) -> np.ndarray:
     """Posterior variance at ``points`` (N, 2) given only the ``neighbours`` sites nearest to each point.
@@ -381,22 +406,34 @@ class _BlockVecchia:
         return float(np.sum(log_sd)) + 0.5 * n * (math.log(sf2) + 1.0 + math.log(2 * math.pi)), sf2
 
 
-def _tile_subset(points: np.ndarray, count: int, rng: np.random.Generator, tiles: int = 8) -> np.ndarray:
-    """Indices of all points in randomly chosen tiles (extent / ``tiles`` on a side) until >= ``count``."""
+def _tile_subset(points: np.ndarray, count: int, rng: np.random.Generator, tiles: int = 16,
+                 min_share: float = 1 / 8) -> np.ndarray:
+    """About ``count`` point indices that keep the survey's local density where possible.
+
+    The bounding box is cut into ``tiles`` x ``tiles`` tiles; tiles are taken in random order until they
+    hold ``count`` points and at least ``min_share`` of the occupied tiles; if they then hold more than
+    ``count`` points, a uniform random thinning keeps ``count``. So up to count / min_share measurements
+    the fit sees the survey's full density on randomly placed tiles; beyond, a thinned density on at
+    least an eighth of the area (fewer tiles would leave sigma_f^2 to a handful of patches).
+    """
     lo = points.min(axis=0)
     side = max(float(np.max(np.ptp(points, axis=0))) / tiles, 1e-12)
-    cell = np.floor((points - lo) / side).astype(np.int64)
-    key = cell[:, 0] * (tiles + 1) + cell[:, 1]
+    cell = np.minimum(np.floor((points - lo) / side).astype(np.int64), tiles - 1)
+    key = cell[:, 0] * tiles + cell[:, 1]
     order = np.argsort(key, kind="stable")
     uniq, start, sizes = np.unique(key[order], return_index=True, return_counts=True)
+    need_tiles = math.ceil(min_share * len(uniq))
     chosen: list[np.ndarray] = []
     total = 0
-    for t in rng.permutation(len(uniq)):
+    for k, t in enumerate(rng.permutation(len(uniq)), start=1):
         chosen.append(order[start[t]:start[t] + sizes[t]])
         total += sizes[t]
-        if total >= count:
+        if total >= count and k >= need_tiles:
             break
-    return np.sort(np.concatenate(chosen))
+    picked = np.concatenate(chosen)
+    if len(picked) > count:
+        picked = rng.choice(picked, count, replace=False)
+    return np.sort(picked)
 
 
 def vecchia_log_likelihood(sites: np.ndarray, values: np.ndarray, hyper: Hyperparameters, prior_mean: float,
@@ -410,6 +447,7 @@ def vecchia_log_likelihood(sites: np.ndarray, values: np.ndarray, hyper: Hyperpa
                  - 0.5 * n * math.log(2 * math.pi))
 
 
+@_one_blas_thread
 def fit_hyperparameters_vecchia(sites: np.ndarray, values: np.ndarray, rng: np.random.Generator,
                                 restarts: int = 5, bounds: dict[str, tuple[float, float]] | None = None,
                                 max_points: int = FIT_POINTS) -> Hyperparameters:
@@ -418,7 +456,7 @@ def fit_hyperparameters_vecchia(sites: np.ndarray, values: np.ndarray, rng: np.r
     Default bounds are those of :func:`~planner.costmap.fit_hyperparameters` (relative to the data), with
     sigma_l raised to at least LATTICE_RATIO spacings of a MAX_LATTICE lattice over the survey (the SKI
     solver's limit). sigma_f^2 is profiled out; a grid search over (sigma_l^2, sigma_w^2 / sigma_f^2)
-    (12 x 7 points, on the first blocks, about 2 000 measurements) seeds L-BFGS-B on all blocks from its
+    (10 x 6 points, on the first blocks, about 1 000 measurements) seeds L-BFGS-B on all blocks from its
     best local minima, at most ``1 + restarts`` of them. Above ``max_points`` measurements the fit uses all
     the measurements of randomly chosen tiles (see the module docstring). ``rng`` draws the tiles and the
     first block of the maximin order.
@@ -446,8 +484,8 @@ def fit_hyperparameters_vecchia(sites: np.ndarray, values: np.ndarray, rng: np.r
     lo_l, hi_l = np.log(b["length_scale2"])
     lo_r = math.log(b["noise_var"][0] / b["sigma_f2"][1])
     hi_r = math.log(b["noise_var"][1] / b["sigma_f2"][0])
-    grid_l = np.linspace(lo_l, hi_l, 12)
-    grid_r = np.clip(np.log(np.logspace(-6, 0, 7)), lo_r, hi_r)
+    grid_l = np.linspace(lo_l, hi_l, 10)
+    grid_r = np.clip(np.log(np.logspace(-6, 0, 6)), lo_r, hi_r)
     blocks = max(1, _GRID_POINTS // VECCHIA_BLOCK)
     table = np.array([[vec.profile(np.array([a, c]), blocks)[0] for c in grid_r] for a in grid_l])
     starts = []

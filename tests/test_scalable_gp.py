@@ -1,9 +1,10 @@
 """The scalable GP (planner.scalable_gp) against the exact one, and the risk-aware map.
 
-Tolerances: the SKI posterior mean at a lattice spacing of sigma_l / 6 measured 3.1e-4 (normalised, max
+Tolerances: the SKI posterior mean at a lattice spacing of sigma_l / 6 measured 4.4e-4 (normalised, max
 over the 901 x 901 node grid) on the 2 000-measurement case below; the bound asserted is the acceptance
-criterion, 1e-3. The grouped Vecchia fit measured within 2.6 % of the exact maximum-likelihood
-hyperparameters on three 2 000-measurement cases (sparse and dense); the bound asserted is 5 %.
+criterion, 1e-3. The grouped Vecchia fit measured within 2.1 % of the exact maximum-likelihood
+hyperparameters on three 2 000-measurement cases (sparse and dense, 3 block orders each); the bound
+asserted is the acceptance criterion, 5 %.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from planner.costmap import (
     RiskAdjustedModel,
     fit_hyperparameters,
     sample_prior_lattice,
-    sample_prior_sites,
+    se_kernel,
     std_on_grid,
 )
 from planner.mapsource import CostMapSpec, MapSourceError, build_costmap
@@ -34,10 +35,15 @@ TRUTH = Hyperparameters(sigma_f2=1.0, length_scale2=5.0, noise_var=0.01)  # the 
 
 
 def prior_survey(n: int, half: float, seed: int, length_scale2: float = 5.0):
-    """n noisy measurements of one exact GP-prior draw at uniform random sites of [-half, half]^2."""
+    """n noisy measurements of one GP-prior draw at uniform random sites of [-half, half]^2.
+
+    The draw is L z with L the Cholesky factor of K + 1e-8 I: the same on every machine to ~1e-11 (an
+    eigendecomposition's eigenvector signs are arbitrary, and changed here with the BLAS thread count).
+    """
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-half, half, (n, 2))
-    f = sample_prior_sites(pts, 1.0, length_scale2, rng)
+    gram = se_kernel(pts, pts, 1.0, length_scale2) + 1e-8 * np.eye(n)
+    f = np.linalg.cholesky(gram) @ rng.standard_normal(n)
     return pts, 0.5 + f + 0.1 * rng.standard_normal(n)
 
 
@@ -82,7 +88,7 @@ def test_ski_refuses_too_short_a_length_scale():
 
 
 def test_vecchia_is_exact_when_every_block_sees_all_earlier_ones():
-    """With at most (6 + 1) blocks of 32 every block is conditioned on all earlier points: the chain rule."""
+    """With at most (6 + 1) blocks of 64 every block is conditioned on all earlier points: the chain rule."""
     pts, y = prior_survey(200, 10.0, 3)
     for hyper in (TRUTH, Hyperparameters(0.5, 3.0, 0.02)):
         exact = GaussianProcess(pts, y, hyper, prior_mean=float(y.mean())).log_marginal_likelihood()
