@@ -109,6 +109,61 @@ def reference_figures(names: list[str]) -> list[dict[str, Any]]:
     return rows
 
 
+# ------------------------------------------------------------------------------------ GP at scale
+def _gp_survey_job(n: int, folder: str, queue) -> None:
+    """Child process: one synthetic survey of n measurements, timed through the map source, peak RSS."""
+    import resource
+
+    from planner.costmap import CostMap, sample_prior_lattice
+    from planner.mapsource import CostMapSpec, read_measurements
+
+    workspace = (-45.0, 45.0, -45.0, 45.0)
+    rng = np.random.default_rng(n)
+    nodes = np.linspace(-45.0, 45.0, 361)  # the paper's prior (sigma_l^2 = 5 m^2), drawn exactly at 0.25 m
+    field = CostMap(sample_prior_lattice(nodes, nodes, 1.0, 5.0, rng), workspace)
+    pts = rng.uniform(-45.0, 45.0, (n, 2))
+    data = np.column_stack([pts, field(pts) + 0.1 * rng.standard_normal(n)])
+    path = os.path.join(folder, f"survey-{n}.csv")
+    np.savetxt(path, data, delimiter=",", header="x,y,value", comments="", fmt="%.6f")
+    del data, pts
+    t0 = time.perf_counter()
+    read_measurements(path)
+    t_read = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cmap = build_costmap(CostMapSpec(source="measurements", file=path, seed=0), workspace, use_cache=False)
+    t_build = time.perf_counter() - t0
+    model, h = cmap.model, cmap.model.hyper
+    queue.put({"measurements": n, "csv_mb": os.path.getsize(path) / 1e6, "csv_read_s": t_read,
+               "fit_and_map_s": t_build, "solver": type(model).__name__,
+               "hyperparameters": {"sigma_f2": h.sigma_f2, "length_scale2": h.length_scale2, "noise_var": h.noise_var},
+               "truth": {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 0.01},
+               "cg_iterations": getattr(model, "iterations", None),
+               "lattice": [len(model.ux), len(model.uy)] if hasattr(model, "ux") else None,
+               "grid": list(cmap.grid.shape),
+               "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+               "load_average_1_5_15": list(os.getloadavg())})
+
+
+def gp_scaling(sizes: tuple[int, ...]) -> list[dict[str, Any]]:
+    """Scalable GP: a survey of each size (CSV, one draw of the paper's prior over the 90 m workspace, noise
+    sd 0.1) read, hyperparameters fitted and the 901 x 901 map built by ``build_costmap`` (wall time),
+    each size in a fresh child process so that its peak resident memory is its own."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            queue = ctx.Queue()
+            proc = ctx.Process(target=_gp_survey_job, args=(n, tmp, queue))
+            proc.start()
+            row = queue.get()
+            proc.join()
+            rows.append(row)
+            os.remove(os.path.join(tmp, f"survey-{n}.csv"))
+    return rows
+
+
 def run_perf(quick: bool = False) -> dict[str, Any]:
     from sim.app.bench.planners_perf import planner_perf
 
@@ -124,4 +179,14 @@ def run_perf(quick: bool = False) -> dict[str, Any]:
         "planners": planner_perf(quick),
         "simulation": simulation_speed(),
         "reference": reference_figures(["smooth-1"] if quick else names),
+        "gp_at_scale": gp_scaling((20_000,) if quick else (100_000, 1_000_000)),
     }
+
+
+if __name__ == "__main__":  # python -m sim.app.bench.perf --gp 100000 1000000: the GP figures only
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(description="GP-at-scale figures of `costaware bench perf`, as JSON")
+    ap.add_argument("--gp", type=int, nargs="+", required=True, help="survey sizes (measurements)")
+    print(json.dumps(gp_scaling(tuple(ap.parse_args().gp)), indent=2))
