@@ -109,7 +109,7 @@ def test_vecchia_likelihood_differences_follow_the_exact_ones():
 @pytest.mark.slow
 def test_scalable_fit_matches_exact_fit_on_2000_measurements(tmp_path):
     """The acceptance case through the map source: hyperparameters within 5 %; maps within 1e-3 at equal
-    hyperparameters (above) and, with each solver's own fit, within the 2 % the fits differ by."""
+    hyperparameters (above) and within 5e-3 with each solver's own fit (the fits differ by up to 1 %)."""
     pts, y = prior_survey(2000, 45.0, 0)
     path = tmp_path / "survey.npy"
     np.save(path, np.column_stack([pts, y]))
@@ -122,7 +122,7 @@ def test_scalable_fit_matches_exact_fit_on_2000_measurements(tmp_path):
     assert isinstance(maps["scalable"].model, SKIGaussianProcess)
     for name in ("sigma_f2", "length_scale2", "noise_var"):
         assert getattr(hs, name) == pytest.approx(getattr(he, name), rel=0.05), name
-    assert np.max(np.abs(maps["scalable"].grid - maps["exact"].grid)) < 0.02
+    assert np.max(np.abs(maps["scalable"].grid - maps["exact"].grid)) < 5e-3  # measured 1.5e-3
 
 
 def test_vecchia_fit_recovers_the_truth_quickly():
