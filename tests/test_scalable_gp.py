@@ -14,12 +14,13 @@ import pytest
 
 from planner.costmap import (
     EXACT_MAX_SITES,
+    CostMap,
     GaussianProcess,
     Hyperparameters,
     RiskAdjustedModel,
     fit_hyperparameters,
-    sample_prior_lattice,
     se_kernel,
+    se_kernel_1d,
     std_on_grid,
 )
 from planner.mapsource import CostMapSpec, MapSourceError, build_costmap
@@ -138,8 +139,8 @@ def test_large_survey_fit_uses_a_density_preserving_subset():
     """20 000 measurements (above FIT_POINTS): the fit runs on tiles of the survey and still finds sigma_l."""
     rng = np.random.default_rng(6)
     g = np.linspace(-45, 45, 451)
-    field = sample_prior_lattice(g, g, 1.0, 5.0, rng)
-    from planner.costmap import CostMap
+    chol = np.linalg.cholesky(se_kernel_1d(g, g, 5.0) + 1e-9 * np.eye(len(g)))  # a machine-independent draw
+    field = chol @ rng.standard_normal((len(g), len(g))) @ chol.T
 
     pts = rng.uniform(-45, 45, (20_000, 2))
     y = CostMap(field, WORKSPACE)(pts) + 0.1 * rng.standard_normal(len(pts))

@@ -114,13 +114,16 @@ def _gp_survey_job(n: int, folder: str, queue) -> None:
     """Child process: one synthetic survey of n measurements, timed through the map source, peak RSS."""
     import resource
 
-    from planner.costmap import CostMap, sample_prior_lattice
+    from planner.costmap import CostMap, se_kernel_1d
     from planner.mapsource import CostMapSpec, read_measurements
 
     workspace = (-45.0, 45.0, -45.0, 45.0)
     rng = np.random.default_rng(n)
-    nodes = np.linspace(-45.0, 45.0, 361)  # the paper's prior (sigma_l^2 = 5 m^2), drawn exactly at 0.25 m
-    field = CostMap(sample_prior_lattice(nodes, nodes, 1.0, 5.0, rng), workspace)
+    # the paper's prior (sigma_l^2 = 5 m^2) drawn at 0.25 m as L_y Z L_x^T with 1-D Cholesky factors: the
+    # same draw on every machine (an eigendecomposition's eigenvector signs changed with the BLAS threads)
+    nodes = np.linspace(-45.0, 45.0, 361)
+    chol = np.linalg.cholesky(se_kernel_1d(nodes, nodes, 5.0) + 1e-9 * np.eye(len(nodes)))
+    field = CostMap(chol @ rng.standard_normal((len(nodes), len(nodes))) @ chol.T, workspace)
     pts = rng.uniform(-45.0, 45.0, (n, 2))
     data = np.column_stack([pts, field(pts) + 0.1 * rng.standard_normal(n)])
     path = os.path.join(folder, f"survey-{n}.csv")
