@@ -182,6 +182,15 @@ def _prior_model(spec: CostMapSpec, workspace) -> GaussianProcess | LatticeGauss
 def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGaussianProcess:
     data = read_measurements(spec.file)
     n = len(data)
+    xmin, xmax, ymin, ymax = workspace
+    inside = (data[:, 0] >= xmin) & (data[:, 0] <= xmax) & (data[:, 1] >= ymin) & (data[:, 1] <= ymax)
+    if not inside.any():  # e.g. a survey in map coordinates (UTM) and a workspace in local ones
+        raise MapSourceError("costmap.file", f"{spec.file}: no measurement lies inside the workspace "
+                             f"{tuple(workspace)} (they span x [{data[:, 0].min():.6g}, {data[:, 0].max():.6g}], "
+                             f"y [{data[:, 1].min():.6g}, {data[:, 1].max():.6g}])")
+    if np.ptp(data[:, 0]) == 0 and np.ptp(data[:, 1]) == 0:
+        raise MapSourceError("costmap.file", f"{spec.file}: all {n} measurements are at one point; a GP needs "
+                             "measurements spread over the workspace")
     scalable = spec.solver == "scalable" or (spec.solver == "auto" and n > SCALABLE_ABOVE)
     if not scalable and n > EXACT_MAX_SITES:
         raise MapSourceError("costmap.solver", f"the exact GP takes at most {EXACT_MAX_SITES} measurements, "
@@ -189,14 +198,26 @@ def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGau
     rng = np.random.default_rng(spec.seed)
     sites, values, prior_mean = data[:, :2], data[:, 2], float(np.mean(data[:, 2]))
     hyper = spec.hyperparameters
-    if not scalable:
-        if hyper is None:
-            hyper = fit_hyperparameters(sites, values, rng, spec.restarts)
-        return GaussianProcess(sites, values, hyper, prior_mean=prior_mean)
-    if hyper is None:
-        hyper = fit_hyperparameters_vecchia(sites, values, rng, spec.restarts)
+    if hyper is None and np.ptp(values) == 0:
+        raise MapSourceError("costmap.file", f"{spec.file}: all {n} measurements have the value {values[0]:g}: "
+                             "there is nothing to learn hyperparameters from (give sigma_f2, length_scale2 "
+                             "and noise_var)")
     try:
-        return SKIGaussianProcess(sites, values, hyper, prior_mean=prior_mean, extent=tuple(workspace))
+        if not scalable:
+            if hyper is None:
+                hyper = fit_hyperparameters(sites, values, rng, spec.restarts)
+            return GaussianProcess(sites, values, hyper, prior_mean=prior_mean)
+        if hyper is None:
+            hyper = fit_hyperparameters_vecchia(sites, values, rng, spec.restarts)
+    except ValueError as exc:
+        raise MapSourceError("costmap.file", f"{spec.file}: {exc}") from None
+    # Measurements farther than 6 sigma_l from the workspace change the map there by < 2e-8 of their
+    # weight: leave them out, so that a regional survey does not stretch the lattice beyond the workspace.
+    reach = 6.0 * float(np.sqrt(hyper.length_scale2))
+    near = ((data[:, 0] >= xmin - reach) & (data[:, 0] <= xmax + reach)
+            & (data[:, 1] >= ymin - reach) & (data[:, 1] <= ymax + reach))
+    try:
+        return SKIGaussianProcess(sites[near], values[near], hyper, prior_mean=prior_mean, extent=tuple(workspace))
     except ValueError as exc:
         raise MapSourceError("costmap.length_scale2", str(exc)) from None
 

@@ -55,8 +55,8 @@ against the exact GP.
   variance matters, and too large where the survey is dense and the variance small (measured on 300
   measurements of a 30 m square: sd within 0.0072 sigma_f; on 2 000 of the same square, 0.013).
 
-Only numpy and scipy: GPyTorch and GPflow would bring PyTorch or TensorFlow (several hundred MB) for the
-same algorithms.
+Only numpy and scipy (plus threadpoolctl, one pure-Python module, to hold their BLAS to one thread): GPyTorch and GPflow
+would bring PyTorch or TensorFlow (several hundred MB) for the same algorithms.
 
 This module knows points and values, nothing of robots or planners.
 """

@@ -102,3 +102,17 @@ def test_bad_solver_and_risk_keys(costmap, key, problem, tmp_path, capsys):
     assert main(["scenario", "validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and key in err and problem in err
+
+
+@pytest.mark.parametrize("rows, problem", [
+    ([(1e5, 1e5, 1.0), (1e5 + 1, 1e5, 2.0), (1e5, 1e5 + 1, 3.0)], "no measurement lies inside the workspace"),
+    ([(0.0, 0.0, 1.0), (0.0, 0.0, 2.0), (0.0, 0.0, 3.0)], "at one point"),
+    ([(0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (0.0, 1.0, 1.0)], "nothing to learn hyperparameters from"),
+])
+def test_unusable_surveys(rows, problem, tmp_path, capsys):
+    (tmp_path / "m.csv").write_text("\n".join(",".join(map(str, r)) for r in rows))
+    path = tmp_path / "s.toml"
+    path.write_text(_toml(scenario_dict(costmap={"source": "measurements", "file": "m.csv"})))
+    assert main(["scenario", "validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "costmap.file" in err and problem in err

@@ -243,3 +243,21 @@ def test_exact_fit_gradient_is_analytic_and_right():
     np.testing.assert_allclose(grad, fd, rtol=1e-5)
     fit = fit_hyperparameters(pts, y, np.random.default_rng(0), restarts=0)
     assert np.isfinite(fit.length_scale2)
+
+
+def test_regional_survey_is_cropped_to_the_workspace_reach(tmp_path):
+    """A 400 m survey around a 20 m workspace: measurements beyond 6 sigma_l are left out (without the
+    crop the lattice would need ~1 070 nodes a side); the map is the GP of the nearby ones."""
+    rng = np.random.default_rng(13)
+    pts = rng.uniform(-200, 200, (3000, 2))
+    pts[:400] = rng.uniform(-12, 12, (400, 2))
+    y = np.sin(pts[:, 0] / 3) + np.cos(pts[:, 1] / 4) + 0.1 * rng.standard_normal(len(pts))
+    path = tmp_path / "regional.npy"
+    np.save(path, np.column_stack([pts, y]))
+    spec = CostMapSpec(source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0,
+                       noise_var=0.01)
+    cmap = build_costmap(spec, (-10.0, 10.0, -10.0, 10.0), use_cache=False)
+    model = cmap.model
+    assert isinstance(model, SKIGaussianProcess) and len(model.ux) < 150  # (20 + 12 sigma_l) / (sigma_l / 6)
+    reach = 10.0 + 6 * np.sqrt(5.0)
+    assert np.all(np.abs(model.sites) <= reach) and len(model.sites) == int(np.sum(np.all(np.abs(pts) <= reach, 1)))
