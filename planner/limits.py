@@ -159,30 +159,46 @@ def costmap_estimates(spec: Any, workspace: tuple[float, float, float, float],
 
 
 def data_shape(spec: Any) -> tuple[int, ...] | None:
-    """The size of a map's data file without reading its values: ``(rows,)`` of a measurements CSV (its line
-    count, an upper bound), ``(ny, nx)`` of a ``.npy`` raster (its header); None if unknown or unreadable
-    (the reader then reports the problem)."""
+    """The size of a map's data file without reading its values: ``(rows,)`` of measurements (a CSV's line
+    count, an upper bound; a ``.npy``'s or ``.npz``'s header), ``(ny, nx)`` of a ``.npy`` raster (its
+    header); None if unknown or unreadable (the reader then reports the problem)."""
     if not spec.file:
         return None
     try:
+        suffix = Path(spec.file).suffix.lower()
+        if spec.source == "measurements" and suffix == ".npy":
+            return (_npy_shape(spec.file)[0],)
+        if spec.source == "measurements" and suffix == ".npz":
+            import zipfile
+
+            with zipfile.ZipFile(spec.file) as zf, zf.open("x.npy") as fh:
+                return (_npy_header_shape(fh)[0],)
         if spec.source == "measurements":
-            rows = 0
+            rows, last = 0, b"\n"
             with open(spec.file, "rb") as fh:
                 while block := fh.read(1 << 24):
                     rows += block.count(b"\n")
-            return (rows + 1,)
+                    last = block[-1:]
+            return (rows + (last != b"\n"),)  # a last line without its newline counts too
         if spec.source == "raster":
-            import numpy as np
-
-            with open(spec.file, "rb") as fh:
-                version = np.lib.format.read_magic(fh)
-                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
-                    np.lib.format.read_array_header_2_0
-                shape = read(fh)[0]  # the header only, never the data
-            return tuple(int(s) for s in shape)
-    except (OSError, ValueError):
+            return _npy_shape(spec.file)
+    except (OSError, ValueError, KeyError, IndexError):  # unreadable or malformed: the reader reports it
         return None
     return None
+
+
+def _npy_shape(path: str) -> tuple[int, ...]:
+    with open(path, "rb") as fh:
+        return _npy_header_shape(fh)
+
+
+def _npy_header_shape(fh) -> tuple[int, ...]:
+    """The shape in a ``.npy`` header, read from the open binary file ``fh`` (the header only, never the data)."""
+    import numpy as np
+
+    version = np.lib.format.read_magic(fh)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    return tuple(int(s) for s in read(fh)[0])
 
 
 def rollout_estimates(speed: float, ts: float, workspace: tuple[float, float, float, float]) -> list[SizeEstimate]:
