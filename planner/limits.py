@@ -20,6 +20,7 @@ built), the command line and the sweep (planner and reference sizes, before plan
 from __future__ import annotations
 
 import math
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,8 +170,6 @@ def data_shape(spec: Any) -> tuple[int, ...] | None:
         if spec.source == "measurements" and suffix == ".npy":
             return (_npy_shape(spec.file)[0],)
         if spec.source == "measurements" and suffix == ".npz":
-            import zipfile
-
             with zipfile.ZipFile(spec.file) as zf, zf.open("x.npy") as fh:
                 return (_npy_header_shape(fh)[0],)
         if spec.source == "measurements":
@@ -182,7 +181,7 @@ def data_shape(spec: Any) -> tuple[int, ...] | None:
             return (rows + (last != b"\n"),)  # a last line without its newline counts too
         if spec.source == "raster":
             return _npy_shape(spec.file)
-    except (OSError, ValueError, KeyError, IndexError):  # unreadable or malformed: the reader reports it
+    except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile):  # the reader reports it
         return None
     return None
 
