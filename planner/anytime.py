@@ -14,8 +14,8 @@ shorter budget, so the claim must hold exactly, not only on average. It does whe
 2. every improvement is stamped with the smallest budget that passes every test made before it and
    leaves time to return it: the largest of (elapsed + ahead_s + reserve) over those tests and of
    (elapsed + reserve) when it is found, where the reserve (s) is what returning the plan takes after the
-   last test (scoring it, building the result). A shorter budget's run either stops before it or returns
-   late, which the protocol counts as a failure.
+   last test (scoring it, building the result). Taking an improvement is a test too (elapsed + reserve):
+   a run with a shorter budget stops before it, or finds it and does not take it.
 
 :class:`AnytimeBudget` does both: it wraps the run's :class:`~planner.planners.base.Budget`, answers the
 tests and keeps the stamp; :class:`Incumbent` records the
@@ -89,13 +89,17 @@ class Incumbent:
 
     def offer(self, controls: np.ndarray, cost: float, label: str) -> bool:
         """Take ``controls`` (feasible, ending in the goal disk, of cost J = ``cost``) if cheaper than the
-        incumbent; returns whether it was taken."""
+        incumbent; returns whether it was taken. Taking it is itself a test (item 2 of the module
+        docstring): a plan found when the reserve no longer fits in the budget is not taken (it could not be
+        returned in time) and the run stops, so that a run with a budget below the plan's stamp never
+        returns it."""
         if not cost < self.cost:
+            return False
+        clock = self.budget
+        if clock.expired():
             return False
         self.cost = float(cost)
         self.controls = np.asarray(controls, dtype=float).copy()
-        clock = self.budget
-        clock.reached_s = max(clock.reached_s, clock.elapsed() + clock.reserve_s)
         self.curve.append([clock.reached_s, self.cost])
         self.plans.append(self.controls)
         self.labels.append(label)

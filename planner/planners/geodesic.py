@@ -121,39 +121,41 @@ class GeodesicRefined:
                 clock.reserve(2.0 * (budget.elapsed() - t))
 
         # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone)
-        ts = budget.elapsed()
-        field = cost_to_go(scenario, p.field_resolution)
-        field_s = budget.elapsed() - ts
-        stats["field_time_s"] = field_s
-        refined = False
-        for clearance in (0.0, *p.clearances):
-            f = field
-            if clearance:
-                if clock.expired(ahead_s=field_s):
+        field, field_s, refined = None, 0.0, False
+        if not clock.expired():  # a budget already over: nothing is started
+            ts = budget.elapsed()
+            field = cost_to_go(scenario, p.field_resolution)
+            field_s = budget.elapsed() - ts
+            stats["field_time_s"] = field_s
+            for clearance in (0.0, *p.clearances):
+                f = field
+                if clearance:
+                    if clock.expired(ahead_s=field_s):
+                        break
+                    f = cost_to_go(scenario, p.field_resolution, clearance=clearance)
+                tg = budget.elapsed()
+                cands = geodesic_plans(scenario, f, p.lookaheads)
+                feasible = [c for c in cands if c.feasible]
+                if feasible:
+                    best = min(feasible, key=lambda c: c.cost)
+                    offer(best.controls, best.cost,
+                          f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)")
+                    stats["geodesic"] = {"clearance": clearance, "lookahead": best.lookahead, "repaired": False}
+                    phase("geodesic", ts)
                     break
-                f = cost_to_go(scenario, p.field_resolution, clearance=clearance)
-            tg = budget.elapsed()
-            cands = geodesic_plans(scenario, f, p.lookaheads)
-            feasible = [c for c in cands if c.feasible]
-            if feasible:
-                best = min(feasible, key=lambda c: c.cost)
-                offer(best.controls, best.cost, f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)")
-                stats["geodesic"] = {"clearance": clearance, "lookahead": best.lookahead, "repaired": False}
-                phase("geodesic", ts)
-                break
-            if cands and not clock.expired(ahead_s=budget.elapsed() - tg):
-                # every tracked plan cut a corner: the refinement's penalties push the shortest look-ahead's out
-                worst = min(cands, key=lambda c: c.lookahead)
-                before = inc.cost
-                self._refine(scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired",
-                             repair=True)
-                if inc.cost < before:
-                    stats["geodesic"] = {"clearance": clearance, "lookahead": worst.lookahead, "repaired": True}
-                    refined = True
-                    phase("geodesic repaired", ts)
+                if cands and not clock.expired(ahead_s=budget.elapsed() - tg):
+                    # every tracked plan cut a corner: the refinement's penalties push the shortest look-ahead's out
+                    worst = min(cands, key=lambda c: c.lookahead)
+                    before = inc.cost
+                    self._refine(scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired",
+                                 repair=True)
+                    if inc.cost < before:
+                        stats["geodesic"] = {"clearance": clearance, "lookahead": worst.lookahead, "repaired": True}
+                        refined = True
+                        phase("geodesic repaired", ts)
+                        break
+                if clock.expired():
                     break
-            if clock.expired():
-                break
 
         # 2. and 3. refinement (unless the repair was it), then deep refinement
         if inc.controls is not None:
@@ -162,7 +164,7 @@ class GeodesicRefined:
         # 4. lattice passes, each plan refined and deep refined
         passes = [] if p.lattice_passes == "none" else p.lattice_passes.split(",")
         for which in passes:
-            if clock.expired():
+            if field is None or clock.expired():
                 break
             ts = budget.elapsed()
             controls = self._lattice(scenario, which, field, field_s, clock)

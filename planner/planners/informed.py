@@ -50,8 +50,8 @@ the protocol (a protocol run that starts after this one ends starts afresh). Eac
   refinement, the pruning and the incumbent minimise; J / T favours detours through cheap ground (the
   loops of :mod:`planner.planners.cerrt`).
 * **Work limits**: ``max_extensions`` = 3000 extensions in all (the paper's 500 is per run), and
-  ``patience`` = 400 extensions without a cheaper incumbent (after the first solution) end the call early; without a budget these
-  make a run deterministic, bit for bit.
+  ``patience`` = 400 extensions without a cheaper incumbent (after the first solution) end the call
+  early; without a budget these make a run deterministic, bit for bit.
 
 Not reused: the CE distributions of earlier extensions. An extension's CE starts from the uniform
 distribution over its segment box, as the paper's: a distribution learnt for one (node, target) pair
@@ -211,13 +211,18 @@ class InformedCERRT(CERRT):
         stats = self.new_stats()
         stats.update(pruned=0, informed_samples=0, solutions=0, refinements=0, grafted=0, connections=0,
                      connected=0, repaired=False)
+        start = np.array(scenario.start, dtype=float)
+        if clock.expired():  # a budget already over: nothing is started
+            stats.pop("ce_samples", None)
+            stats.update(tree_size=1, wall_time_s=budget.elapsed() - t0, reached_goal=False, unfinished=True,
+                         stopped_by_budget=True, anytime=[], anytime_labels=[], routes={}, reserve_s=clock.reserve_s)
+            return result_from_controls(self.name, p, scenario, np.zeros(0), stats=stats,
+                                        tree=GrowingTree(start).freeze(), extras={"anytime_controls": []})
         bounds = _Bounds(scenario, p.field_resolution, p.heuristic_margin)
         stats["field_time_s"] = budget.elapsed() - t0
-        start = np.array(scenario.start, dtype=float)
         run = _Run(scenario, p, clock, Incumbent(clock), bounds, GrowingTree(start), np.ones(512, dtype=bool),
                    [bounds.root], stats)
         self._run = run
-        obj = scenario.objective
         try:
             if p.connect_rate > 0 and not clock.expired():
                 self._connect(run, 0, repair=True)

@@ -162,7 +162,8 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
             curve = result.stats.get("anytime", [])
             controls = result.extras.get("anytime_controls")
             for b in task.budgets:
-                upto = [i for i, (t, _) in enumerate(curve) if t <= b]
+                # a run with budget b takes only plans stamped below b (planner.anytime)
+                upto = [i for i, (t, _) in enumerate(curve) if t < b]
                 cost = float(curve[upto[-1]][1]) if upto else None
                 states = None
                 if upto and controls is not None:
