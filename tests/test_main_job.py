@@ -46,7 +46,7 @@ def test_main_job_recording_reads_back(main_job):
     for entity in ("/world/costmap", "/world/obstacles/zones", "/world/plan/path", "/world/robot",
                    "/world/sim/reference", "/sim/tracking/position_error_m", "/sim/cost/J_sim"):
         assert entity in names, entity
-    if s["planner"] not in ("lattice-astar", "lattice-astar-refined"):  # the lattice search keeps no tree
+    if s["planner"] not in ("lattice-astar", "lattice-astar-refined", "geodesic-refined"):  # no tree kept
         assert "/world/plan/tree/edges" in names
     recorded = info["summary"]
     for key, value in recorded.items():
