@@ -219,8 +219,9 @@ def test_paper_bound_below_reference_and_planners(name):
         if other == "lattice-astar":
             continue
         res = make_planner(other).plan(sc, np.random.default_rng(0), Budget(5.0))
-        if res.success:
-            assert est.chosen <= res.cost, other
+        if res.success:  # the estimate is known to its change between the two grids (~7e-5 on paper-1, -2);
+            # the anytime planners come within 1e-5 of it (ce-rrt-informed on paper-2 measured 6e-6 above)
+            assert est.chosen * (1 - est.relative_change) <= res.cost, other
 
 
 def test_refinement_gradient_and_acceptance(tmp_path):
