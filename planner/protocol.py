@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.planners.base import Budget, PlanResult, make_planner
+from planner.planners.base import Budget, PlanResult, budget_use, make_planner
 
 if TYPE_CHECKING:
     from planner.refine import RefineParams
@@ -82,7 +82,9 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
               clock: Callable[[], float] = time.perf_counter,
               refine: bool | RefineParams = False) -> ProtocolResult:
     """Repeat independent runs of ``planner`` (an instance or a registered name) on ``scenario`` until
-    ``deadline_s`` (s of wall time) has passed or ``runs`` runs are done, whichever comes first.
+    ``deadline_s`` (s of wall time) has passed or ``runs`` runs are done, whichever comes first. An anytime
+    planner (``budget_use`` "anytime": one call improves its plan until its budget ends) given only a
+    deadline runs once, with the whole deadline.
 
     ``rng_or_seed``: the trial seed (int), or a Generator from which one trial seed is drawn.
     ``refine``: False (default), True or a :class:`~planner.refine.RefineParams`: refine every successful
@@ -104,6 +106,7 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
     out = ProtocolResult(planner=planner.name, trial_seed=trial_seed, key=key, best=None, best_index=None,
                          deadline_s=deadline_s)
     best_val = np.inf
+    anytime = budget_use(planner) == "anytime"
     k = 0
     while runs is None or k < runs:
         start = clock() - t0
@@ -132,5 +135,7 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
                 out.best, out.best_index = result, k
                 out.best_so_far.append((end, val))
         k += 1
+        if runs is None and anytime:
+            break  # an anytime run improved its plan until the deadline: another would start with nothing left
     out.elapsed_s = clock() - t0
     return out

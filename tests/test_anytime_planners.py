@@ -162,3 +162,14 @@ def test_route_signature_of_the_planners_plans(tiny, long_runs):
         r = long_runs[name]
         sig = route_signature(tiny, r.states)
         assert len(sig) == 1 and sig == route_signature(tiny, r.states.copy())
+
+
+@pytest.mark.parametrize("name", ANYTIME_OURS)
+def test_the_protocol_gives_an_anytime_planner_one_run_with_the_whole_deadline(name, tiny):
+    """A deadline alone: one run that improves until the deadline (a second would start with nothing left);
+    an explicit number of runs is still honoured."""
+    from planner.protocol import run_until
+
+    out = run_until(name, tiny, 0, deadline_s=50.0, clock=StepClock())
+    assert len(out.runs) == 1 and out.best_index == 0 and out.best.success
+    assert len(run_until(name, tiny, 0, runs=2).runs) == 2
