@@ -930,8 +930,8 @@ def build_parser() -> argparse.ArgumentParser:
     a = bs.add_parser("anytime", help="J / lower bound per planner, scenario and budget over seeds (table, plots)")
     a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (default: every built-in)")
     a.add_argument("--set", help="a built-in scenario set instead of --scenarios")
-    a.add_argument("--planners", help="comma-separated registered planners (default: the refined planners and "
-                   "every OMPL peer)")
+    a.add_argument("--planners", help="comma-separated registered planners (default: the anytime and refined "
+                   "planners and every OMPL peer)")
     a.add_argument("--budgets", help="comma-separated budgets in s (default: 0.5,1,2,5,10)")
     a.add_argument("--seeds", type=_pos_int, default=5, help="number of trial seeds (default: 5)")
     a.add_argument("--seed", type=_nonneg_int, default=0, help="first trial seed (default: 0)")

@@ -50,9 +50,10 @@ __all__ = ["BUDGETS", "DEFAULT_PLANNERS", "Task", "bench_anytime", "estimate_wal
 
 BUDGETS = (0.5, 1.0, 2.0, 5.0, 10.0)
 SEEDS = 5
-# the comparison of the anytime issue: our refined planners against every OMPL peer (when installed)
-DEFAULT_PLANNERS = ("ce-rrt-refined", "lattice-astar-refined", "ompl-rrtstar", "ompl-informedrrtstar",
-                    "ompl-sorrtstar", "ompl-bitstar", "ompl-aorrtc", "ompl-fmt", "ompl-bfmt")
+# our anytime planners and refined planners against every OMPL peer (when installed)
+DEFAULT_PLANNERS = ("geodesic-refined", "ce-rrt-informed", "ce-rrt-refined", "lattice-astar-refined",
+                    "ompl-rrtstar", "ompl-informedrrtstar", "ompl-sorrtstar", "ompl-bitstar", "ompl-aorrtc",
+                    "ompl-fmt", "ompl-bfmt")
 RESULTS = "results.jsonl"
 BOUNDS = "bounds.json"
 CONFIG = "config.json"  # every invocation's scenarios, planners, budgets, seeds and workers
