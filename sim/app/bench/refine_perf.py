@@ -1,4 +1,4 @@
-"""Refinement benchmark (issue 8): J and J / lower bound per planner, scenario and deadline, all scored by
+"""Refinement benchmark: J and J / lower bound per planner, scenario and deadline, all scored by
 our own evaluator; refinement time per plan; how often restarts find the best route.
 
 How a planner is run follows its declared ``budget_use`` (:data:`planner.planners.base.BUDGET_USES`):
