@@ -3,11 +3,11 @@
 
   Frames: the chassis body origin is the midpoint of the wheel axle, at wheel-centre
   height; chassis +x is the driving direction, +y points to the left wheel, +z up.
-  The robot is meant to be attached to an arena (sim/arena.py) whose floor is z = 0;
+  The robot is meant to be attached to an arena (sim/execution/arena.py) whose floor is z = 0;
   with the chassis origin at z = wheel_radius every wheel and caster touches z = 0.
 
   Named parameters (also exposed as <custom><numeric> below and re-derived from the
-  geometry by sim.arena.robot_params, which checks that both agree):
+  geometry by sim.execution.arena.robot_params, which checks that both agree):
     wheel_radius = 0.065 m   radius of the collision spheres of the driven wheels
     track_width  = 0.26 m    distance between the two wheel contact points (y = +-0.13)
     wheel_width  = 0.03 m    visual only (cylinder half-length 0.015 m)
@@ -52,7 +52,7 @@
 -->
 <mujoco model="diffdrive">
   <compiler angle="radian" autolimits="true"/>
-  <!-- Not carried over by MjSpec.attach: sim/arena.py sets these on the arena spec. -->
+  <!-- Not carried over by MjSpec.attach: sim/execution/arena.py sets these on the arena spec. -->
   <option timestep="0.002" integrator="implicitfast"/>
 
   <custom>

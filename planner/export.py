@@ -9,7 +9,7 @@
   body stays inside it;
 - ``free`` (ny, nx) bool, on the same nodes as ``grid``: True where the node is at least ``border_margin``
   inside the workspace and outside every soft-obstacle zone, by the planners' own exact test
-  (:meth:`planner.world.World.is_free_xy`);
+  (:meth:`planner.model.world.World.is_free_xy`);
 - ``obstacles`` (K, 3): circles ``cx, cy, radius`` with the zone radius *included* (the disk a
   trajectory must not enter);
 - ``rectangles`` (M, 5): ``cx, cy, half_x, half_y, angle``: centre, half-length along the rectangle's own
@@ -32,12 +32,27 @@ from typing import Any
 
 import numpy as np
 
-from planner.world import RectObstacle
+from planner.model.world import RectObstacle
 
 __all__ = ["EXPORT_KEYS", "scenario_arrays"]
 
-EXPORT_KEYS = ("grid", "extent", "border_margin", "free", "obstacles", "rectangles", "zone_radius", "start", "goal",
-               "goal_radius", "turn_radius", "alpha", "speed", "ts", "indexing")
+EXPORT_KEYS = (
+    "grid",
+    "extent",
+    "border_margin",
+    "free",
+    "obstacles",
+    "rectangles",
+    "zone_radius",
+    "start",
+    "goal",
+    "goal_radius",
+    "turn_radius",
+    "alpha",
+    "speed",
+    "ts",
+    "indexing",
+)
 
 
 def scenario_arrays(scenario: Any) -> dict[str, np.ndarray]:
@@ -46,16 +61,25 @@ def scenario_arrays(scenario: Any) -> dict[str, np.ndarray]:
     cmap = scenario.costmap
     circles = world.circles.copy().reshape(-1, 3)
     circles[:, 2] += world.zone_radius
-    rects = np.array([(o.cx, o.cy, o.half_x, o.half_y, o.angle) for o in world.obstacles
-                      if isinstance(o, RectObstacle)], dtype=float).reshape(-1, 5)
+    rects = np.array(
+        [(o.cx, o.cy, o.half_x, o.half_y, o.angle) for o in world.obstacles if isinstance(o, RectObstacle)], dtype=float
+    ).reshape(-1, 5)
     gx, gy = np.meshgrid(cmap.xs, cmap.ys)  # "xy": gx[iy, ix] = x of node ix, gy[iy, ix] = y of node iy
     free = np.asarray(world.is_free_xy(gx, gy), dtype=bool)
     return {
-        "grid": cmap.grid, "extent": np.array(cmap.extent, dtype=float),
-        "border_margin": np.array(float(world.border_margin)), "free": free, "obstacles": circles,
-        "rectangles": rects, "zone_radius": np.array(float(world.zone_radius)),
-        "start": np.array(scenario.start, dtype=float), "goal": np.array(scenario.goal, dtype=float),
-        "goal_radius": np.array(float(scenario.goal_radius)), "turn_radius": np.array(float(scenario.car.turn_radius)),
-        "alpha": np.array(float(scenario.alpha)), "speed": np.array(float(scenario.car.speed)),
-        "ts": np.array(float(scenario.car.ts)), "indexing": np.array("xy"),
+        "grid": cmap.grid,
+        "extent": np.array(cmap.extent, dtype=float),
+        "border_margin": np.array(float(world.border_margin)),
+        "free": free,
+        "obstacles": circles,
+        "rectangles": rects,
+        "zone_radius": np.array(float(world.zone_radius)),
+        "start": np.array(scenario.start, dtype=float),
+        "goal": np.array(scenario.goal, dtype=float),
+        "goal_radius": np.array(float(scenario.goal_radius)),
+        "turn_radius": np.array(float(scenario.car.turn_radius)),
+        "alpha": np.array(float(scenario.alpha)),
+        "speed": np.array(float(scenario.car.speed)),
+        "ts": np.array(float(scenario.car.ts)),
+        "indexing": np.array("xy"),
     }

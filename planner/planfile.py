@@ -21,6 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from planner.maps.cache import cache_key
+from planner.model.scenario import file_problem
+
 __all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json", "scenario_digest"]
 
 FORMAT = "costaware-plan/1"
@@ -74,20 +77,22 @@ def _jsonable(value: Any) -> Any:
 
 
 _DIGEST_PARTS = {"obstacles": ("workspace", "obstacles", "zone"), "task": ("start", "goal", "objective", "robot")}
-_PART_NAMES = {"obstacles": "workspace or obstacles", "task": "start, goal, objective or robot",
-               "costmap": "cost map"}
+_PART_NAMES = {"obstacles": "workspace or obstacles", "task": "start, goal, objective or robot", "costmap": "cost map"}
 
 
 def scenario_digest(scenario) -> dict[str, str]:
     """Short hashes of the parts of a scenario a plan depends on: ``obstacles`` (workspace, obstacles, zone),
     ``task`` (start, goal, objective, robot) and ``costmap`` (the map's cache key: its spec, the workspace and
     the data files' bytes). Two scenarios with equal digests give a plan the same J and feasibility."""
-    from planner.mapsource import _cache_key
 
     raw = scenario.raw
-    out = {part: hashlib.sha256(json.dumps([raw.get(k) for k in keys], sort_keys=True, default=str).encode())
-           .hexdigest()[:16] for part, keys in _DIGEST_PARTS.items()}
-    out["costmap"] = _cache_key(scenario.costmap_spec, tuple(scenario.workspace.extent))[:16]
+    out = {
+        part: hashlib.sha256(json.dumps([raw.get(k) for k in keys], sort_keys=True, default=str).encode()).hexdigest()[
+            :16
+        ]
+        for part, keys in _DIGEST_PARTS.items()
+    }
+    out["costmap"] = cache_key(scenario.costmap_spec, tuple(scenario.workspace.extent))[:16]
     return out
 
 
@@ -96,26 +101,28 @@ def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | 
     stats = dict(result.stats)
     if protocol:
         stats["protocol"] = protocol
-    return _jsonable({
-        "format": FORMAT,
-        "scenario": scenario.name,
-        "scenario_digest": scenario_digest(scenario),
-        "planner": result.planner,
-        "params": result.params,
-        "seed": seed,
-        "ts": scenario.car.ts,
-        "v": scenario.car.speed,
-        "start": list(scenario.start),
-        "workspace": list(scenario.workspace.extent),
-        "u": result.controls,
-        "states": result.states,
-        "J": result.cost,
-        "mean_cost": result.mean_cost,
-        "length": result.length,
-        "duration": result.duration,
-        "success": result.success,
-        "stats": stats,
-    })
+    return _jsonable(
+        {
+            "format": FORMAT,
+            "scenario": scenario.name,
+            "scenario_digest": scenario_digest(scenario),
+            "planner": result.planner,
+            "params": result.params,
+            "seed": seed,
+            "ts": scenario.car.ts,
+            "v": scenario.car.speed,
+            "start": list(scenario.start),
+            "workspace": list(scenario.workspace.extent),
+            "u": result.controls,
+            "states": result.states,
+            "J": result.cost,
+            "mean_cost": result.mean_cost,
+            "length": result.length,
+            "duration": result.duration,
+            "success": result.success,
+            "stats": stats,
+        }
+    )
 
 
 def _number(src: str, data: dict, key: str) -> float:
@@ -139,7 +146,6 @@ def _vector(src: str, data: dict, key: str, length: int | None) -> np.ndarray:
 
 def load_plan(path: str | Path) -> Plan:
     """Read and structurally validate a plan file."""
-    from planner.scenario import file_problem
 
     src = str(path)
     problem = file_problem(path)
@@ -178,12 +184,24 @@ def load_plan(path: str | Path) -> Plan:
     if not isinstance(digest, dict) or not all(isinstance(v, str) for v in digest.values()):
         raise PlanFileError(src, "scenario_digest", "expected an object of strings")
     return Plan(
-        scenario=data["scenario"], planner=data["planner"], seed=seed, ts=ts, v=v,
-        start=tuple(_vector(src, data, "start", 3)), workspace=tuple(_vector(src, data, "workspace", 4)),
-        u=u, cost=_number(src, data, "J"), mean_cost=_number(src, data, "mean_cost"),
-        length=_number(src, data, "length"), duration=_number(src, data, "duration"),
-        success=bool(data.get("success")), params=data.get("params") or {}, stats=data.get("stats") or {},
-        states=states_arr, source=src, scenario_digest=digest,
+        scenario=data["scenario"],
+        planner=data["planner"],
+        seed=seed,
+        ts=ts,
+        v=v,
+        start=tuple(_vector(src, data, "start", 3)),
+        workspace=tuple(_vector(src, data, "workspace", 4)),
+        u=u,
+        cost=_number(src, data, "J"),
+        mean_cost=_number(src, data, "mean_cost"),
+        length=_number(src, data, "length"),
+        duration=_number(src, data, "duration"),
+        success=bool(data.get("success")),
+        params=data.get("params") or {},
+        stats=data.get("stats") or {},
+        states=states_arr,
+        source=src,
+        scenario_digest=digest,
     )
 
 
@@ -196,21 +214,39 @@ def check_plan_matches(plan: Plan, scenario, tol: float = 1e-9) -> None:
     file has states) they still produce the file's states."""
     src = plan.source
     if plan.scenario != scenario.name:
-        raise PlanFileError(src, "scenario", f"the plan was made for scenario {plan.scenario!r}, not "
-                            f"{scenario.name!r}; plan again on it (costaware plan {scenario.name} --out FILE)")
+        raise PlanFileError(
+            src,
+            "scenario",
+            f"the plan was made for scenario {plan.scenario!r}, not "
+            f"{scenario.name!r}; plan again on it (costaware plan {scenario.name} --out FILE)",
+        )
     if plan.scenario_digest:
         mine = scenario_digest(scenario)
-        differ = [_PART_NAMES[part] for part in mine
-                  if part in plan.scenario_digest and plan.scenario_digest[part] != mine[part]]
+        differ = [
+            _PART_NAMES[part]
+            for part in mine
+            if part in plan.scenario_digest and plan.scenario_digest[part] != mine[part]
+        ]
         if differ:
-            raise PlanFileError(src, "scenario_digest", f"the plan was made for another version of scenario "
-                                f"{scenario.name!r}: its {' and its '.join(differ)} changed since; plan again")
+            raise PlanFileError(
+                src,
+                "scenario_digest",
+                f"the plan was made for another version of scenario "
+                f"{scenario.name!r}: its {' and its '.join(differ)} changed since; plan again",
+            )
     if not np.allclose(plan.start, scenario.start, atol=1e-9, rtol=0):
-        raise PlanFileError(src, "start", f"{_fmt(plan.start)} differs from the scenario's start "
-                            f"{_fmt(scenario.start)} ({scenario.name})")
+        raise PlanFileError(
+            src,
+            "start",
+            f"{_fmt(plan.start)} differs from the scenario's start {_fmt(scenario.start)} ({scenario.name})",
+        )
     if not np.allclose(plan.workspace, scenario.workspace.extent, atol=1e-9, rtol=0):
-        raise PlanFileError(src, "workspace", f"{_fmt(plan.workspace)} differs from the scenario's workspace "
-                            f"{_fmt(scenario.workspace.extent)} ({scenario.name})")
+        raise PlanFileError(
+            src,
+            "workspace",
+            f"{_fmt(plan.workspace)} differs from the scenario's workspace "
+            f"{_fmt(scenario.workspace.extent)} ({scenario.name})",
+        )
     if abs(plan.ts - scenario.car.ts) > tol:
         raise PlanFileError(src, "ts", f"{plan.ts} s differs from the scenario's t_s = {scenario.car.ts} s")
     if abs(plan.v - scenario.car.speed) > tol:
@@ -218,12 +254,17 @@ def check_plan_matches(plan: Plan, scenario, tol: float = 1e-9) -> None:
     worst = float(np.max(np.abs(plan.u)))
     if worst > scenario.car.max_turn_rate + tol:
         k = int(np.argmax(np.abs(plan.u)))
-        raise PlanFileError(src, f"u[{k}]", f"|u| = {worst:.6g} rad/s exceeds the bound "
-                            f"{scenario.car.max_turn_rate:.6g} rad/s")
+        raise PlanFileError(
+            src, f"u[{k}]", f"|u| = {worst:.6g} rad/s exceeds the bound {scenario.car.max_turn_rate:.6g} rad/s"
+        )
     if plan.states is not None:
         rolled = scenario.car.rollout(np.array(scenario.start), plan.u)[0]
         err = np.abs(rolled[:, :2] - plan.states[:, :2]).max(axis=1)
         if err.max() > 1e-6:
             k = int(np.argmax(err > 1e-6)) - 1
-            raise PlanFileError(src, "u", f"the controls do not produce the file's states (they part at period "
-                                f"{max(k, 0)}): the controls were edited after planning; plan again")
+            raise PlanFileError(
+                src,
+                "u",
+                f"the controls do not produce the file's states (they part at period "
+                f"{max(k, 0)}): the controls were edited after planning; plan again",
+            )

@@ -7,7 +7,7 @@ so run k is the same whatever the budget: a 2 s and a 10 s trial share their fir
 is stopped through its :class:`~planner.planners.base.Budget` and counted as unfinished, never as a
 success. "Best" means the lowest J (``key="cost"``, the default: the integral cost every planner
 minimises); pass ``key="mean_cost"`` to rank by the mean cost J / T of the paper's objective (8), as the
-paper's sweep does for its tables (J / T has no minimiser over free durations: see the README).
+paper's sweep does for its tables (J / T has no minimiser over free durations: docs/design/j-and-jt.md).
 """
 
 from __future__ import annotations
@@ -15,18 +15,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.planners.base import Budget, PlanResult, budget_use, make_planner
-
-if TYPE_CHECKING:
-    from planner.refine import RefineParams
+from planner.methods.budget import Budget
+from planner.methods.refine import RefineParams, refine_result
+from planner.model.result import PlanResult
+from planner.planners import make_planner
+from planner.planners.base import budget_use
 
 __all__ = ["ProtocolResult", "RunRecord", "run_generator", "run_until"]
 
-REFINE_SAFETY_S = 0.05  # s kept free at the deadline when refining (one L-BFGS-B iteration is a few ms)
+REFINE_SAFETY_S = 0.05  # s kept free at the deadline when refining (one L-BFGS iteration is a few ms)
 
 
 @dataclass(frozen=True)
@@ -63,8 +63,12 @@ class ProtocolResult:
     def totals(self) -> dict[str, int]:
         n_succ = sum(r.success for r in self.runs)
         n_unf = sum(r.unfinished for r in self.runs)
-        return {"runs": len(self.runs), "successes": n_succ, "unfinished": n_unf,
-                "failures": len(self.runs) - n_succ - n_unf}
+        return {
+            "runs": len(self.runs),
+            "successes": n_succ,
+            "unfinished": n_unf,
+            "failures": len(self.runs) - n_succ - n_unf,
+        }
 
     def best_at(self, t: float) -> float:
         """The best key value found by time t (s), NaN before the first success."""
@@ -77,18 +81,25 @@ def run_generator(trial_seed: int, k: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(trial_seed), int(k)])))
 
 
-def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadline_s: float | None = None,
-              runs: int | None = None, *, key: str = "cost",
-              clock: Callable[[], float] = time.perf_counter,
-              refine: bool | RefineParams = False) -> ProtocolResult:
+def run_until(
+    planner,
+    scenario,
+    rng_or_seed: int | np.random.Generator,
+    deadline_s: float | None = None,
+    runs: int | None = None,
+    *,
+    key: str = "cost",
+    clock: Callable[[], float] = time.perf_counter,
+    refine: bool | RefineParams = False,
+) -> ProtocolResult:
     """Repeat independent runs of ``planner`` (an instance or a registered name) on ``scenario`` until
     ``deadline_s`` (s of wall time) has passed or ``runs`` runs are done, whichever comes first. An anytime
     planner (``budget_use`` "anytime": one call improves its plan until its budget ends) given only a
     deadline runs once, with the whole deadline.
 
     ``rng_or_seed``: the trial seed (int), or a Generator from which one trial seed is drawn.
-    ``refine``: False (default), True or a :class:`~planner.refine.RefineParams`: refine every successful
-    run's plan (:func:`planner.refine.refine_result`) with the rest of the deadline (less 0.05 s) before
+    ``refine``: False (default), True or a :class:`~planner.methods.refine.RefineParams`: refine every successful
+    run's plan (:func:`planner.methods.refine.refine_result`) with the rest of the deadline (less 0.05 s) before
     recording it.
     """
     if deadline_s is None and runs is None:
@@ -101,10 +112,11 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
         trial_seed = int(rng_or_seed.integers(0, 2**63 - 1))
     else:
         trial_seed = int(rng_or_seed)
-    _ = scenario.objective  # build (or load) the cost map before the clock starts: a cold cache is not planning
+    scenario.prepare()  # build (or load) the map and caches before the clock starts: a cold cache is not planning
     t0 = clock()
-    out = ProtocolResult(planner=planner.name, trial_seed=trial_seed, key=key, best=None, best_index=None,
-                         deadline_s=deadline_s)
+    out = ProtocolResult(
+        planner=planner.name, trial_seed=trial_seed, key=key, best=None, best_index=None, deadline_s=deadline_s
+    )
     best_val = np.inf
     anytime = budget_use(planner) == "anytime"
     k = 0
@@ -115,19 +127,19 @@ def run_until(planner, scenario, rng_or_seed: int | np.random.Generator, deadlin
         remaining = None if deadline_s is None else deadline_s - start
         result = planner.plan(scenario, run_generator(trial_seed, k), Budget(remaining, clock=clock))
         if refine is not False and result.success:
-            from planner.refine import RefineParams, refine_result
-
             left = None if deadline_s is None else deadline_s - (clock() - t0) - REFINE_SAFETY_S
             if left is None or left > 0:
-                result = refine_result(scenario, result, Budget(left, clock=clock),
-                                       refine if isinstance(refine, RefineParams) else None)
+                result = refine_result(
+                    scenario, result, Budget(left, clock=clock), refine if isinstance(refine, RefineParams) else None
+                )
         end = clock() - t0
         # a run that overran the deadline did not finish within it, whatever it returned
         overran = deadline_s is not None and end > deadline_s
         unfinished = bool(result.stats.get("unfinished", False)) or overran
         success = bool(result.success) and not overran
-        out.runs.append(RunRecord(k, (trial_seed, k), start, end, success, float(result.cost),
-                                  float(result.mean_cost), unfinished))
+        out.runs.append(
+            RunRecord(k, (trial_seed, k), start, end, success, float(result.cost), float(result.mean_cost), unfinished)
+        )
         if success:
             val = float(getattr(result, key))
             if val < best_val:

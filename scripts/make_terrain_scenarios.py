@@ -67,18 +67,23 @@ def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]
     gy, gx = np.gradient(z, dy, dx)
     slope = np.hypot(gx, gy)
     c0, r0, nc, nr = WINDOW
-    win = slope[r0:r0 + nr, c0:c0 + nc]
+    win = slope[r0 : r0 + nr, c0 : c0 + nc]
     half_x = (nc - 1) * dx / SCALE_M / 2
     half_y = (nr - 1) * dy / SCALE_M / 2
     extent = (-round(half_x, 3), round(half_x, 3), -round(half_y, 3), round(half_y, 3))
-    info = {"dx": dx, "dy": dy, "elev": (float(z.min()), float(z.max())), "shape": z.shape,
-            "slope_range": (float(win.min()), float(win.max()))}
+    info = {
+        "dx": dx,
+        "dy": dy,
+        "elev": (float(z.min()), float(z.max())),
+        "shape": z.shape,
+        "slope_range": (float(win.min()), float(win.max())),
+    }
     return win, extent, info
 
 
 def survey(raster: np.ndarray, extent, n: int, seed: int) -> dict[str, np.ndarray]:
     """n noisy measurements of the raster's bilinear surface at uniform random points (float32)."""
-    from planner.costmap import CostMap
+    from planner.maps.costmap import CostMap
 
     rng = np.random.default_rng(seed)
     x = rng.uniform(extent[0], extent[1], n)
@@ -91,7 +96,7 @@ def survey(raster: np.ndarray, extent, n: int, seed: int) -> dict[str, np.ndarra
 def track_survey(raster: np.ndarray, extent, n: int, seed: int) -> dict[str, np.ndarray]:
     """n noisy measurements along six straight tracks: three north-south (x = -30, 0, 30 m) and three
     east-west (y = -30, 0, 30 m), uniformly spread along them with 0.3 m of sideways scatter (float32)."""
-    from planner.costmap import CostMap
+    from planner.maps.costmap import CostMap
 
     rng = np.random.default_rng(seed)
     track = rng.integers(0, 6, n)
@@ -108,14 +113,38 @@ def track_survey(raster: np.ndarray, extent, n: int, seed: int) -> dict[str, np.
 
 
 def write_toml(name: str, description: str, extent, costmap: dict) -> None:
-    lines = [f'name = "{name}"', f'description = "{description}"', "",
-             "[workspace]", f"xmin = {extent[0]}", f"xmax = {extent[1]}", f"ymin = {extent[2]}",
-             f"ymax = {extent[3]}", "",
-             "[start]", f"x = {START[0]}", f"y = {START[1]}", f"theta = {round(START[2], 6)}", "",
-             "[goal]", f"x = {GOAL[0]}", f"y = {GOAL[1]}", "radius = 1.0", "",
-             "[objective]", "alpha = 0.1", "beta = 1.0", "phi_weight = 0.0", "",
-             "[robot]", "speed = 2.0", f"max_turn_rate = {math.pi / 2 - 0.01!r}", "ts = 0.1", "",
-             "[costmap]"]
+    lines = [
+        f'name = "{name}"',
+        f'description = "{description}"',
+        "",
+        "[workspace]",
+        f"xmin = {extent[0]}",
+        f"xmax = {extent[1]}",
+        f"ymin = {extent[2]}",
+        f"ymax = {extent[3]}",
+        "",
+        "[start]",
+        f"x = {START[0]}",
+        f"y = {START[1]}",
+        f"theta = {round(START[2], 6)}",
+        "",
+        "[goal]",
+        f"x = {GOAL[0]}",
+        f"y = {GOAL[1]}",
+        "radius = 1.0",
+        "",
+        "[objective]",
+        "alpha = 0.1",
+        "beta = 1.0",
+        "phi_weight = 0.0",
+        "",
+        "[robot]",
+        "speed = 2.0",
+        f"max_turn_rate = {math.pi / 2 - 0.01!r}",
+        "ts = 0.1",
+        "",
+        "[costmap]",
+    ]
     for k, v in costmap.items():
         lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}")
     lines += ["", "[planner]", "deadline_s = 10.0", ""]
@@ -128,21 +157,40 @@ def main() -> None:
     np.save(OUT / "slope.npy", raster.astype(np.float32))
     np.savez(OUT / "survey-50k.npz", **survey(raster, extent, 50_000, seed=1600))
     np.savez(OUT / "survey-500.npz", **track_survey(raster, extent, 500, seed=1601))
-    where = (f"Jacksboro fault DEM (matplotlib sample data), slope of a {WINDOW[2]} x {WINDOW[3]}-cell window, "
-             f"1 m = {SCALE_M:.0f} m of terrain")
-    write_toml("terrain-slope", f"{where}: the true slope raster (bilinear)", extent,
-               {"source": "raster", "file": "slope.npy", "interpolation": "bilinear", "resolution": 0.05})
-    write_toml("terrain-survey", f"{where}: GP of 50 000 noisy slope measurements", extent,
-               {"source": "measurements", "file": "survey-50k.npz", "seed": 0, "resolution": 0.05})
+    where = (
+        f"Jacksboro fault DEM (matplotlib sample data), slope of a {WINDOW[2]} x {WINDOW[3]}-cell window, "
+        f"1 m = {SCALE_M:.0f} m of terrain"
+    )
+    write_toml(
+        "terrain-slope",
+        f"{where}: the true slope raster (bilinear)",
+        extent,
+        {"source": "raster", "file": "slope.npy", "interpolation": "bilinear", "resolution": 0.05},
+    )
+    write_toml(
+        "terrain-survey",
+        f"{where}: GP of 50 000 noisy slope measurements",
+        extent,
+        {"source": "measurements", "file": "survey-50k.npz", "seed": 0, "resolution": 0.05},
+    )
     tracks = "GP of 500 noisy slope measurements along 6 tracks"
-    write_toml("terrain-sparse", f"{where}: {tracks} (posterior mean)", extent,
-               {"source": "measurements", "file": "survey-500.npz", "seed": 0, "resolution": 0.1})
-    write_toml("terrain-sparse-risk", f"{where}: {tracks}, mean + 2 sd", extent,
-               {"source": "measurements", "file": "survey-500.npz", "seed": 0, "resolution": 0.1,
-                "risk_kappa": 2.0})
-    print(f"DEM {info['shape']} cells of {info['dx']:.1f} m x {info['dy']:.1f} m, elevations "
-          f"{info['elev'][0]:.0f}-{info['elev'][1]:.0f} m; window slope {info['slope_range'][0]:.3f}-"
-          f"{info['slope_range'][1]:.3f} m/m; workspace {extent}")
+    write_toml(
+        "terrain-sparse",
+        f"{where}: {tracks} (posterior mean)",
+        extent,
+        {"source": "measurements", "file": "survey-500.npz", "seed": 0, "resolution": 0.1},
+    )
+    write_toml(
+        "terrain-sparse-risk",
+        f"{where}: {tracks}, mean + 2 sd",
+        extent,
+        {"source": "measurements", "file": "survey-500.npz", "seed": 0, "resolution": 0.1, "risk_kappa": 2.0},
+    )
+    print(
+        f"DEM {info['shape']} cells of {info['dx']:.1f} m x {info['dy']:.1f} m, elevations "
+        f"{info['elev'][0]:.0f}-{info['elev'][1]:.0f} m; window slope {info['slope_range'][0]:.3f}-"
+        f"{info['slope_range'][1]:.3f} m/m; workspace {extent}"
+    )
 
 
 if __name__ == "__main__":

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from planner.costmap import std_on_grid
-from planner.mapsource import read_measurements
-from planner.objective import Objective
+from planner.maps.gp import std_on_grid
+from planner.maps.readers import read_measurements
+from planner.model.objective import Objective
+from planner.model.scenario import load_scenario, parse_scenario
 from planner.protocol import run_until
-from planner.scenario import load_scenario, parse_scenario
 
 
 def _plan(sc, planner: str):
@@ -61,10 +61,20 @@ def main() -> None:
         res, wall = _plan(sc, args.planner)
         j_true = true_obj.plan_metrics(start, res.controls).cost
         paths[label] = res.states[:, :2]
-        rows.append({"map": label, "J_own_map": res.cost, "J_true": j_true, "length_m": res.length,
-                     "plan_s": wall, **(extra or {})})
-        print(f"{label:<28} J(own map) {res.cost:8.3f}  J_true {j_true:8.3f}  length {res.length:6.1f} m  "
-              f"({wall:.1f} s)", flush=True)
+        rows.append(
+            {
+                "map": label,
+                "J_own_map": res.cost,
+                "J_true": j_true,
+                "length_m": res.length,
+                "plan_s": wall,
+                **(extra or {}),
+            }
+        )
+        print(
+            f"{label:<28} J(own map) {res.cost:8.3f}  J_true {j_true:8.3f}  length {res.length:6.1f} m  ({wall:.1f} s)",
+            flush=True,
+        )
 
     record("true slope raster", truth)
     record("survey 50 000 (scalable GP)", load_scenario("terrain-survey"))
@@ -78,23 +88,30 @@ def main() -> None:
         sc = sparse if kappa == 0 else _variant(sparse, kappa)
         record(f"survey 500, kappa {kappa:g}", sc)
         xy = paths[f"survey 500, kappa {kappa:g}"]
-        from planner.costmap import CostMap
+        from planner.maps.costmap import CostMap
 
         sd_along = CostMap(sd_grid, cm.extent)(xy)
-        rows[-1] |= {"kappa": kappa, "mean_sd_along": float(sd_along.mean()),
-                     "mean_distance_to_data_m": float(tree.query(xy)[0].mean())}
+        rows[-1] |= {
+            "kappa": kappa,
+            "mean_sd_along": float(sd_along.mean()),
+            "mean_distance_to_data_m": float(tree.query(xy)[0].mean()),
+        }
     ref = rows[0]["J_true"]
     for r in rows:
         r["J_true_over_reference"] = r["J_true"] / ref
     print()
-    print("| map planned on | J on own map | J on true slope | / plan on true slope | length (m) | "
-          "mean sd along path | mean distance to data (m) |")
+    print(
+        "| map planned on | J on own map | J on true slope | / plan on true slope | length (m) | "
+        "mean sd along path | mean distance to data (m) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         sd = f"{r['mean_sd_along']:.3f}" if "mean_sd_along" in r else ""
         dist = f"{r['mean_distance_to_data_m']:.2f}" if "mean_distance_to_data_m" in r else ""
-        print(f"| {r['map']} | {r['J_own_map']:.2f} | {r['J_true']:.2f} | {r['J_true_over_reference']:.3f} | "
-              f"{r['length_m']:.1f} | {sd} | {dist} |")
+        print(
+            f"| {r['map']} | {r['J_own_map']:.2f} | {r['J_true']:.2f} | {r['J_true_over_reference']:.3f} | "
+            f"{r['length_m']:.1f} | {sd} | {dist} |"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     if args.figure:
@@ -109,18 +126,22 @@ def _figure(path: str, truth, survey, sparse, data, sd_grid, paths, kappas) -> N
 
     ext = truth.costmap.extent
     fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.6), constrained_layout=True)
-    panels = [(truth.costmap.grid, "true slope (normalised) and plans", "magma"),
-              (survey.costmap.grid, "GP of the 50 000-point survey", "magma"),
-              (sd_grid, "500-point track survey: sd, risk-aware plans", "Greys")]
+    panels = [
+        (truth.costmap.grid, "true slope (normalised) and plans", "magma"),
+        (survey.costmap.grid, "GP of the 50 000-point survey", "magma"),
+        (sd_grid, "500-point track survey: sd, risk-aware plans", "Greys"),
+    ]
     for ax, (img, title, cmap) in zip(axes, panels, strict=True):
         im = ax.imshow(img, origin="lower", extent=ext, cmap=cmap, interpolation="nearest")
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("x (m)")
         fig.colorbar(im, ax=ax, shrink=0.8)
     axes[0].set_ylabel("y (m)")
-    styles = {"true slope raster": ("c", "plan on the true slope"),
-              "survey 50 000 (scalable GP)": ("w", "plan on the 50 000-point GP"),
-              "survey 500, kappa 0": ("lime", "plan on the 500-point GP (kappa 0)")}
+    styles = {
+        "true slope raster": ("c", "plan on the true slope"),
+        "survey 50 000 (scalable GP)": ("w", "plan on the 50 000-point GP"),
+        "survey 500, kappa 0": ("lime", "plan on the 500-point GP (kappa 0)"),
+    }
     for label, (color, text) in styles.items():
         xy = paths[label]
         axes[0].plot(xy[:, 0], xy[:, 1], color=color, lw=1.4, label=text)
@@ -128,7 +149,7 @@ def _figure(path: str, truth, survey, sparse, data, sd_grid, paths, kappas) -> N
     xy = paths["survey 50 000 (scalable GP)"]
     axes[1].plot(xy[:, 0], xy[:, 1], color="w", lw=1.4)
     axes[2].plot(data[:, 0], data[:, 1], ".", color="0.6", ms=1.5)
-    colors = ["#00e5ff", "#76ff03", "#ff9100", "#ff1744", "#d500f9", "#ffea00"][:len(kappas)]
+    colors = ["#00e5ff", "#76ff03", "#ff9100", "#ff1744", "#d500f9", "#ffea00"][: len(kappas)]
     for kappa, color in zip(kappas, colors, strict=True):
         xy = paths[f"survey 500, kappa {kappa:g}"]
         axes[2].plot(xy[:, 0], xy[:, 1], color=color, lw=1.4, label=f"kappa {kappa:g}")

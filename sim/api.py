@@ -1,12 +1,12 @@
 """The simulation half of the Python API: execute a plan on the MuJoCo robot and record it to Rerun.
 
-    from planner import load_scenario, plan
-    from sim import record, simulate
-    scenario = load_scenario("field.toml")
-    result = plan(scenario, "ce-rrt", runs=3, seed=0)
-    run = simulate(scenario, result)                  # closed loop; mode="open" for feed-forward only
-    run.max_position_error_m, run.rms_position_error_m, run.cost / run.plan_cost - 1
-    record("logs/field.rrd", scenario, plan=result, sim=run)
+from planner import load_scenario, plan
+from sim import record, simulate
+scenario = load_scenario("field.toml")
+result = plan(scenario, "ce-rrt", runs=3, seed=0)
+run = simulate(scenario, result)                  # closed loop; mode="open" for feed-forward only
+run.max_position_error_m, run.rms_position_error_m, run.cost / run.plan_cost - 1
+record("logs/field.rrd", scenario, plan=result, sim=run)
 """
 
 from __future__ import annotations
@@ -14,28 +14,46 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from planner.planners.base import PlanResult
+from planner.model.result import PlanResult
+from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
-from planner.scenario import Scenario
 from sim.execution.execute import Perturbation, SimResult
-from sim.execution.run import sim_summary, simulate
+from sim.execution.simulate import sim_summary, simulate
 from sim.recording.record import write_recording
 
 __all__ = ["Perturbation", "SimResult", "record", "simulate"]
 
 
-def record(path: str | os.PathLike, scenario: Scenario, plan: PlanResult | ProtocolResult | None = None,
-           sim: SimResult | None = None, *, seed: int | None = None) -> Path:
+def record(
+    path: str | os.PathLike,
+    scenario: Scenario,
+    plan: PlanResult | ProtocolResult | None = None,
+    sim: SimResult | None = None,
+    *,
+    seed: int | None = None,
+) -> Path:
     """Write one Rerun recording (.rrd) of a scenario, a plan (a PlanResult, or a ProtocolResult: its best
     run and the protocol's runs) and a simulated run; returns the path written. Any of plan and sim may be
     left out. The file appears whole or not at all."""
     protocol = plan if isinstance(plan, ProtocolResult) else None
-    best = protocol.best if protocol is not None else plan
+    best: PlanResult | None = plan.best if isinstance(plan, ProtocolResult) else plan
     summary = None
     if sim is not None:
         planner = best.planner if best is not None else "unknown"
         plan_cost = sim.plan_cost if sim.plan_cost is not None else (best.cost if best is not None else None)
-        summary = sim_summary(scenario, planner, seed if seed is not None else
-                              (protocol.trial_seed if protocol is not None else None), plan_cost, sim)
-    return write_recording(path, scenario, plan=best, protocol=protocol, sim=sim, summary=summary,
-                           running_cost=scenario.objective.running_cost)
+        summary = sim_summary(
+            scenario,
+            planner,
+            seed if seed is not None else (protocol.trial_seed if protocol is not None else None),
+            plan_cost,
+            sim,
+        )
+    return write_recording(
+        path,
+        scenario,
+        plan=best,
+        protocol=protocol,
+        sim=sim,
+        summary=summary,
+        running_cost=scenario.objective.running_cost,
+    )

@@ -20,6 +20,7 @@ def constant_map_dict(tmp_path):
     """Scenario dict on a constant raster map C_map = 0.5 (bilinear, not normalised), no obstacles."""
     path = tmp_path / "const.npy"
     np.save(path, np.full((21, 21), 0.5))
-    data = scenario_dict(obstacles=None, costmap={"source": "raster", "file": str(path),
-                                                  "interpolation": "bilinear", "normalize": False})
+    data = scenario_dict(
+        obstacles=None, costmap={"source": "raster", "file": str(path), "interpolation": "bilinear", "normalize": False}
+    )
     return data

@@ -18,11 +18,11 @@ def exit_child(conn, *args) -> None:
 
 def crash_after_first_solution(conn, payload, planner, deadline_wall, seed, params) -> None:
     """The real solver, which dies right after streaming its first solution (an OMPL crash mid-run)."""
-    from planner.planners.ompl_worker import _solve
+    from planner.planners.ompl.worker import solve
 
     def send(message) -> None:
         conn.send(message)
         os._exit(9)
 
-    _solve(payload, planner, deadline_wall, seed, params, send=send)
+    solve(payload, planner, deadline_wall, seed, params, send=send)
     os._exit(9)

@@ -23,7 +23,7 @@ def scenario_dict(**overrides) -> dict:
 
 def cut_down(builtin: str, name: str, goal: dict, start: dict | None = None):
     """A built-in scenario with another start and goal (a short trip, quick for every planner)."""
-    from planner.scenario import load_scenario, parse_scenario
+    from planner.model.scenario import load_scenario, parse_scenario
 
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in load_scenario(builtin).raw.items()}
     data["name"] = name

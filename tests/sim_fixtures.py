@@ -1,4 +1,4 @@
-"""Synthetic worlds and plans for the MuJoCo execution tests (on planner.world's geometry)."""
+"""Synthetic worlds and plans for the MuJoCo execution tests (on planner.model.world's geometry)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.world import CircleObstacle, RectObstacle, Workspace, World
+from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from sim.execution.execute import SimResult, execute, plan_cost, reference_rollout
 
 SPEED_MPS = 2.0
@@ -55,9 +55,7 @@ def circle_plan(turns: float = 5.0, exit_s: float = 10.0) -> tuple[tuple[float, 
     return (0.0, -10.0, 0.0), np.concatenate([np.full(n_circle, U_MAX_RAD_S), np.zeros(n_exit)])
 
 
-def random_smooth_plan(
-    duration_s: float = 45.0, seed: int = 7
-) -> tuple[tuple[float, float, float], np.ndarray]:
+def random_smooth_plan(duration_s: float = 45.0, seed: int = 7) -> tuple[tuple[float, float, float], np.ndarray]:
     """Seeded random-smooth control sequence: low-pass-filtered noise, saturated at
     U_MAX, plus a small heading-hold term so it wanders but stays inside the world
     (it is rolled out once and regenerated with the next seed if it leaves the
@@ -109,9 +107,7 @@ def plan_case(name: str) -> tuple[tuple[float, float, float], np.ndarray, tuple[
     the goal disk (sim.execution.execute.plan_cost, 1 ms trapezoid)."""
     start, controls = PLANS[name]()
     goal = plan_end(start, controls)
-    j_plan, _ = plan_cost(
-        running_cost, start, controls, TS_S, SPEED_MPS, goal=goal, goal_radius=GOAL_RADIUS_M
-    )
+    j_plan, _ = plan_cost(running_cost, start, controls, TS_S, SPEED_MPS, goal=goal, goal_radius=GOAL_RADIUS_M)
     return start, controls, goal, j_plan
 
 
@@ -120,8 +116,15 @@ def nominal_run(name: str, mode: str) -> SimResult:
     """Unperturbed execution of a named plan in ``synthetic_world()`` (cached)."""
     start, controls, goal, _ = plan_case(name)
     return execute(
-        synthetic_world(), running_cost, start, controls, TS_S, SPEED_MPS,
-        goal=goal, goal_radius=GOAL_RADIUS_M, mode=mode,
+        synthetic_world(),
+        running_cost,
+        start,
+        controls,
+        TS_S,
+        SPEED_MPS,
+        goal=goal,
+        goal_radius=GOAL_RADIUS_M,
+        mode=mode,
     )
 
 

@@ -1,4 +1,4 @@
-"""The anytime planners (``budget_use = "anytime"``): the contract of :mod:`planner.anytime` (one long run's
+"""The anytime planners (``budget_use = "anytime"``): the contract of :mod:`planner.methods.anytime` (one long run's
 curve is what every shorter budget returns), their curves, their plans, and the route signature they use.
 
 The contract is checked under a deterministic clock (every reading advances it by 1 ms), so that the
@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
+from planner.methods.budget import Budget
+from planner.model.routes import route_signature
+from planner.model.scenario import load_scenario, parse_scenario
 from planner.planners import make_planner, planner_names
-from planner.planners.base import Budget, budget_use
-from planner.routes import route_signature
-from planner.scenario import load_scenario, parse_scenario
+from planner.planners.base import budget_use
 
 # The OMPL peers are anytime too, but OMPL stamps their curves with its own wall clock, which no injected
 # clock reaches: they are checked in tests/test_ompl_peers.py.
@@ -46,8 +47,10 @@ def tiny():
 @pytest.fixture(scope="module")
 def long_runs(tiny):
     """One run of each anytime planner with a budget (under the step clock) that no phase reaches."""
-    return {name: make_planner(name).plan(tiny, np.random.default_rng(0), Budget(1e6, clock=StepClock()))
-            for name in ANYTIME}
+    return {
+        name: make_planner(name).plan(tiny, np.random.default_rng(0), Budget(1e6, clock=StepClock()))
+        for name in ANYTIME
+    }
 
 
 def test_the_new_planners_are_registered_as_anytime():
@@ -81,9 +84,10 @@ def test_a_shorter_budget_returns_the_long_runs_curve(name, tiny, long_runs):
 
 @pytest.mark.parametrize("name", ANYTIME)
 def test_curve_is_decreasing_and_stamped_within_the_budget(name, tiny, long_runs):
-    for result, limit in ((long_runs[name], 1e6),
-                          (make_planner(name).plan(tiny, np.random.default_rng(1), Budget(0.8, clock=StepClock())),
-                           0.8)):
+    for result, limit in (
+        (long_runs[name], 1e6),
+        (make_planner(name).plan(tiny, np.random.default_rng(1), Budget(0.8, clock=StepClock())), 0.8),
+    ):
         curve = np.array(result.stats["anytime"], dtype=float).reshape(-1, 2)
         plans = result.extras["anytime_controls"]
         assert len(plans) == len(curve)
@@ -115,7 +119,7 @@ def test_feasible_plan_on_an_obstacle_scenario_within_a_modest_budget(name, budg
     assert r.success and r.feasible
     m = sc.objective.plan_metrics(np.array(sc.start), r.controls)
     assert m.feasible and m.reached_goal and r.cost == pytest.approx(m.cost, rel=1e-12)
-    from planner.reference import cost_to_go
+    from planner.methods.fields import cost_to_go
 
     field = cost_to_go(sc, 0.2)  # heading-free and 0.2 m: up to ~1.2 % above the converged bound near zones
     bound = float(field.at_xy(np.array(sc.start[0]), np.array(sc.start[1])))

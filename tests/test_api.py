@@ -10,9 +10,9 @@ from scenario_helpers import scenario_dict
 import costaware as ca
 import planner
 import sim
-from planner.planners.base import PlanResult
+from planner.model.result import PlanResult
+from planner.model.scenario import Scenario, parse_scenario
 from planner.protocol import ProtocolResult
-from planner.scenario import Scenario, parse_scenario
 from sim.execution.execute import SimResult
 from sim.recording import logs
 
@@ -45,15 +45,18 @@ def test_plan_takes_budget_and_planner_from_the_scenario(small):
     assert result.planner == "b-rrt" and len(result.runs) == 1 and result.trial_seed == 2
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"deadline": 1.0, "runs": 1}, "not both"),
-    ({"deadline": float("inf")}, "deadline"),
-    ({"deadline": 0.0}, "deadline"),
-    ({"runs": 0}, "runs"),
-    ({"runs": 1.5}, "runs"),
-    ({"runs": 1, "planner": "no-such-planner"}, "no-such-planner"),
-    ({"runs": 1, "params": {"no_such_param": 1}}, "no_such_param"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"deadline": 1.0, "runs": 1}, "not both"),
+        ({"deadline": float("inf")}, "deadline"),
+        ({"deadline": 0.0}, "deadline"),
+        ({"runs": 0}, "runs"),
+        ({"runs": 1.5}, "runs"),
+        ({"runs": 1, "planner": "no-such-planner"}, "no-such-planner"),
+        ({"runs": 1, "params": {"no_such_param": 1}}, "no_such_param"),
+    ],
+)
 def test_plan_refuses_bad_arguments_in_one_line(small, kwargs, message):
     kwargs = {"planner": "b-rrt"} | kwargs
     with pytest.raises(ValueError, match=message) as err:

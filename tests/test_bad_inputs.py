@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner.scenario import _dump_toml, load_scenario
+from planner.model.scenario import _dump_toml, load_scenario
 from sim.app.bench.sweep import SCHEMA
 from sim.app.cli import main
 
@@ -51,15 +51,26 @@ def files(tmp_path_factory) -> dict[str, str]:
     f["file"] = str(d / "plain.txt")
     big = {"xmin": 0.0, "xmax": 10000.0, "ymin": 0.0, "ymax": 10000.0}
     scen = {
-        "seed": _with("costmap", seed=-1), "planner_name": {"planner": {"name": "nope"}},
-        "deadline": {"planner": {"deadline_s": -1.0}}, "runs": {"planner": {"runs": 0}},
-        "pseed": {"planner": {"seed": -3}}, "ts_long": {"robot": {"ts": 1e9}}, "ts_short": {"robot": {"ts": 1e-5}},
-        "limit_neg": {"limits": {"grid_nodes": -1.0}}, "limit_typo": {"limits": {"grid_node": 1e9}},
-        "huge": {"workspace": big, "start": {"x": 5.0, "y": 5.0, "theta": 0.0},
-                 "goal": {"x": 9995.0, "y": 9995.0, "radius": 1.0}, "obstacles": None},
-        "fine": _with("costmap", resolution=1e-5), "spacing": _with("costmap", site_spacing=0.001),
+        "seed": _with("costmap", seed=-1),
+        "planner_name": {"planner": {"name": "nope"}},
+        "deadline": {"planner": {"deadline_s": -1.0}},
+        "runs": {"planner": {"runs": 0}},
+        "pseed": {"planner": {"seed": -3}},
+        "ts_long": {"robot": {"ts": 1e9}},
+        "ts_short": {"robot": {"ts": 1e-5}},
+        "limit_neg": {"limits": {"grid_nodes": -1.0}},
+        "limit_typo": {"limits": {"grid_node": 1e9}},
+        "huge": {
+            "workspace": big,
+            "start": {"x": 5.0, "y": 5.0, "theta": 0.0},
+            "goal": {"x": 9995.0, "y": 9995.0, "radius": 1.0},
+            "obstacles": None,
+        },
+        "fine": _with("costmap", resolution=1e-5),
+        "spacing": _with("costmap", site_spacing=0.001),
         "sites": _with("costmap", sites="random", n_sites=200000),
-        "fmm": {"limits": {"fmm_nodes": 1000.0}}, "zone": {"zone": {"radius": 0.05}},
+        "fmm": {"limits": {"fmm_nodes": 1000.0}},
+        "zone": {"zone": {"radius": 0.05}},
         "npy": {"costmap": {"source": "raster", "file": str(d / "text.npy")}},
         "csv": {"costmap": {"source": "measurements", "file": str(d / "same.csv")}},
         "cm_fifo": {"costmap": {"source": "measurements", "file": f["fifo"]}},
@@ -105,8 +116,22 @@ def files(tmp_path_factory) -> dict[str, str]:
     return f
 
 
-_SWEEP = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--trials", "1",
-          "--no-sim", "--no-reference", "--workers", "1"]
+_SWEEP = [
+    "bench",
+    "paper",
+    "--scenarios",
+    "smooth-1",
+    "--planners",
+    "b-rrt",
+    "--runs",
+    "1",
+    "--trials",
+    "1",
+    "--no-sim",
+    "--no-reference",
+    "--workers",
+    "1",
+]
 
 # (id, argv with {placeholders} for the files fixture, texts the one line must contain)
 BAD = [
@@ -140,18 +165,33 @@ BAD = [
     ("--param abc", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=abc"], ["--param n_samples"]),
     ("--param 0", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=0"], ["--param n_samples", ">= 1"]),
     ("--param -5", ["plan", "smooth-1", "--planner", "cepp", "--param", "n_samples=-5"], ["--param n_samples"]),
-    ("--param 2.5", ["plan", "smooth-1", "--planner", "b-rrt", "--param", "max_extensions=2.5"],
-     ["--param max_extensions", "integer"]),
-    ("--param range", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "goal_bias=1.5"],
-     ["--param goal_bias", "[0, 1]"]),
-    ("--param bool", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "connect_goal=1"],
-     ["--param connect_goal", "true or false"]),
-    ("--param choice", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "elite_key=best"],
-     ["--param elite_key", "mean_cost"]),
+    (
+        "--param 2.5",
+        ["plan", "smooth-1", "--planner", "b-rrt", "--param", "max_extensions=2.5"],
+        ["--param max_extensions", "integer"],
+    ),
+    (
+        "--param range",
+        ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "goal_bias=1.5"],
+        ["--param goal_bias", "[0, 1]"],
+    ),
+    (
+        "--param bool",
+        ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "connect_goal=1"],
+        ["--param connect_goal", "true or false"],
+    ),
+    (
+        "--param choice",
+        ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "elite_key=best"],
+        ["--param elite_key", "mean_cost"],
+    ),
     ("--param pair", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "d_init=[2,1]"], ["--param d_init"]),
     ("--param unknown", ["plan", "smooth-1", "--param", "bogus=1"], ["--param bogus", "unknown parameter"]),
-    ("--param refine", ["plan", "smooth-1", "--planner", "ce-rrt-refined", "--param", "refine_scale_bounds=[1.2,2]"],
-     ["--param refine_scale_bounds"]),
+    (
+        "--param refine",
+        ["plan", "smooth-1", "--planner", "ce-rrt-refined", "--param", "refine_scale_bounds=[1.2,2]"],
+        ["--param refine_scale_bounds"],
+    ),
     ("--planner empty", ["plan", "smooth-1", "--planner", "", "--runs", "1"], ["--planner", "empty"]),
     ("--planner unknown", ["plan", "smooth-1", "--planner", "nope"], ["--planner", "unknown planner"]),
     ("--deadline inf", ["plan", "smooth-1", "--deadline", "inf"], ["--deadline", "finite"]),
@@ -159,43 +199,85 @@ BAD = [
     ("--deadline 0", ["plan", "smooth-1", "--deadline", "0"], ["--deadline"]),
     ("--runs 0", ["plan", "smooth-1", "--runs", "0"], ["--runs", ">= 1"]),
     ("--out directory", ["plan", "smooth-1", "--runs", "1", "--out", "{dir}"], ["--out", "is a directory"]),
-    ("--out missing folder", ["plan", "smooth-1", "--runs", "1", "--out", "{missing}/p.json"],
-     ["--out", "does not exist"]),
+    (
+        "--out missing folder",
+        ["plan", "smooth-1", "--runs", "1", "--out", "{missing}/p.json"],
+        ["--out", "does not exist"],
+    ),
     ("--out read-only", ["plan", "smooth-1", "--runs", "1", "--out", "{readonly}/p.json"], ["--out", "cannot write"]),
     ("--rrd directory", ["plan", "smooth-1", "--runs", "1", "--rrd", "{dir}"], ["--rrd", "is a directory"]),
-    ("lattice keys", ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "cell_size=0.01"],
-     ["cell_size", "limits.lattice_keys"]),
-    ("CE batch", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=10000000"],
-     ["n_samples", "limits.batch_nodes"]),
-    ("lattice batch", ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "durations=[100000]"],
-     ["durations", "limits.batch_nodes"]),
+    (
+        "lattice keys",
+        ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "cell_size=0.01"],
+        ["cell_size", "limits.lattice_keys"],
+    ),
+    (
+        "CE batch",
+        ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=10000000"],
+        ["n_samples", "limits.batch_nodes"],
+    ),
+    (
+        "lattice batch",
+        ["plan", "smooth-1", "--planner", "lattice-astar", "--param", "durations=[100000]"],
+        ["durations", "limits.batch_nodes"],
+    ),
     # sim
     ("sim --seed", ["sim", "smooth-1", "--seed", "-5", "--runs", "1"], ["--seed"]),
-    ("sim plan of another scenario", ["sim", "smooth-1", "--plan", "{other_plan}", "--no-rrd"],
-     ["other.json", "scenario", "'paper-1'"]),
+    (
+        "sim plan of another scenario",
+        ["sim", "smooth-1", "--plan", "{other_plan}", "--no-rrd"],
+        ["other.json", "scenario", "'paper-1'"],
+    ),
     ("sim edited controls", ["sim", "smooth-1", "--plan", "{edited_plan}", "--no-rrd"], ["edited.json", "u", "edited"]),
     ("sim plan FIFO", ["sim", "smooth-1", "--plan", "{fifo}", "--no-rrd"], ["fifo.json", "FIFO"]),
     ("sim plan directory", ["sim", "smooth-1", "--plan", "{dir}", "--no-rrd"], ["adir", "directory"]),
     ("sim plan broken link", ["sim", "smooth-1", "--plan", "{broken}", "--no-rrd"], ["broken.json", "broken"]),
-    ("wheel_radius_mismatch", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb",
-                               "wheel_radius_mismatch=-1"], ["--perturb wheel_radius_mismatch", "> -1"]),
-    ("payload NaN", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=NaN"],
-     ["--perturb payload_kg", "finite"]),
-    ("payload negative", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=-100"],
-     ["--perturb payload_kg", ">= 0"]),
-    ("friction negative", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "floor_friction_scale=-1"],
-     ["--perturb floor_friction_scale"]),
-    ("offset outside", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "offset_x_m=1e6"],
-     ["--perturb offset_x_m", "outside the workspace"]),
-    ("wheel too large", ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "wheel_radius_mismatch=1e6"],
-     ["--perturb wheel_radius_mismatch", "zone_radius"]),
-    ("zone narrower than the robot", ["sim", "{sc_zone}", "--runs", "1", "--planner", "b-rrt", "--no-rrd"],
-     ["zone.radius", "footprint"]),
+    (
+        "wheel_radius_mismatch",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "wheel_radius_mismatch=-1"],
+        ["--perturb wheel_radius_mismatch", "> -1"],
+    ),
+    (
+        "payload NaN",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=NaN"],
+        ["--perturb payload_kg", "finite"],
+    ),
+    (
+        "payload negative",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=-100"],
+        ["--perturb payload_kg", ">= 0"],
+    ),
+    (
+        "friction negative",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "floor_friction_scale=-1"],
+        ["--perturb floor_friction_scale"],
+    ),
+    (
+        "offset outside",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "offset_x_m=1e6"],
+        ["--perturb offset_x_m", "outside the workspace"],
+    ),
+    (
+        "wheel too large",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "wheel_radius_mismatch=1e6"],
+        ["--perturb wheel_radius_mismatch", "zone_radius"],
+    ),
+    (
+        "zone narrower than the robot",
+        ["sim", "{sc_zone}", "--runs", "1", "--planner", "b-rrt", "--no-rrd"],
+        ["zone.radius", "footprint"],
+    ),
     ("sim --rrd directory", ["sim", "smooth-1", "--plan", "{plan}", "--rrd", "{dir}"], ["--rrd", "is a directory"]),
-    ("sim --logs-dir file", ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{file}"],
-     ["--logs-dir", "not a folder"]),
-    ("sim --logs-dir read-only", ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{readonly}/logs"],
-     ["--logs-dir", "cannot create"]),
+    (
+        "sim --logs-dir file",
+        ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{file}"],
+        ["--logs-dir", "not a folder"],
+    ),
+    (
+        "sim --logs-dir read-only",
+        ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{readonly}/logs"],
+        ["--logs-dir", "cannot create"],
+    ),
     ("sim model --out directory", ["sim", "model", "smooth-1", "--out", "{dir}"], ["--out", "is a directory"]),
     ("export --out directory", ["scenario", "export", "smooth-1", "--out", "{dir}"], ["--out", "is a directory"]),
     # logs
@@ -270,7 +352,7 @@ def test_help_lists_no_suppressed_entry(capsys):
 
 def test_scenario_limits_can_be_raised(tmp_path):
     """A refused size passes once the scenario's [limits] table allows it (the message says which key)."""
-    from planner.scenario import ScenarioError, parse_scenario
+    from planner.model.scenario import ScenarioError, parse_scenario
 
     data = scenario_dict(costmap={"source": "gp-prior", "seed": 3, "length_scale2": 5.0, "site_spacing": 0.005})
     with pytest.raises(ScenarioError, match="limits.gp_lattice_axis"):

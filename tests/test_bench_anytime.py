@@ -20,7 +20,7 @@ from sim.app.cli import main
 @pytest.fixture(scope="module")
 def tiny_toml(tmp_path_factory):
     """A 20 m workspace with one obstacle: a lower bound in a fraction of a second."""
-    from planner.scenario import parse_scenario
+    from planner.model.scenario import parse_scenario
 
     sc = parse_scenario(scenario_dict(name="tiny"), "tiny")
     path = tmp_path_factory.mktemp("tiny") / "tiny.toml"
@@ -44,7 +44,7 @@ def test_every_registered_planner_declares_a_known_budget_use():
         assert budget_use(make_planner(name)) in BUDGET_USES
     assert budget_use(make_planner("ce-rrt-refined")) == "schedules"
     assert budget_use(make_planner("lattice-astar")) == "stops"
-    assert budget_use(make_planner("lattice-astar", refine=True)) == "schedules"
+    assert budget_use(make_planner("lattice-astar-refined")) == "schedules"
 
 
 def test_tasks_follow_the_declared_budget_use():
@@ -60,11 +60,10 @@ def test_tasks_follow_the_declared_budget_use():
         plan_tasks(["smooth-1"], ["no-such-planner"], [1], [0])
 
 
-@pytest.mark.parametrize("name", sorted(n for n in planner_names()
-                                        if budget_use(make_planner(n)) == "stops"))
+@pytest.mark.parametrize("name", sorted(n for n in planner_names() if budget_use(make_planner(n)) == "stops"))
 def test_stops_shortcut_equals_a_separate_trial(name):
     """For "stops" planners, the best run ended by t in a long trial is what a trial with deadline t returns."""
-    from planner.scenario import parse_scenario
+    from planner.model.scenario import parse_scenario
 
     tiny = parse_scenario(scenario_dict(name="tiny"), "tiny")
     runs = 2 if name.startswith("lattice") else 3
@@ -81,10 +80,30 @@ def test_stops_shortcut_equals_a_separate_trial(name):
 def test_summary_counts_successes_and_routes():
     rows = []
     for seed, (cost, route) in enumerate([(10.0, "(1,)"), (11.0, "(0,)"), (None, None)]):
-        rows.append({"scenario": "s", "planner": "p", "seed": seed, "budget_s": 1.0, "cost": cost,
-                     "ratio": None if cost is None else cost / 9.0, "route": route, "load_avg_1min": 1.0})
-    rows.append({"scenario": "s", "planner": "q", "seed": 0, "budget_s": 1.0, "cost": 10.5, "ratio": 10.5 / 9,
-                 "route": "(1,)", "load_avg_1min": 1.5})
+        rows.append(
+            {
+                "scenario": "s",
+                "planner": "p",
+                "seed": seed,
+                "budget_s": 1.0,
+                "cost": cost,
+                "ratio": None if cost is None else cost / 9.0,
+                "route": route,
+                "load_avg_1min": 1.0,
+            }
+        )
+    rows.append(
+        {
+            "scenario": "s",
+            "planner": "q",
+            "seed": 0,
+            "budget_s": 1.0,
+            "cost": 10.5,
+            "ratio": 10.5 / 9,
+            "route": "(1,)",
+            "load_avg_1min": 1.5,
+        }
+    )
     summary = summarize(rows)
     cell = {c["planner"]: c for c in summary["cells"]}
     assert cell["p"]["successes"] == 2 and cell["p"]["seeds"] == 3
@@ -115,8 +134,20 @@ def test_run_task_anytime_peer_uses_its_curve(tiny_toml):
 
 def test_cli_campaign_resume_and_bad_input(tiny_toml, tmp_path, capsys):
     out = tmp_path / "any"
-    args = ["bench", "anytime", "--scenarios", tiny_toml, "--planners", "ce-rrt,ce-rrt-refined",
-            "--budgets", "0.3,0.6", "--seeds", "1", "--out", str(out)]
+    args = [
+        "bench",
+        "anytime",
+        "--scenarios",
+        tiny_toml,
+        "--planners",
+        "ce-rrt,ce-rrt-refined",
+        "--budgets",
+        "0.3,0.6",
+        "--seeds",
+        "1",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert len(rows) == 4 and {r["planner"] for r in rows} == {"ce-rrt", "ce-rrt-refined"}
@@ -125,8 +156,12 @@ def test_cli_campaign_resume_and_bad_input(tiny_toml, tmp_path, capsys):
     assert (out / "summary.json").is_file() and (out / "plots" / "overview.png").is_file()
     assert main([*args, "--resume"]) == 0
     assert "0 tasks run, 3 already done" in capsys.readouterr().out
-    for bad, word in ((["--planners", "nope"], "--planners"), (["--budgets", "0,-1"], "--budgets"),
-                      (["--seeds", "0"], "--seeds"), ([], "already holds")):
+    for bad, word in (
+        (["--planners", "nope"], "--planners"),
+        (["--budgets", "0,-1"], "--budgets"),
+        (["--seeds", "0"], "--seeds"),
+        ([], "already holds"),
+    ):
         capsys.readouterr()
         assert main([*args, *bad]) == 2
         err = capsys.readouterr().err

@@ -21,8 +21,8 @@ import sqlite3
 
 import pytest
 
-from sim.app.bench.report import _margin, bench_report, load_tables
-from sim.app.bench.sweep import SweepConfig, _store, _write_meta, open_results
+from sim.app.bench.report import bench_report, load_tables, margin
+from sim.app.bench.sweep import SweepConfig, open_results, store_task, write_meta
 
 FREE = ["paper-1", "paper-2"]
 OBST = ["paper-1-obstacles", "paper-2-obstacles"]
@@ -53,28 +53,57 @@ def synthetic(tmp_path_factory):
     out = tmp_path_factory.mktemp("synthetic")
     cfg = SweepConfig(scenarios=tuple(FREE + OBST), planners=tuple(PLANNERS), deadlines=(1.0, 2.0), trials=2)
     conn = open_results(out / "results.sqlite")
-    _write_meta(conn, cfg, resume=False)
+    write_meta(conn, cfg, resume=False)
     for s in FREE + OBST:
         i = (FREE + OBST).index(s) % 2
         j, m, lb = REF[i]
-        _store(conn, {"kind": "reference", "scenario": s, "has_obstacles": int(s in OBST), "lower_bound": lb,
-                      "lower_bound_rule": "converged", "ref_planner": "lattice-astar", "ref_success": 1,
-                      "ref_cost": j, "ref_mean_cost": m, "ref_length": 2.0 * j / m, "ref_duration": j / m,
-                      "ref_controls": json.dumps([0.0] * 5)}, cfg)
+        store_task(
+            conn,
+            {
+                "kind": "reference",
+                "scenario": s,
+                "has_obstacles": int(s in OBST),
+                "lower_bound": lb,
+                "lower_bound_rule": "converged",
+                "ref_planner": "lattice-astar",
+                "ref_success": 1,
+                "ref_cost": j,
+                "ref_mean_cost": m,
+                "ref_length": 2.0 * j / m,
+                "ref_duration": j / m,
+                "ref_controls": json.dumps([0.0] * 5),
+            },
+            cfg,
+        )
         for p in PLANNERS:
             for t in range(2):
                 runs = _runs(s, p, t)
                 ok = [r for r in runs if r[3]]
                 best = min(ok, key=lambda r: r[5]) if ok else None
-                row = {"kind": "trial", "scenario": s, "planner": p, "trial": t, "seed": t, "horizon_s": 2.0,
-                       "has_obstacles": int(s in OBST), "runs": runs, "n_runs": 3, "n_success": len(ok),
-                       "n_unfinished": 1, "wall_s": 2.3}
+                row = {
+                    "kind": "trial",
+                    "scenario": s,
+                    "planner": p,
+                    "trial": t,
+                    "seed": t,
+                    "horizon_s": 2.0,
+                    "has_obstacles": int(s in OBST),
+                    "runs": runs,
+                    "n_runs": 3,
+                    "n_success": len(ok),
+                    "n_unfinished": 1,
+                    "wall_s": 2.3,
+                }
                 if best:
-                    row.update(best_index=best[0], best_cost=best[4], best_mean_cost=best[5],
-                               best_controls=json.dumps([0.1] * 8))
+                    row.update(
+                        best_index=best[0],
+                        best_cost=best[4],
+                        best_mean_cost=best[5],
+                        best_controls=json.dumps([0.1] * 8),
+                    )
                 if p == "cepp" and t == 0:
                     row.update(failure_index=0, failure_controls=json.dumps([0.2] * 8))
-                _store(conn, row, cfg)
+                store_task(conn, row, cfg)
     conn.close()
     return out
 
@@ -126,8 +155,14 @@ def test_table_four_separates_finished_successful_and_cut_off_runs(synthetic):
     assert (ce["finished"], ce["successes"], ce["cut_off"], ce["success_rate"]) == (8, 8, 4, 1.0)
     assert (ca["finished"], ca["successes"], ca["cut_off"]) == (8, 6, 4) and ca["success_rate"] == 0.75
     assert (cepp["finished"], cepp["successes"], cepp["cut_off"]) == (8, 2, 4) and cepp["success_rate"] == 0.25
-    assert t4["cepp"]["paper-1-obstacles"] == {"trials": 2, "started": 6, "finished": 4, "successes": 1,
-                                               "cut_off": 2, "success_rate": 0.25}
+    assert t4["cepp"]["paper-1-obstacles"] == {
+        "trials": 2,
+        "started": 6,
+        "finished": 4,
+        "successes": 1,
+        "cut_off": 2,
+        "success_rate": 0.25,
+    }
     assert set(load_tables(synthetic, floors=False)["table4_free"]) == set(PLANNERS)
 
 
@@ -141,14 +176,17 @@ def test_ordering_per_scenario_with_margins(synthetic):
     m = chain["margins"][0]  # CA-RRT 0.46 vs CE-RRT 0.41; 2 trials each: too few for a standard error
     assert m["rel"] == pytest.approx(0.05 / 0.46) and math.isnan(m["z"])
     three = {"mean": 0.46, "std": 0.02, "n": 3}
-    m = _margin({"mean": 0.41, "std": 0.01, "n": 3}, three)
+    m = margin({"mean": 0.41, "std": 0.01, "n": 3}, three)
     assert m["holds"] and m["z"] == pytest.approx(0.05 / math.sqrt(0.0001 / 3 + 0.0004 / 3))
     # J takes each trial's lowest-J run: B-RRT's run 0 (J 35, 37 on paper-1), not its best-J / T run (36, 38)
     jcell = od["cells"]["min_cost"]["2s"]["paper-1"]["planners"]
     assert jcell["b-rrt"]["mean"] == pytest.approx(36.0) and jcell["ce-rrt"]["mean"] == pytest.approx(34.0)
     tb = load_tables(synthetic, floors=False)
-    assert [r["best_cost"] for r in tb["results"] if r["scenario"] == "paper-1" and r["planner"] == "b-rrt"
-            and r["budget"] == "2s"] == [36.0, 38.0]
+    assert [
+        r["best_cost"]
+        for r in tb["results"]
+        if r["scenario"] == "paper-1" and r["planner"] == "b-rrt" and r["budget"] == "2s"
+    ] == [36.0, 38.0]
     # by J, CE-RRT (33 + ...) is above CA-RRT (32 + ...) everywhere: the chain fails in all 4 cells
     summary = {tuple(s["claim"]): (s["holds"], s["evaluated"]) for s in od["summary"]["min_cost"]}
     assert summary[(("ce-rrt", "ca-rrt"), ("ca-rrt", "b-rrt"))] == (0, 4)
@@ -162,13 +200,26 @@ def test_report_markdown_and_five_small_figures(synthetic):
     pytest.importorskip("matplotlib")
     rep = bench_report(synthetic)
     md = (synthetic / "report.md").read_text()
-    for needle in ("0.5400 ± 0.0707 (2/4)", "Table I-paired", "Table III-mean", "cut off",
-                   "success rate", "75 %", "**no**", "J / T floor", "not with a J / T optimum",
-                   "costaware bench paper --scenarios paper-1,paper-2,paper-1-obstacles,paper-2-obstacles"):
+    for needle in (
+        "0.5400 ± 0.0707 (2/4)",
+        "Table I-paired",
+        "Table III-mean",
+        "cut off",
+        "success rate",
+        "75 %",
+        "**no**",
+        "J / T floor",
+        "not with a J / T optimum",
+        "costaware bench paper --scenarios paper-1,paper-2,paper-1-obstacles,paper-2-obstacles",
+    ):
         assert needle in md, needle
     assert [p.rsplit("/", 1)[1] for p in rep["figures"]] == [
-        "fig1_maps_free.png", "fig2_cost_vs_deadline_free.png", "fig3_maps_obstacles.png",
-        "fig4_cepp_failures.png", "fig5_cost_vs_deadline_obstacles.png"]
+        "fig1_maps_free.png",
+        "fig2_cost_vs_deadline_free.png",
+        "fig3_maps_obstacles.png",
+        "fig4_cepp_failures.png",
+        "fig5_cost_vs_deadline_obstacles.png",
+    ]
     for f in rep["figures"]:
         size = (synthetic / f.rsplit("/", 1)[1]).stat().st_size
         assert 2_000 < size < 200_000, (f, size)
@@ -180,8 +231,10 @@ def test_report_markdown_and_five_small_figures(synthetic):
 def test_results_file_rows_are_what_the_tables_read(synthetic):
     conn = sqlite3.connect(str(synthetic / "results.sqlite"))
     try:
-        rows = conn.execute("SELECT budget, n_runs, n_success, n_unfinished FROM results WHERE scenario = "
-                            "'paper-1-obstacles' AND planner = 'ca-rrt' AND trial = 1 ORDER BY deadline_s").fetchall()
+        rows = conn.execute(
+            "SELECT budget, n_runs, n_success, n_unfinished FROM results WHERE scenario = "
+            "'paper-1-obstacles' AND planner = 'ca-rrt' AND trial = 1 ORDER BY deadline_s"
+        ).fetchall()
     finally:
         conn.close()
     assert rows == [("1s", 2, 0, 1), ("2s", 3, 1, 1)]
@@ -193,8 +246,9 @@ def test_loiter_check_inserts_closed_loops_that_lower_j_over_t():
 
     from sim.app.bench.report import loiter_check
 
-    sc = cut_down("paper-1", "loiter", goal={"x": -20.0, "y": 0.0, "radius": 1.0},
-                  start={"x": -30.0, "y": 0.0, "theta": 0.0})
+    sc = cut_down(
+        "paper-1", "loiter", goal={"x": -20.0, "y": 0.0, "radius": 1.0}, start={"x": -30.0, "y": 0.0, "theta": 0.0}
+    )
     u = np.zeros(46)  # 9.2 m straight east, ending 0.8 m from the goal
     assert sc.objective.plan_metrics(np.array(sc.start), u).reached_goal
     lo = loiter_check(sc, u, loops=10)

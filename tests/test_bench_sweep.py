@@ -63,8 +63,19 @@ def test_tiny_sweep_end_to_end_and_report(tmp_path):
 
     rep = bench_report(out)
     md = (out / "report.md").read_text()
-    for needle in ("Table I:", "Table II:", "Table III:", "Table III-mean", "Table IV", "MuJoCo",
-                   "reference (lattice A*)", "| B-RRT |", "| CA-RRT |", "finished runs", "cut off"):
+    for needle in (
+        "Table I:",
+        "Table II:",
+        "Table III:",
+        "Table III-mean",
+        "Table IV",
+        "MuJoCo",
+        "reference (lattice A*)",
+        "| B-RRT |",
+        "| CA-RRT |",
+        "finished runs",
+        "cut off",
+    ):
         assert needle in md, needle
     assert (out / "fig1_maps_free.png").stat().st_size > 0
     assert (out / "fig3_maps_obstacles.png").stat().st_size > 0
@@ -85,8 +96,9 @@ def test_tiny_sweep_end_to_end_and_report(tmp_path):
 
 def test_resume_skips_finished_trials(tmp_path):
     out = tmp_path / "r"
-    kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, progress=False, simulate=False,
-              reference=False)
+    kw = dict(
+        scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, progress=False, simulate=False, reference=False
+    )
     first = bench_paper(out, max_tasks=2, **kw)  # an "interrupted" sweep: 2 of 4 trials done
     assert first["ran"] == 2
     before = _rows(out / RESULTS_NAME, "SELECT scenario, planner, trial, finished_at, wall_s FROM trials")
@@ -101,8 +113,11 @@ def test_resume_skips_finished_trials(tmp_path):
 
 
 def _results(path):
-    return _rows(path, "SELECT scenario, planner, trial, seed, n_runs, n_success, best_index, best_cost, "
-                       "best_mean_cost FROM trials ORDER BY scenario, planner, trial")
+    return _rows(
+        path,
+        "SELECT scenario, planner, trial, seed, n_runs, n_success, best_index, best_cost, "
+        "best_mean_cost FROM trials ORDER BY scenario, planner, trial",
+    )
 
 
 def test_dask_matches_local(tmp_path):
@@ -111,8 +126,9 @@ def test_dask_matches_local(tmp_path):
 
     kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=2, progress=False, simulate=False, reference=False)
     bench_paper(tmp_path / "local", workers=1, **kw)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         bench_paper(tmp_path / "dask", scheduler=cluster.scheduler_address, **kw)  # as --scheduler tcp://...
     local, dask = _results(tmp_path / "local" / RESULTS_NAME), _results(tmp_path / "dask" / RESULTS_NAME)
@@ -131,8 +147,9 @@ ompl_missing = importlib.util.find_spec("ompl") is None
 
 @pytest.mark.skipif(ompl_missing, reason="ompl not installed (the peers extra: ompl==2.0.1)")
 def test_ompl_peer_short_run_is_feasible():
-    from planner.planners.base import Budget, make_planner, planner_names
-    from planner.scenario import load_scenario
+    from planner.methods.budget import Budget
+    from planner.model.scenario import load_scenario
+    from planner.planners import make_planner, planner_names
 
     assert {"ompl-rrtstar", "ompl-informedrrtstar", "ompl-bitstar"} <= set(planner_names())
     sc = load_scenario("smooth-1")
@@ -144,17 +161,17 @@ def test_ompl_peer_short_run_is_feasible():
 
 
 def test_ompl_peer_module_imports_without_ompl(monkeypatch):
-    import planner.planners.ompl_peer as peer
+    import planner.planners.ompl.peer as peer
 
     monkeypatch.setattr(peer, "OMPL_AVAILABLE", False)
-    from planner.scenario import load_scenario
+    from planner.model.scenario import load_scenario
 
     with pytest.raises(RuntimeError, match="ompl"):
         peer.OmplPeer().plan(load_scenario("smooth-1"), np.random.default_rng(0))
 
 
 def test_path_to_controls_follows_an_arc():
-    from planner.planners.ompl_peer import path_to_controls
+    from planner.planners.ompl.convert import path_to_controls
 
     r, v, ts = 2.0, 2.0, 0.1  # a left circle of radius 2 m: u = v / r = 1 rad/s
     a = np.linspace(0, np.pi, 400)

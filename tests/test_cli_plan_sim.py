@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from planner.model.scenario import load_scenario
 from planner.planfile import check_plan_matches, load_plan
-from planner.scenario import load_scenario
 from sim.app.cli import main
 
 
@@ -22,8 +22,23 @@ def plan_file(tmp_path_factory):
 
 def test_plan_file_contents(plan_file):
     doc = json.loads(plan_file.read_text())
-    for key in ("scenario", "planner", "params", "seed", "ts", "v", "start", "u", "states", "J", "mean_cost",
-                "length", "duration", "success", "stats"):
+    for key in (
+        "scenario",
+        "planner",
+        "params",
+        "seed",
+        "ts",
+        "v",
+        "start",
+        "u",
+        "states",
+        "J",
+        "mean_cost",
+        "length",
+        "duration",
+        "success",
+        "stats",
+    ):
         assert key in doc, key
     assert doc["scenario"] == "smooth-1" and doc["planner"] == "ce-rrt" and doc["success"]
     assert len(doc["states"]) == len(doc["u"]) + 1
@@ -47,9 +62,24 @@ def test_sim_with_plan_file_json(plan_file, tmp_path, capsys):
     rrd = tmp_path / "run.rrd"
     assert main(["sim", "smooth-1", "--plan", str(plan_file), "--json", "--rrd", str(rrd)]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("scenario", "planner", "seed", "mode", "reached_goal", "collided", "J_plan", "J_sim", "J_rel_diff",
-                "max_position_error_m", "rms_position_error_m", "final_position_error_m", "min_clearance_m",
-                "sim_time_s", "wall_time_s", "real_time_factor"):
+    for key in (
+        "scenario",
+        "planner",
+        "seed",
+        "mode",
+        "reached_goal",
+        "collided",
+        "J_plan",
+        "J_sim",
+        "J_rel_diff",
+        "max_position_error_m",
+        "rms_position_error_m",
+        "final_position_error_m",
+        "min_clearance_m",
+        "sim_time_s",
+        "wall_time_s",
+        "real_time_factor",
+    ):
         assert key in out, key
     assert out["reached_goal"] and not out["collided"] and out["mode"] == "closed"
     assert abs(out["J_rel_diff"]) <= 0.02
@@ -61,8 +91,23 @@ def test_sim_open_loop_and_perturbation(plan_file, capsys):
     code = main(["sim", "smooth-1", "--plan", str(plan_file), "--json", "--no-rrd", "--open-loop"])
     out = json.loads(capsys.readouterr().out)
     assert out["mode"] == "open" and code in (0, 1)
-    assert main(["sim", "smooth-1", "--plan", str(plan_file), "--json", "--no-rrd",
-                 "--perturb", "payload_kg=3", "--perturb", "offset_y_m=0.1"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "smooth-1",
+                "--plan",
+                str(plan_file),
+                "--json",
+                "--no-rrd",
+                "--perturb",
+                "payload_kg=3",
+                "--perturb",
+                "offset_y_m=0.1",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["reached_goal"] and out["max_position_error_m"] >= 0.09  # the offset itself
 
@@ -73,16 +118,19 @@ def _write(tmp_path, doc, name="bad.json"):
     return path
 
 
-@pytest.mark.parametrize("mutate, field", [
-    (lambda d: d.update(start=[0.0, 0.0, 0.0]), "start"),
-    (lambda d: d.update(ts=0.05), "ts"),
-    (lambda d: d.update(v=1.0), "v"),
-    (lambda d: d.update(workspace=[-40, 40, -40, 40]), "workspace"),
-    (lambda d: d["u"].__setitem__(3, 1.6), "u[3]"),
-    (lambda d: d.update(u="fast"), "u"),
-    (lambda d: d.pop("J"), "J"),
-    (lambda d: d.update(format="other"), "format"),
-])
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda d: d.update(start=[0.0, 0.0, 0.0]), "start"),
+        (lambda d: d.update(ts=0.05), "ts"),
+        (lambda d: d.update(v=1.0), "v"),
+        (lambda d: d.update(workspace=[-40, 40, -40, 40]), "workspace"),
+        (lambda d: d["u"].__setitem__(3, 1.6), "u[3]"),
+        (lambda d: d.update(u="fast"), "u"),
+        (lambda d: d.pop("J"), "J"),
+        (lambda d: d.update(format="other"), "format"),
+    ],
+)
 def test_sim_rejects_bad_or_foreign_plans(plan_file, tmp_path, capsys, mutate, field):
     doc = json.loads(plan_file.read_text())
     mutate(doc)
@@ -98,7 +146,7 @@ def test_sim_rejects_plan_of_another_map_and_malformed_json(plan_file, tmp_path,
     doc = json.loads(plan_file.read_text())
     other = load_scenario("smooth-1").raw
     other["costmap"]["seed"] = 999
-    from planner.scenario import _dump_toml
+    from planner.model.scenario import _dump_toml
 
     (tmp_path / "other.toml").write_text(_dump_toml(other))
     capsys.readouterr()
@@ -109,15 +157,18 @@ def test_sim_rejects_plan_of_another_map_and_malformed_json(plan_file, tmp_path,
     assert main(["sim", "smooth-1", "--plan", str(tmp_path / "missing.json"), "--no-rrd"]) == 2
 
 
-@pytest.mark.parametrize("argv, text", [
-    (["plan", "smooth-1", "--planner", "nope", "--runs", "1"], "unknown planner"),
-    (["plan", "smooth-1", "--param", "bogus=1", "--runs", "1"], "unknown parameter"),
-    (["plan", "smooth-1", "--deadline", "-1"], "--deadline"),
-    (["plan", "smooth-1", "--deadline", "1", "--runs", "1"], "exclusive"),
-    (["sim", "smooth-1", "--perturb", "gravity=2", "--runs", "1"], "unknown perturbation"),
-    (["sim", "smooth-1", "--perturb", "payload_kg", "--runs", "1"], "KEY=VALUE"),
-    (["sim", "--all", "--set", "nope"], "no built-in set"),
-])
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["plan", "smooth-1", "--planner", "nope", "--runs", "1"], "unknown planner"),
+        (["plan", "smooth-1", "--param", "bogus=1", "--runs", "1"], "unknown parameter"),
+        (["plan", "smooth-1", "--deadline", "-1"], "--deadline"),
+        (["plan", "smooth-1", "--deadline", "1", "--runs", "1"], "exclusive"),
+        (["sim", "smooth-1", "--perturb", "gravity=2", "--runs", "1"], "unknown perturbation"),
+        (["sim", "smooth-1", "--perturb", "payload_kg", "--runs", "1"], "KEY=VALUE"),
+        (["sim", "--all", "--set", "nope"], "no built-in set"),
+    ],
+)
 def test_usage_errors(argv, text, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err

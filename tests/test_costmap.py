@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.costmap import (
-    CostMap,
+from planner.maps.cache import cache_dir
+from planner.maps.costmap import CostMap
+from planner.maps.gp import (
     GaussianProcess,
     Hyperparameters,
     LatticeGaussianProcess,
@@ -14,8 +15,9 @@ from planner.costmap import (
     sample_prior_lattice,
     se_kernel,
 )
-from planner.mapsource import CostMapSpec, build_costmap, cache_dir
-from planner.scenario import builtin_scenarios, load_scenario
+from planner.maps.source import build_costmap
+from planner.maps.spec import CostMapSpec
+from planner.model.scenario import builtin_scenarios, load_scenario
 
 HYPER = Hyperparameters(sigma_f2=1.3, length_scale2=4.0, noise_var=0.05)
 
@@ -124,8 +126,12 @@ def test_bilinear_map_and_gradient():
     rng = np.random.default_rng(3)
     pts = rng.uniform([0.01, 0.01], [1.99, 0.99], (50, 2))
     eps = 1e-6
-    fd = np.column_stack([(cmap(pts + [eps, 0]) - cmap(pts - [eps, 0])) / (2 * eps),
-                          (cmap(pts + [0, eps]) - cmap(pts - [0, eps])) / (2 * eps)])
+    fd = np.column_stack(
+        [
+            (cmap(pts + [eps, 0]) - cmap(pts - [eps, 0])) / (2 * eps),
+            (cmap(pts + [0, eps]) - cmap(pts - [0, eps])) / (2 * eps),
+        ]
+    )
     np.testing.assert_allclose(cmap.gradient(pts), fd, atol=1e-6)
     with pytest.raises(ValueError, match="shape"):
         cmap(np.zeros((3, 3)))
@@ -169,19 +175,24 @@ def test_raster_sources(tmp_path):
     path = tmp_path / "r.npy"
     np.save(path, raster)
     extent = (-5.0, 5.0, -5.0, 5.0)
-    bil = build_costmap(CostMapSpec(source="raster", file=str(path), interpolation="bilinear",
-                                    resolution=0.1, normalize=False), extent, use_cache=False)
+    bil = build_costmap(
+        CostMapSpec(source="raster", file=str(path), interpolation="bilinear", resolution=0.1, normalize=False),
+        extent,
+        use_cache=False,
+    )
     pts = np.random.default_rng(0).uniform(-5, 5, (200, 2))
     np.testing.assert_allclose(bil.exact(pts), CostMap(raster, extent)(pts), atol=1e-12)
     np.testing.assert_allclose(bil(pts), bil.exact(pts), atol=1e-12)  # resampling a bilinear surface
-    gp = build_costmap(CostMapSpec(source="raster", file=str(path), interpolation="gp", resolution=0.1,
-                                   normalize=False, restarts=2), extent, use_cache=False)
+    gp = build_costmap(
+        CostMapSpec(source="raster", file=str(path), interpolation="gp", resolution=0.1, normalize=False, restarts=2),
+        extent,
+        use_cache=False,
+    )
     assert np.max(np.abs(gp(pts) - np.exp(-(pts**2).sum(1) / 8))) < 0.02
 
 
 def test_map_cache_roundtrip():
-    spec = CostMapSpec(source="gp-prior", sigma_f2=1.0, length_scale2=5.0, noise_var=1e-4, seed=999,
-                       resolution=0.2)
+    spec = CostMapSpec(source="gp-prior", sigma_f2=1.0, length_scale2=5.0, noise_var=1e-4, seed=999, resolution=0.2)
     extent = (-10.0, 10.0, -10.0, 10.0)
     first = build_costmap(spec, extent)
     files = list(cache_dir().glob("costmap-*.npz"))

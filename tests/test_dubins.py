@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.dubins import PAPER_MAX_TURN_RATE, DubinsCar, wrap_angle
+from planner.model.dubins import PAPER_MAX_TURN_RATE, DubinsCar, wrap_angle
 
 CAR = DubinsCar()
 
@@ -48,13 +48,16 @@ def test_batched_shapes_and_broadcast():
     assert CAR.rollout(np.zeros(3), np.zeros((3, 0))).shape == (3, 1, 3)
 
 
-@pytest.mark.parametrize("start, controls, match", [
-    (np.zeros(4), np.zeros((2, 3)), "start"),
-    (np.zeros((3, 3)), np.zeros((2, 3)), "start"),
-    (np.zeros(3), np.zeros((2, 3, 4)), "controls"),
-    (np.zeros(3), np.array([0.0, np.nan]), "finite"),
-    (np.zeros(3), np.array([0.0, 1.6]), "exceeds"),
-])
+@pytest.mark.parametrize(
+    "start, controls, match",
+    [
+        (np.zeros(4), np.zeros((2, 3)), "start"),
+        (np.zeros((3, 3)), np.zeros((2, 3)), "start"),
+        (np.zeros(3), np.zeros((2, 3, 4)), "controls"),
+        (np.zeros(3), np.array([0.0, np.nan]), "finite"),
+        (np.zeros(3), np.array([0.0, 1.6]), "exceeds"),
+    ],
+)
 def test_rollout_validates(start, controls, match):
     with pytest.raises(ValueError, match=match):
         CAR.rollout(start, controls)
@@ -80,8 +83,7 @@ def test_pose_at_matches_rollout_and_interpolates_exactly():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(-PAPER_MAX_TURN_RATE, PAPER_MAX_TURN_RATE), min_size=2, max_size=40),
-       st.integers(1, 38))
+@given(st.lists(st.floats(-PAPER_MAX_TURN_RATE, PAPER_MAX_TURN_RATE), min_size=2, max_size=40), st.integers(1, 38))
 def test_rollout_composes(controls, cut):
     u = np.array(controls)
     cut = min(cut, len(u) - 1)
@@ -95,5 +97,7 @@ def test_rollout_composes(controls, cut):
 
 
 def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle(np.array([0.0, math.pi, -math.pi, 3 * math.pi / 2, 7.0])),
-                               [0.0, -math.pi, -math.pi, -math.pi / 2, 7.0 - 2 * math.pi])
+    np.testing.assert_allclose(
+        wrap_angle(np.array([0.0, math.pi, -math.pi, 3 * math.pi / 2, 7.0])),
+        [0.0, -math.pi, -math.pi, -math.pi / 2, 7.0 - 2 * math.pi],
+    )

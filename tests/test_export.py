@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.export import EXPORT_KEYS
-from planner.scenario import builtin_scenarios, load_scenario
+from planner.model.scenario import builtin_scenarios, load_scenario
 from sim.app.cli import main
 
 SCENARIOS = sorted(builtin_scenarios())
@@ -67,8 +67,9 @@ def test_every_builtin_scenario_exports_and_free_matches_the_planners_test(name,
     # own exact test; half the nodes drawn near the obstacles, where zone edges pass between nodes
     xmin, xmax, ymin, ymax = z["extent"]
     hx, hy = (xmax - xmin) / (nx - 1), (ymax - ymin) / (ny - 1)
-    pts = np.concatenate([rng.uniform([xmin, ymin], [xmax, ymax], size=(3000, 2)),
-                          _points_near_obstacles(sc, rng, 3000)])
+    pts = np.concatenate(
+        [rng.uniform([xmin, ymin], [xmax, ymax], size=(3000, 2)), _points_near_obstacles(sc, rng, 3000)]
+    )
     ix = np.clip(np.rint((pts[:, 0] - xmin) / hx).astype(int), 0, nx - 1)
     iy = np.clip(np.rint((pts[:, 1] - ymin) / hy).astype(int), 0, ny - 1)
     node_x, node_y = xmin + ix * hx, ymin + iy * hy
@@ -85,8 +86,10 @@ def test_every_builtin_scenario_exports_and_free_matches_the_planners_test(name,
     inside = pts[(pts[:, 0] > xmin) & (pts[:, 0] < xmax) & (pts[:, 1] > ymin) & (pts[:, 1] < ymax)]
     d = sc.world.signed_distance_xy(inside[:, 0], inside[:, 1])
     clear = np.abs(d - sc.world.zone_radius) > 1e-9  # leave out exact ties with the zone's edge
-    np.testing.assert_array_equal(_free_from_export(z, inside[clear, 0], inside[clear, 1]),
-                                  sc.world.is_free_xy(inside[clear, 0], inside[clear, 1]))
+    np.testing.assert_array_equal(
+        _free_from_export(z, inside[clear, 0], inside[clear, 1]),
+        sc.world.is_free_xy(inside[clear, 0], inside[clear, 1]),
+    )
     # and the planners' trajectory test agrees: a one-period trajectory from a free node is judged at its nodes
     obj = sc.objective
     ok = z["free"][iy, ix]

@@ -23,11 +23,19 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner import limits
-from planner.interruptible import call_interruptibly
-from planner.mapsource import MapSourceError, _cache_key, build_costmap, cache_entries
-from planner.planners.base import _REGISTRY, ParamError, _load_all, make_planner
-from planner.scenario import _dump_toml, load_scenario, parse_scenario
+from planner.bounds import reference_estimates
+from planner.maps.cache import cache_entries, cache_key
+from planner.maps.sizes import costmap_estimates
+from planner.maps.source import build_costmap
+from planner.maps.spec import MapSourceError
+from planner.methods.fields import fmm_estimate
+from planner.model.scenario import _dump_toml, load_scenario, parse_scenario
+from planner.model.sizes import map_estimates, rollout_estimates
+from planner.planners import make_planner
+from planner.planners.base import REGISTRY, ParamError
+from planner.planners.sizes import planner_estimates
+from planner.util import sizes as limits
+from planner.util.interruptible import call_interruptibly
 from sim.app.bench.sweep import check_results
 from sim.app.cli import main
 from sim.recording import logs
@@ -51,8 +59,10 @@ def plan_file(tmp_path_factory) -> Path:
 def test_two_sim_runs_started_together_give_two_recordings(plan_file, tmp_path):
     logs_dir = tmp_path / "logs"
     argv = [*CLI, "sim", "smooth-1", "--plan", str(plan_file), "--logs-dir", str(logs_dir), "--json"]
-    procs = [subprocess.Popen(argv + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for extra in ([], ["--open-loop"])]
+    procs = [
+        subprocess.Popen(argv + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for extra in ([], ["--open-loop"])
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     summaries = [json.loads(out) for out, _ in outs]
     files = sorted(logs_dir.glob("*.rrd"))
@@ -78,7 +88,7 @@ def test_logs_list_reports_a_file_damaged_mid_way(tmp_path, capsys):
     data = bytearray(good.read_bytes())
     for frac in (0.3, 0.5, 0.7):  # blocks of zeros, as a failed disk or an interrupted copy leaves them
         at = int(frac * len(data))
-        data[at:at + 2000] = bytes(2000)
+        data[at : at + 2000] = bytes(2000)
     (tmp_path / "damaged.rrd").write_bytes(bytes(data))
     assert main(["logs", "list", str(tmp_path), "--json"]) == 0
     rows = {r["file"]: r for r in json.loads(capsys.readouterr().out)}
@@ -105,8 +115,10 @@ def _trial_count(path: Path) -> int:
 def _table(path: Path) -> list[tuple]:
     conn = sqlite3.connect(path)
     try:
-        return conn.execute("SELECT scenario, planner, trial, seed, n_runs, n_success, best_cost, best_controls "
-                            "FROM trials ORDER BY trial").fetchall()
+        return conn.execute(
+            "SELECT scenario, planner, trial, seed, n_runs, n_success, best_cost, best_controls "
+            "FROM trials ORDER BY trial"
+        ).fetchall()
     finally:
         conn.close()
 
@@ -114,11 +126,26 @@ def _table(path: Path) -> list[tuple]:
 def test_sigkilled_sweep_leaves_a_whole_results_file(tmp_path, capsys):
     """Killed with SIGKILL between trials, the sweep's results.sqlite alone (copied without any other file)
     holds every committed trial, reports, and resumes to the table of an uninterrupted sweep."""
-    sweep = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--no-sim",
-             "--no-reference", "--workers", "1", "--seed", "0"]
+    sweep = [
+        "bench",
+        "paper",
+        "--scenarios",
+        "smooth-1",
+        "--planners",
+        "b-rrt",
+        "--runs",
+        "1",
+        "--no-sim",
+        "--no-reference",
+        "--workers",
+        "1",
+        "--seed",
+        "0",
+    ]
     out = tmp_path / "killed"
-    proc = subprocess.Popen([*CLI, *sweep, "--trials", "200", "--out", str(out)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*CLI, *sweep, "--trials", "200", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     db = out / "results.sqlite"
     t0 = time.monotonic()
     seen = 0
@@ -148,8 +175,24 @@ def test_sigkilled_sweep_leaves_a_whole_results_file(tmp_path, capsys):
 
 
 def test_report_is_never_half_written(tmp_path, monkeypatch, capsys):
-    sweep = ["bench", "paper", "--scenarios", "smooth-1", "--planners", "b-rrt", "--runs", "1", "--trials", "1",
-             "--no-sim", "--no-reference", "--workers", "1", "--out", str(tmp_path)]
+    sweep = [
+        "bench",
+        "paper",
+        "--scenarios",
+        "smooth-1",
+        "--planners",
+        "b-rrt",
+        "--runs",
+        "1",
+        "--trials",
+        "1",
+        "--no-sim",
+        "--no-reference",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(sweep) == 0
     old = os.umask(0o027)
     try:
@@ -199,8 +242,12 @@ def _raise_map_error():
 def test_sigterm_is_handled_like_ctrl_c(tmp_path):
     """``timeout`` and ``kill`` send SIGTERM: the command cleans up as for Ctrl-C and exits with 143."""
     out = tmp_path / "plan.json"
-    proc = subprocess.Popen([*CLI, "plan", "smooth-1", "--planner", "ce-rrt", "--deadline", "120", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*CLI, "plan", "smooth-1", "--planner", "ce-rrt", "--deadline", "120", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(4.0)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
@@ -212,14 +259,22 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
 def test_ctrl_c_stops_a_long_map_build(tmp_path):
     """A GP lattice of 2001 sites per axis takes tens of seconds in LAPACK calls that hold the GIL; a SIGINT
     three seconds in ends the command (exit 130, one line) long before, and leaves no cache file."""
-    data = scenario_dict(workspace={"xmin": -45.0, "xmax": 45.0, "ymin": -45.0, "ymax": 45.0},
-                         start={"x": -40.0, "y": -40.0, "theta": 0.0}, goal={"x": 40.0, "y": 40.0, "radius": 1.0},
-                         costmap={"source": "gp-prior", "seed": 3, "length_scale2": 5.0, "site_spacing": 0.045})
+    data = scenario_dict(
+        workspace={"xmin": -45.0, "xmax": 45.0, "ymin": -45.0, "ymax": 45.0},
+        start={"x": -40.0, "y": -40.0, "theta": 0.0},
+        goal={"x": 40.0, "y": 40.0, "radius": 1.0},
+        costmap={"source": "gp-prior", "seed": 3, "length_scale2": 5.0, "site_spacing": 0.045},
+    )
     path = tmp_path / "big.toml"
     path.write_text(_dump_toml({"description": "", **data}))
     cache = tmp_path / "cache"
-    proc = subprocess.Popen([*CLI, "scenario", "validate", str(path)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env(COSTAWARE_CACHE_DIR=str(cache)))
+    proc = subprocess.Popen(
+        [*CLI, "scenario", "validate", str(path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(COSTAWARE_CACHE_DIR=str(cache)),
+    )
     time.sleep(3.0)
     assert proc.poll() is None, "the build should take longer than this"
     t0 = time.monotonic()
@@ -234,17 +289,17 @@ def test_ctrl_c_stops_a_long_map_build(tmp_path):
 # ------------------------------------------------------------------------------------------- sizes
 def test_size_estimates_match_what_is_built():
     """The estimator's counts are the sizes the code allocates (one formula per size, checked here)."""
-    from planner.reference import cost_to_go
+    from planner.methods.fields import cost_to_go
 
     sc = load_scenario("smooth-1")
-    est = {e.key: e for e in limits.costmap_estimates(sc.costmap_spec, sc.workspace.extent)}
+    est = {e.key: e for e in map_estimates(sc.costmap_spec, sc.workspace.extent)}
     assert est["costmap.resolution"].count == sc.costmap.nx * sc.costmap.ny
-    assert est["workspace"].count == sc.world._distance_grid().grid.size
+    assert est["workspace"].count == sc.world.distance_grid.grid.size
     assert est["costmap.site_spacing"].count == len(sc.costmap.model.xs)
-    (roll,) = limits.rollout_estimates(sc.car.speed, sc.car.ts, sc.workspace.extent)
+    (roll,) = rollout_estimates(sc.car.speed, sc.car.ts, sc.workspace.extent)
     diag = np.hypot(*sc.workspace.size)
     assert roll.count == np.ceil(diag / sc.car.step_length) * (sc.objective.substeps + 1)
-    fmm = limits._fmm("workspace", 0.2, sc.workspace.extent, "the grid")
+    fmm = fmm_estimate("workspace", 0.2, sc.workspace.extent, "the grid")
     assert fmm.count == cost_to_go(sc, 0.2).values.size
 
 
@@ -252,13 +307,13 @@ def test_defaults_admit_the_builtins_and_a_million_measurements():
     for name in ("smooth-1", "paper-2-obstacles"):
         sc = load_scenario(name)
         ws = sc.workspace.extent
-        sc.check_sizes(limits.reference_estimates(ws))
+        sc.check_sizes(reference_estimates(ws))
         for planner in ("lattice-astar", "lattice-astar-refined", "ce-rrt"):
-            sc.check_sizes(limits.planner_estimates(make_planner(planner), ws, sc.car))
+            sc.check_sizes(planner_estimates(make_planner(planner), ws, sc.car))
     spec = dataclasses.replace(load_scenario("smooth-1").costmap_spec, source="measurements", file="m.csv")
-    limits.check(limits.costmap_estimates(spec, (-45, 45, -45, 45), (1_000_000,)), None, "m.toml")
+    limits.check(costmap_estimates(spec, (-45, 45, -45, 45), (1_000_000,)), None, "m.toml")
     with pytest.raises(limits.SizeLimitError, match="limits.measurements"):
-        limits.check(limits.costmap_estimates(spec, (-45, 45, -45, 45), (6_000_000,)), None, "m.toml")
+        limits.check(costmap_estimates(spec, (-45, 45, -45, 45), (6_000_000,)), None, "m.toml")
 
 
 def test_data_file_sizes_are_read_from_headers(tmp_path, capsys):
@@ -266,8 +321,10 @@ def test_data_file_sizes_are_read_from_headers(tmp_path, capsys):
     read: too large is refused naming costmap.file and the limit; raising the limit lets it through."""
     np.save(tmp_path / "r.npy", np.random.default_rng(0).uniform(size=(60, 60)))
     (tmp_path / "m.csv").write_text("x,y,value\n" + "".join(f"{i % 7},{i // 7},{i % 3}\n" for i in range(60)))
-    cases = [({"source": "raster", "file": "r.npy"}, {"gp_lattice_axis": 50.0}, "limits.gp_lattice_axis"),
-             ({"source": "measurements", "file": "m.csv"}, {"measurements": 20.0}, "limits.measurements")]
+    cases = [
+        ({"source": "raster", "file": "r.npy"}, {"gp_lattice_axis": 50.0}, "limits.gp_lattice_axis"),
+        ({"source": "measurements", "file": "m.csv"}, {"measurements": 20.0}, "limits.measurements"),
+    ]
     for costmap, tight, limit in cases:
         data = scenario_dict(costmap=costmap)
         data["limits"] = tight
@@ -293,7 +350,7 @@ def _spec(seed: int):
 
 
 def _entry(seed: int) -> str:
-    return f"costmap-{_cache_key(*_spec(seed))}.npz"
+    return f"costmap-{cache_key(*_spec(seed))}.npz"
 
 
 def _cached() -> set[str]:
@@ -325,22 +382,22 @@ def test_cache_size_policy_and_commands(tmp_path, monkeypatch, capsys):
 
 # ------------------------------------------------------------------------------------------- parameters
 def _defaults(params_cls) -> dict:
-    return {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
-            for f in dataclasses.fields(params_cls)}
+    return {
+        f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+        for f in dataclasses.fields(params_cls)
+    }
 
 
 def test_every_planner_parameter_is_validated():
     """Contract over every registered planner: each default, given back through JSON, is accepted unchanged;
     each number rejects a string, each integer 2.5 and -1, each flag 1."""
-    _load_all()
-    for name, (_, params_cls) in _REGISTRY.items():
+    for name, (_, params_cls) in REGISTRY.items():
         defaults = _defaults(params_cls)
         planner = make_planner(name, **json.loads(json.dumps(defaults)))
         assert dataclasses.asdict(planner.params) == dataclasses.asdict(params_cls()), name
         hints = __import__("typing").get_type_hints(params_cls)
         for field, hint in hints.items():
-            bad = {bool: [1, "yes"], int: ["abc", 2.5, -1],
-                   float: ["abc", float("nan")], str: [3]}.get(hint, [])
+            bad = {bool: [1, "yes"], int: ["abc", 2.5, -1], float: ["abc", float("nan")], str: [3]}.get(hint, [])
             for value in bad:
                 with pytest.raises(ParamError) as err:
                     make_planner(name, **{field: value})
@@ -351,8 +408,14 @@ def test_perturbation_is_validated():
     from sim.execution.execute import Perturbation
 
     Perturbation(payload_kg=3.0, wheel_radius_mismatch=-0.5)
-    for field, value in (("payload_kg", -1.0), ("payload_kg", float("nan")), ("wheel_radius_mismatch", -1.0),
-                         ("actuator_noise_rad_s", -0.1), ("floor_friction_scale", -1.0), ("offset_x_m", np.inf)):
+    for field, value in (
+        ("payload_kg", -1.0),
+        ("payload_kg", float("nan")),
+        ("wheel_radius_mismatch", -1.0),
+        ("actuator_noise_rad_s", -0.1),
+        ("floor_friction_scale", -1.0),
+        ("offset_x_m", np.inf),
+    ):
         with pytest.raises(ValueError, match=field):
             Perturbation(**{field: value})
 

@@ -1,4 +1,4 @@
-"""The compiled trajectory kernel (planner.kernel) against its numpy reference (Objective.evaluate & co.)."""
+"""The compiled trajectory kernel (planner.model.kernel) against its numpy reference (Objective.evaluate & co.)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner import kernel
-from planner.scenario import load_scenario, parse_scenario
+from planner.methods import ce, openlist
+from planner.model import kernel
+from planner.model.scenario import load_scenario, parse_scenario
 
 TOL = 1e-9
 
@@ -83,10 +84,10 @@ def test_random_batch_agrees_with_reference(obstacles_scenario) -> None:
     # the batch exercises what it claims to
     assert (kb.goal_state > 0).sum() >= 20
     border = ~sc.world.inside_xy(ref.states[..., 0], ref.states[..., 1])
-    assert border[n + 20: n + 30].any(axis=1).all()
+    assert border[n + 20 : n + 30].any(axis=1).all()
     graze = slice(n + 30, n + 30 + len(g_in[0]))
     assert not kb.step_free[graze, 9].any()  # the 10th period ends 1e-7 m inside a zone
-    assert kb.step_free[n + 30 + len(g_in[0]):, 9].all()  # and 1e-7 m outside
+    assert kb.step_free[n + 30 + len(g_in[0]) :, 9].all()  # and 1e-7 m outside
     assert (kb.n_free < k).sum() > n // 3  # many rows hit a zone or the border
 
 
@@ -101,8 +102,8 @@ def test_zone_graze_decisions_are_exact(obstacles_scenario) -> None:
 
 
 def test_border_node_is_inside_and_exit_is_reported() -> None:
-    from planner.objective import Objective
-    from planner.world import World
+    from planner.model.objective import Objective
+    from planner.model.world import World
 
     sc = load_scenario("paper-1")
     # the paper's workspace: period ends at x = 44.2, ..., 45.0 (on the border: inside), then outside
@@ -156,22 +157,25 @@ def test_stop_modes_and_lengths(obstacles_scenario) -> None:
     lens = rng.integers(0, k + 1, n)
     part = kernel.evaluate(obj, starts, u, lens)
     for i in range(n):
-        ref = obj.evaluate(starts[i], u[i: i + 1, : lens[i]])
+        ref = obj.evaluate(starts[i], u[i : i + 1, : lens[i]])
         np.testing.assert_allclose(part.step_cost[i, : lens[i]], ref.step_cost[0], atol=TOL)
         assert part.n_free[i] == ref.feasible_prefix()[0]
 
 
-@pytest.mark.parametrize("start, controls, lengths, match", [
-    (np.zeros(4), np.zeros((2, 3)), None, r"start: expected shape \(3,\) or \(2, 3\)"),
-    (np.zeros((3, 3)), np.zeros((2, 3)), None, "start"),
-    (np.zeros(3), np.zeros((2, 3, 4)), None, r"controls: expected shape \(N, K\)"),
-    (np.zeros(3), np.array([0.0, np.nan]), None, "finite"),
-    (np.zeros(3), np.array([0.0, 1.6]), None, "exceeds"),
-    (np.array([0.0, np.inf, 0.0]), np.zeros(3), None, "start: expected finite"),
-    (np.zeros(3), np.zeros((2, 3)), np.array([1, 2, 3]), r"lengths: expected \(2,\)"),
-    (np.zeros(3), np.zeros((2, 3)), np.array([1, 4]), r"lengths: expected values in \[0, 3\]"),
-    (np.zeros(3), np.zeros((2, 3)), np.array([1.0, 2.0]), "integers"),
-])
+@pytest.mark.parametrize(
+    "start, controls, lengths, match",
+    [
+        (np.zeros(4), np.zeros((2, 3)), None, r"start: expected shape \(3,\) or \(2, 3\)"),
+        (np.zeros((3, 3)), np.zeros((2, 3)), None, "start"),
+        (np.zeros(3), np.zeros((2, 3, 4)), None, r"controls: expected shape \(N, K\)"),
+        (np.zeros(3), np.array([0.0, np.nan]), None, "finite"),
+        (np.zeros(3), np.array([0.0, 1.6]), None, "exceeds"),
+        (np.array([0.0, np.inf, 0.0]), np.zeros(3), None, "start: expected finite"),
+        (np.zeros(3), np.zeros((2, 3)), np.array([1, 2, 3]), r"lengths: expected \(2,\)"),
+        (np.zeros(3), np.zeros((2, 3)), np.array([1, 4]), r"lengths: expected values in \[0, 3\]"),
+        (np.zeros(3), np.zeros((2, 3)), np.array([1.0, 2.0]), "integers"),
+    ],
+)
 def test_shapes_validated_up_front(start, controls, lengths, match) -> None:
     obj = load_scenario("paper-1").objective
     with pytest.raises(ValueError, match=match):
@@ -194,18 +198,18 @@ def test_segments_agree_with_reference(obstacles_scenario) -> None:
     x = np.column_stack([rng.uniform(-1.5, 1.5, (n, m)), rng.uniform(0.1, 4.0, (n, m))])
     x[:5, m:] = 0.05  # sums below one period: K = 1
     u_ref, k_ref = _reference_segment_controls(x, m, 0.1)
-    u, k = kernel.segment_controls(x, m, 0.1)
+    u, k = ce.segment_controls(x, m, 0.1)
     np.testing.assert_array_equal(k, k_ref)
     for i in range(n):
         np.testing.assert_array_equal(u[i, : k[i]], u_ref[i, : k[i]])
     start = np.array([-20.0, 10.0, 0.3])
     target = np.array([-15.0, 12.0])
-    b = kernel.evaluate_segments(obj, start, x, m, target)
+    b = ce.evaluate_segments(obj, start, x, m, target)
     ev = obj.evaluate(start, u_ref)
     prefix = ev.feasible_prefix()
     for i in range(n):
         kept = min(prefix[i], k[i])
-        inside = np.flatnonzero(ev.goal_distance[i, 1: kept + 1] < obj.goal_radius)
+        inside = np.flatnonzero(ev.goal_distance[i, 1 : kept + 1] < obj.goal_radius)
         length = int(inside[0]) + 1 if len(inside) else kept
         assert b.length[i] == length and b.reached[i] == bool(len(inside))
         assert b.collided[i] == (prefix[i] < k[i] and not len(inside))
@@ -222,7 +226,7 @@ def test_ce_update_and_sample_match_numpy() -> None:
     mu0, cov0 = rng.standard_normal(6), np.eye(6) * 0.5
     for diagonal in (False, True):
         mu, cov = mu0.copy(), cov0.copy()
-        kernel.ce_update(x, rows, mu, cov, True, 0.7, 1e-6, diagonal)
+        ce.ce_update(x, rows, mu, cov, True, 0.7, 1e-6, diagonal)
         e = x[rows]
         c = np.cov(e.T)
         if diagonal:
@@ -232,12 +236,12 @@ def test_ce_update_and_sample_match_numpy() -> None:
     z = rng.standard_normal((50, 6))
     lo, hi = np.full(6, -1.0), np.full(6, 1.0)
     out = np.empty((50, 6))
-    kernel.ce_sample(mu, cov, z, lo, hi, out, np.empty((6, 6)))
+    ce.ce_sample(mu, cov, z, lo, hi, out, np.empty((6, 6)))
     np.testing.assert_allclose(out, np.clip(mu + z @ np.linalg.cholesky(cov).T, lo, hi), atol=1e-12)
     seg = rng.uniform(-1.5, 1.5, (20, 6))
     seg[:, 3:] = rng.uniform(0.5, 4.0, (20, 3))
     lim = seg.copy()
-    kernel.limit_turns(lim, 3, np.pi)
+    ce.limit_turns(lim, 3, np.pi)
     turns = (np.abs(lim[:, :3]) * lim[:, 3:]).sum(axis=1)
     before = (np.abs(seg[:, :3]) * seg[:, 3:]).sum(axis=1)
     np.testing.assert_allclose(turns, np.minimum(before, np.pi), rtol=1e-12)
@@ -249,10 +253,9 @@ def test_ce_extension_deterministic(obstacles_scenario) -> None:
     obj = obstacles_scenario.objective
     lo = np.array([-1.5] * 3 + [0.1] * 3)
     hi = np.array([1.5] * 3 + [3.3] * 3)
-    args = (obj, np.array([-40.0, 40.0, -0.78]), np.array([-33.0, 33.0]), lo, hi, (0.8, 2.5), 3, 20, 25, 10, 0.7,
-            0.05)
-    a = kernel.ce_extension(*args, np.random.default_rng(5), 50)
-    b = kernel.ce_extension(*args, np.random.default_rng(5), 50)
+    args = (obj, np.array([-40.0, 40.0, -0.78]), np.array([-33.0, 33.0]), lo, hi, (0.8, 2.5), 3, 20, 25, 10, 0.7, 0.05)
+    a = ce.ce_extension(*args, np.random.default_rng(5), 50)
+    b = ce.ce_extension(*args, np.random.default_rng(5), 50)
     for p, q in zip(a, b, strict=True):
         np.testing.assert_array_equal(p, q)
     xs, length, reached, elites, best, iters = a
@@ -280,8 +283,12 @@ def test_warm_up_compiles_what_the_planners_call(obstacles_scenario) -> None:
     from planner.planners import make_planner
 
     lazy = {"_distance_and_gradient", "_map_value_and_gradient"}
-    compiled = [f for f in vars(kernel).values() if hasattr(f, "signatures") and hasattr(f, "py_func")
-                and f.__name__ not in lazy]
+    compiled = [
+        f
+        for module in (kernel, ce, openlist)
+        for f in vars(module).values()
+        if hasattr(f, "signatures") and hasattr(f, "py_func") and f.__name__ not in lazy
+    ]
     for name in ("b-rrt", "ca-rrt", "cepp", "ce-rrt", "lattice-astar-refined"):
         planner = make_planner(name)
         before = {f.__name__: len(f.signatures) for f in compiled}
@@ -293,6 +300,6 @@ def test_warm_up_compiles_what_the_planners_call(obstacles_scenario) -> None:
 
 
 def kernel_budget():
-    from planner.planners.base import Budget
+    from planner.methods.budget import Budget
 
     return Budget(0.5)

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from planner.scenario import DEFAULT_SCENARIO, scenario_sets
+from planner.model.scenario import DEFAULT_SCENARIO, scenario_sets
 from sim.app.cli import main
 from sim.recording import logs
 
@@ -43,8 +43,15 @@ def test_main_job_recording_reads_back(main_job):
     store = logs.open_store(files[0])
     info = logs.show_recording(files[0])
     names = {e["entity"] for e in info["entities"]}
-    for entity in ("/world/costmap", "/world/obstacles/zones", "/world/plan/path", "/world/robot",
-                   "/world/sim/reference", "/sim/tracking/position_error_m", "/sim/cost/J_sim"):
+    for entity in (
+        "/world/costmap",
+        "/world/obstacles/zones",
+        "/world/plan/path",
+        "/world/robot",
+        "/world/sim/reference",
+        "/sim/tracking/position_error_m",
+        "/sim/cost/J_sim",
+    ):
         assert entity in names, entity
     if s["planner"] not in ("lattice-astar", "lattice-astar-refined", "geodesic-refined"):  # no tree kept
         assert "/world/plan/tree/edges" in names
@@ -53,8 +60,10 @@ def test_main_job_recording_reads_back(main_job):
         assert s[key] == value, key
     # the pose series has one row per 100 Hz control tick, until the goal was entered
     t, chassis, _ = logs.read_transforms(store, "/world/robot")
-    assert len(t) == int(np.floor(s["sim_time_s"] * s["control_rate_hz"] + 1e-6)) + 1 or \
-        len(t) == int(np.ceil(s["sim_time_s"] * s["control_rate_hz"] - 1e-6)) + 1
+    assert (
+        len(t) == int(np.floor(s["sim_time_s"] * s["control_rate_hz"] + 1e-6)) + 1
+        or len(t) == int(np.ceil(s["sim_time_s"] * s["control_rate_hz"] - 1e-6)) + 1
+    )
     _, ref, _ = logs.read_transforms(store, "/world/sim/reference")
     err = np.hypot(*(chassis[:, :2] - ref[:, :2]).T)
     assert err.max() == pytest.approx(s["max_position_error_m"], abs=2e-5)

@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner.mapsource import MapSourceError, _read_csv_lines, _read_csv_measurements, read_measurements
-from planner.scenario import _dump_toml
+from planner.maps.readers import _read_csv_lines, _read_csv_measurements, read_measurements
+from planner.maps.spec import MapSourceError
+from planner.model.scenario import _dump_toml
 from sim.app.cli import main
 
 
 def _toml(data: dict) -> str:
     return _dump_toml({"description": "", **data})
+
 
 GOOD_CSV = {
     "plain": "0,0,1\n1,0,2\n0,1,3\n",
@@ -40,8 +42,12 @@ def test_binary_formats_read_the_same(tmp_path):
     data = rng.normal(size=(1000, 3))
     np.save(tmp_path / "m.npy", data)
     np.savez(tmp_path / "m.npz", x=data[:, 0], y=data[:, 1], value=data[:, 2], notes=np.arange(3))
-    np.savez(tmp_path / "f32.npz", x=data[:, 0].astype(np.float32), y=data[:, 1].astype(np.float32),
-             value=data[:, 2].astype(np.float32))
+    np.savez(
+        tmp_path / "f32.npz",
+        x=data[:, 0].astype(np.float32),
+        y=data[:, 1].astype(np.float32),
+        value=data[:, 2].astype(np.float32),
+    )
     (tmp_path / "m.csv").write_text("x,y,value\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in data))
     for name in ("m.npy", "m.npz", "m.csv"):
         np.testing.assert_array_equal(read_measurements(str(tmp_path / name)), data)
@@ -60,14 +66,19 @@ BAD = [
     ("m.csv", lambda p: p.write_bytes(b"0,0,1\n\xff\xfe,1,2\n"), "cannot read"),
     ("m.npy", lambda p: p.write_bytes(b"not a numpy file"), "not a readable .npy"),
     ("m.npy", lambda p: np.save(p, np.zeros((5, 2))), "shape (n, 3)"),
-    ("m.npy", lambda p: np.save(p, np.array([[0, 0, 1], [1, 1, 2], [2, np.nan, 3.0]])),
-     "row 2 (0-based), field y: NaN or infinite"),
-    ("m.npz", lambda p: np.savez(p, x=np.zeros(3), y=np.zeros(3), values=np.zeros(3)),
-     "array value: missing"),
+    (
+        "m.npy",
+        lambda p: np.save(p, np.array([[0, 0, 1], [1, 1, 2], [2, np.nan, 3.0]])),
+        "row 2 (0-based), field y: NaN or infinite",
+    ),
+    ("m.npz", lambda p: np.savez(p, x=np.zeros(3), y=np.zeros(3), values=np.zeros(3)), "array value: missing"),
     ("m.npz", lambda p: np.savez(p, x=np.zeros(3), y=np.zeros(4), value=np.zeros(3)), "array y: has 4 entries"),
     ("m.npz", lambda p: np.savez(p, x=np.zeros((3, 1)), y=np.zeros(3), value=np.zeros(3)), "array x: expected"),
-    ("m.npz", lambda p: np.savez(p, x=np.zeros(3), y=np.zeros(3), value=np.array([0, np.inf, 1])),
-     "row 1 (0-based), field value: NaN or infinite"),
+    (
+        "m.npz",
+        lambda p: np.savez(p, x=np.zeros(3), y=np.zeros(3), value=np.array([0, np.inf, 1])),
+        "row 1 (0-based), field value: NaN or infinite",
+    ),
     ("m.npz", lambda p: p.write_bytes(b"PK garbage"), "not a readable .npz"),
 ]
 
@@ -86,14 +97,20 @@ def test_bad_measurement_files_one_line_through_the_cli(filename, write, problem
     assert out.err.count("\n") == 1 and problem in out.err and "Traceback" not in out.err and not out.out
 
 
-@pytest.mark.parametrize("costmap, key, problem", [
-    ({"source": "measurements", "file": "m.csv", "solver": "fast"}, "costmap.solver", "expected"),
-    ({"source": "gp-prior", "solver": "exact"}, "costmap.solver", "only used by source"),
-    ({"source": "measurements", "file": "m.csv", "risk_kappa": -1.0}, "costmap.risk_kappa", ">= 0"),
-    ({"source": "raster", "file": "r.npy", "interpolation": "bilinear", "risk_kappa": 1.0}, "costmap.risk_kappa",
-     "needs a GP posterior"),
-    ({"source": "gp-prior", "sites": "random", "n_sites": 20000}, "costmap.n_sites", "above the limit"),
-])
+@pytest.mark.parametrize(
+    "costmap, key, problem",
+    [
+        ({"source": "measurements", "file": "m.csv", "solver": "fast"}, "costmap.solver", "expected"),
+        ({"source": "gp-prior", "solver": "exact"}, "costmap.solver", "only used by source"),
+        ({"source": "measurements", "file": "m.csv", "risk_kappa": -1.0}, "costmap.risk_kappa", ">= 0"),
+        (
+            {"source": "raster", "file": "r.npy", "interpolation": "bilinear", "risk_kappa": 1.0},
+            "costmap.risk_kappa",
+            "needs a GP posterior",
+        ),
+        ({"source": "gp-prior", "sites": "random", "n_sites": 20000}, "costmap.n_sites", "above the limit"),
+    ],
+)
 def test_bad_solver_and_risk_keys(costmap, key, problem, tmp_path, capsys):
     (tmp_path / "m.csv").write_text("0,0,1\n1,0,2\n0,1,3\n")
     np.save(tmp_path / "r.npy", np.zeros((3, 3)))
@@ -104,11 +121,14 @@ def test_bad_solver_and_risk_keys(costmap, key, problem, tmp_path, capsys):
     assert err.count("\n") == 1 and key in err and problem in err
 
 
-@pytest.mark.parametrize("rows, problem", [
-    ([(1e5, 1e5, 1.0), (1e5 + 1, 1e5, 2.0), (1e5, 1e5 + 1, 3.0)], "no measurement lies inside the workspace"),
-    ([(0.0, 0.0, 1.0), (0.0, 0.0, 2.0), (0.0, 0.0, 3.0)], "at one point"),
-    ([(0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (0.0, 1.0, 1.0)], "nothing to learn hyperparameters from"),
-])
+@pytest.mark.parametrize(
+    "rows, problem",
+    [
+        ([(1e5, 1e5, 1.0), (1e5 + 1, 1e5, 2.0), (1e5, 1e5 + 1, 3.0)], "no measurement lies inside the workspace"),
+        ([(0.0, 0.0, 1.0), (0.0, 0.0, 2.0), (0.0, 0.0, 3.0)], "at one point"),
+        ([(0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (0.0, 1.0, 1.0)], "nothing to learn hyperparameters from"),
+    ],
+)
 def test_unusable_surveys(rows, problem, tmp_path, capsys):
     (tmp_path / "m.csv").write_text("\n".join(",".join(map(str, r)) for r in rows))
     path = tmp_path / "s.toml"

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner.dubins import DubinsCar, arc_poses
-from planner.metric import DistanceMetric
-from planner.objective import Objective
-from planner.scenario import load_scenario, parse_scenario
-from planner.world import CircleObstacle, RectObstacle, Workspace, World
+from planner.methods.metric import DistanceMetric
+from planner.model.dubins import DubinsCar, arc_poses
+from planner.model.objective import Objective
+from planner.model.scenario import load_scenario, parse_scenario
+from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 
 
 def test_cost_on_constant_map_is_alpha_plus_c_times_T(constant_map_dict):
@@ -87,8 +87,9 @@ def test_terminal_cost_and_goal_region():
 
 
 def test_signed_distance_circle_and_rotated_rectangle():
-    world = World(Workspace(-10, 10, -10, 10),
-                  (CircleObstacle(5.0, 5.0, 1.0), RectObstacle(0.0, 0.0, 2.0, 1.0, math.pi / 2)), 1.0)
+    world = World(
+        Workspace(-10, 10, -10, 10), (CircleObstacle(5.0, 5.0, 1.0), RectObstacle(0.0, 0.0, 2.0, 1.0, math.pi / 2)), 1.0
+    )
     pts = np.array([[5.0, 7.0], [5.0, 5.0], [0.0, 3.0], [1.5, 0.0], [0.0, 0.0], [3.0, 4.0]])
     d = world.signed_distance(pts)
     # rotated by 90 deg the rectangle spans |x| <= 1, |y| <= 2

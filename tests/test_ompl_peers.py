@@ -14,7 +14,7 @@ import pytest
 from scenario_helpers import cut_down
 
 from planner.planners import Budget, make_planner, planner_names
-from planner.planners.ompl_peer import OMPL_AVAILABLE, OMPL_PLANNERS, OmplParams, OmplPeer
+from planner.planners.ompl.peer import OMPL_AVAILABLE, OMPL_PLANNERS, OmplParams, OmplPeer
 
 needs_ompl = pytest.mark.skipif(not OMPL_AVAILABLE, reason="ompl not installed (the peers extra: ompl==2.0.1)")
 PEERS = sorted(OMPL_PLANNERS)
@@ -23,8 +23,12 @@ PEERS = sorted(OMPL_PLANNERS)
 @pytest.fixture(scope="module")
 def small():
     """paper-1-obstacles cut down to a 29 m trip next to an obstacle (as in the planner contract)."""
-    sc = cut_down("paper-1-obstacles", "small", {"x": -15.0, "y": -25.0, "radius": 1.0},
-                  {"x": -40.0, "y": -40.0, "theta": 0.785398})
+    sc = cut_down(
+        "paper-1-obstacles",
+        "small",
+        {"x": -15.0, "y": -25.0, "radius": 1.0},
+        {"x": -40.0, "y": -40.0, "theta": 0.785398},
+    )
     if OMPL_AVAILABLE:
         OmplPeer.warm_up(sc)
     return sc
@@ -43,18 +47,20 @@ def _gone(pid: int, wait_s: float = 5.0) -> bool:
 
 
 def test_module_imports_without_ompl():
-    code = ("import sys; sys.modules['ompl'] = None\n"
-            "import planner.planners as pp\n"
-            "from planner.planners import ompl_peer\n"
-            "assert not ompl_peer.OMPL_AVAILABLE\n"
-            "assert not [n for n in pp.planner_names() if n.startswith('ompl-')]\n"
-            "pp.make_planner('ce-rrt')\n")
+    code = (
+        "import sys; sys.modules['ompl'] = None\n"
+        "import planner.planners as pp\n"
+        "from planner.planners.ompl import peer as ompl_peer\n"
+        "assert not ompl_peer.OMPL_AVAILABLE\n"
+        "assert not [n for n in pp.planner_names() if n.startswith('ompl-')]\n"
+        "pp.make_planner('ce-rrt')\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
 
 
 def test_registered_names_follow_ompl_classes():
-    from planner.planners.ompl_worker import PLANNERS
+    from planner.planners.ompl.convert import PLANNERS
 
     assert PEERS == sorted(f"ompl-{cls.lower()}" for cls, _ in PLANNERS.values())
     if OMPL_AVAILABLE:
@@ -66,11 +72,22 @@ def test_wheel_has_the_registered_planners_and_lacks_the_documented_ones():
     from ompl import control as oc
     from ompl import geometric as og
 
-    from planner.planners.ompl_worker import PLANNERS
+    from planner.planners.ompl.convert import PLANNERS
 
     assert all(hasattr(og, cls) for cls, _ in PLANNERS.values())
-    for missing in ("AITstar", "EITstar", "ABITstar", "BLITstar", "TRRT", "LBTRRT", "RRTsharp", "RRTXstatic",
-                    "CForest", "LazyPRMstar", "SST"):
+    for missing in (
+        "AITstar",
+        "EITstar",
+        "ABITstar",
+        "BLITstar",
+        "TRRT",
+        "LBTRRT",
+        "RRTsharp",
+        "RRTXstatic",
+        "CForest",
+        "LazyPRMstar",
+        "SST",
+    ):
         assert not hasattr(og, missing), missing
     with pytest.raises(TypeError, match="constructor"):
         oc.SST(None)
@@ -84,8 +101,9 @@ def test_peer_contract(name, small):
     r = make_planner(name).plan(small, np.random.default_rng(0), Budget(budget))
     assert r.feasible, r.stats
     m = small.objective.plan_metrics(np.array(small.start), r.controls)  # our evaluator, not OMPL's numbers
-    assert r.cost == pytest.approx(m.cost, rel=1e-12) and r.success == (m.feasible and m.reached_goal
-                                                                        and len(r.controls) > 0)
+    assert r.cost == pytest.approx(m.cost, rel=1e-12) and r.success == (
+        m.feasible and m.reached_goal and len(r.controls) > 0
+    )
     assert _gone(r.stats["child_pid"])
     curve = r.stats["anytime"]
     assert all(t2 >= t1 and j2 < j1 for (t1, j1), (t2, j2) in zip(curve, curve[1:], strict=False))
@@ -111,19 +129,29 @@ def test_peer_without_budget_is_reproducible_and_finds_a_plan(name, small):
 
 
 # per planner, a work limit (callbacks) by which it has found solutions on the small scenario
-WORK = {"ompl-rrtstar": 8000, "ompl-informedrrtstar": 8000, "ompl-sorrtstar": 8000, "ompl-aorrtc": 8000,
-        "ompl-bitstar": 60000, "ompl-fmt": 240000, "ompl-bfmt": 240000}
+WORK = {
+    "ompl-rrtstar": 8000,
+    "ompl-informedrrtstar": 8000,
+    "ompl-sorrtstar": 8000,
+    "ompl-aorrtc": 8000,
+    "ompl-bitstar": 60000,
+    "ompl-fmt": 240000,
+    "ompl-bfmt": 240000,
+}
 
 
 @needs_ompl
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in ("ompl-fmt", "ompl-bfmt") else n
-                                  for n in PEERS])
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in ("ompl-fmt", "ompl-bfmt") else n for n in PEERS]
+)
 def test_solution_at_t_does_not_depend_on_the_total_budget(name, small):
     """The claim behind ``budget_use = "anytime"``: on the work clock, a run stopped at N reads exactly the
     solutions (work count, J) that a run twice as long reads up to N."""
     if name == "ompl-aorrtc":
-        pytest.skip("AORRTC (OMPL 2.0.1) segfaults or loops without checking its termination condition in a "
-                    "share of runs, so a pair of runs may not both finish")
+        pytest.skip(
+            "AORRTC (OMPL 2.0.1) segfaults or loops without checking its termination condition in a "
+            "share of runs, so a pair of runs may not both finish"
+        )
     n = WORK[name]
     a = make_planner(name, work_limit=n, time_s=120.0).plan(small, np.random.default_rng(2))
     b = make_planner(name, work_limit=2 * n, time_s=120.0).plan(small, np.random.default_rng(2))
@@ -136,11 +164,14 @@ def test_solution_at_t_does_not_depend_on_the_total_budget(name, small):
         assert a.cost == min(j for _, j, ok in log_a if ok)
     # what the module docstring says each planner asks of the heuristic (instrumented in the child)
     calls = b.stats["callbacks"]
-    expect = {"ompl-rrtstar": calls["heuristic"] == 0,
-              "ompl-informedrrtstar": calls["heuristic_from_start"] > 0,
-              "ompl-sorrtstar": calls["heuristic_from_start"] > 0,
-              "ompl-bitstar": calls["heuristic_from_start"] > 0 and calls["heuristic_to_goal"] > 0,
-              "ompl-fmt": calls["heuristic_to_goal"] > 0, "ompl-bfmt": calls["heuristic_to_goal"] > 0}
+    expect = {
+        "ompl-rrtstar": calls["heuristic"] == 0,
+        "ompl-informedrrtstar": calls["heuristic_from_start"] > 0,
+        "ompl-sorrtstar": calls["heuristic_from_start"] > 0,
+        "ompl-bitstar": calls["heuristic_from_start"] > 0 and calls["heuristic_to_goal"] > 0,
+        "ompl-fmt": calls["heuristic_to_goal"] > 0,
+        "ompl-bfmt": calls["heuristic_to_goal"] > 0,
+    }
     assert expect[name], calls
 
 
@@ -186,7 +217,7 @@ def test_heuristic_is_admissible_on_random_edges(small):
     fields measure paths in the free space; such an edge is invalid and never part of a solution.)"""
     from ompl import base as ob
 
-    from planner.reference import cost_to_come, cost_to_go
+    from planner.methods.fields import cost_to_come, cost_to_go
 
     p = OmplParams()
     sc = small
@@ -220,7 +251,7 @@ def test_heuristic_is_admissible_on_random_edges(small):
 
 def test_cost_to_come_is_a_lower_bound_and_meets_the_cost_to_go(small):
     """T_start at the goal disk and T_goal at the start are the same geodesic, from both ends."""
-    from planner.reference import cost_to_come, cost_to_go
+    from planner.methods.fields import cost_to_come, cost_to_go
 
     to_go, to_come = cost_to_go(small, 0.2), cost_to_come(small, 0.2)
     gx, gy = small.goal
@@ -232,15 +263,16 @@ def test_cost_to_come_is_a_lower_bound_and_meets_the_cost_to_go(small):
 
 
 def test_scalar_field_lookup_matches_the_array_one():
-    from planner.reference import CostToGo
+    from planner.methods.fields import CostToGo
 
     rng = np.random.default_rng(0)
     v = rng.random((40, 50))
     v[3, 4] = np.inf
     f = CostToGo(v, (0.0, 4.9, 0.0, 3.9), 0.1, 0.0)
     xs, ys = rng.uniform(-1, 6, 500), rng.uniform(-1, 5, 500)
-    assert np.array_equal(f.at_xy(xs, ys), [f.at(float(x), float(y)) for x, y in zip(xs, ys, strict=True)],
-                          equal_nan=True)
+    assert np.array_equal(
+        f.at_xy(xs, ys), [f.at(float(x), float(y)) for x, y in zip(xs, ys, strict=True)], equal_nan=True
+    )
 
 
 def test_params_are_validated():

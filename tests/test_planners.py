@@ -2,32 +2,29 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from scenario_helpers import cut_down
 
+from planner.model.scenario import load_scenario
 from planner.planners import make_planner, planner_names
-from planner.scenario import load_scenario
 
 OURS = {"b-rrt", "ca-rrt", "cepp", "ce-rrt"}
-MODULES = {"b-rrt": "rrt", "ca-rrt": "rrt", "cepp": "cepp", "ce-rrt": "cerrt"}
 
 
-def _names() -> list[str]:
-    names = set(planner_names())
-    for name in OURS - names:  # ours must be registered unless its module is not written yet
-        if importlib.util.find_spec(f"planner.planners.{MODULES[name]}") is not None:
-            names.add(name)  # present but unregistered: the test below fails on make_planner
-    return sorted(names)
+def test_the_paper_planners_are_registered() -> None:
+    assert OURS <= set(planner_names())
 
 
 @pytest.fixture(scope="module")
 def small():
     """paper-1-obstacles cut down to a 29 m trip next to an obstacle: quick for every planner."""
-    return cut_down("paper-1-obstacles", "small", {"x": -15.0, "y": -25.0, "radius": 1.0},
-                    {"x": -40.0, "y": -40.0, "theta": 0.785398})
+    return cut_down(
+        "paper-1-obstacles",
+        "small",
+        {"x": -15.0, "y": -25.0, "radius": 1.0},
+        {"x": -40.0, "y": -40.0, "theta": 0.785398},
+    )
 
 
 def _edge_controls(states: np.ndarray, ts: float) -> np.ndarray:
@@ -35,7 +32,7 @@ def _edge_controls(states: np.ndarray, ts: float) -> np.ndarray:
     return np.diff(states[:, 2]) / ts
 
 
-@pytest.mark.parametrize("name", _names())
+@pytest.mark.parametrize("name", sorted(planner_names()))
 def test_contract(name: str, small) -> None:
     planner = make_planner(name)
     r1 = planner.plan(small, np.random.default_rng(3))
@@ -71,14 +68,15 @@ def test_contract(name: str, small) -> None:
             assert np.allclose(edge[0], tree.nodes[tree.parents[i]]) and np.allclose(edge[-1], tree.nodes[i])
             u = _edge_controls(edge, small.car.ts)
             assert np.all(np.abs(u) <= small.car.max_turn_rate + 1e-9)
-            ev = small.objective.evaluate(edge[0], np.clip(u, -small.car.max_turn_rate,
-                                                           small.car.max_turn_rate)[None, :])
+            ev = small.objective.evaluate(
+                edge[0], np.clip(u, -small.car.max_turn_rate, small.car.max_turn_rate)[None, :]
+            )
             assert ev.feasible[0], f"{name}: tree edge {i} is infeasible"
 
 
-@pytest.mark.parametrize("name", sorted(OURS & set(planner_names())))
+@pytest.mark.parametrize("name", sorted(OURS))
 def test_budget_expired_gives_unfinished(name: str, small) -> None:
-    from planner.planners.base import Budget
+    from planner.methods.budget import Budget
 
     r = make_planner(name).plan(small, np.random.default_rng(0), Budget(0.0))
     assert not r.success and r.stats["unfinished"] is True

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scenario_helpers import cut_down
 
+from planner.model.result import PlanResult
+from planner.model.scenario import load_scenario
 from planner.planners import make_planner
-from planner.planners.base import PlanResult
 from planner.protocol import run_generator, run_until
-from planner.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +41,19 @@ class StubPlanner:
         unfinished = budget is not None and budget.expired()
         ok = self.calls % 2 == 0 and not unfinished
         self.calls += 1
-        return PlanResult("stub", {}, ok, np.zeros(1), np.zeros((2, 3)), value, value, 0.2, 0.1, True,
-                          stats={"unfinished": unfinished})
+        return PlanResult(
+            "stub",
+            {},
+            ok,
+            np.zeros(1),
+            np.zeros((2, 3)),
+            value,
+            value,
+            0.2,
+            0.1,
+            True,
+            stats={"unfinished": unfinished},
+        )
 
 
 def test_runs_reproducible_bit_for_bit(small) -> None:

@@ -15,38 +15,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording_helpers import three_run_protocol
 
-from planner.planners.base import Tree, result_from_controls
-from planner.protocol import ProtocolResult, RunRecord
-from planner.scenario import load_scenario
+from planner.model.result import Tree, result_from_controls
+from planner.model.scenario import load_scenario
 from sim.app.cli import main
 from sim.execution.control import wrap_angle
 from sim.execution.execute import execute, plan_cost, reference_rollout
 from sim.recording import logs
-from sim.recording.record import (
-    FORMAT_VERSION,
-    MAX_CE_ELITES,
-    MAX_CE_SAMPLES,
-    MAX_CE_STEPS,
-    MAX_MAP_CELLS,
-    RecordingWriteError,
-    default_recording_path,
-    nice_ticks,
-    summary_markdown,
-    write_recording,
-)
+from sim.recording.record import FORMAT_VERSION, RecordingWriteError, default_recording_path, write_recording
+from sim.recording.scene import MAX_MAP_CELLS, nice_ticks
+from sim.recording.summary import summary_markdown
+from sim.recording.timelines import MAX_CE_ELITES, MAX_CE_SAMPLES, MAX_CE_STEPS
 
 N_NODES = 120
 N_CE = 40
-
-
-def _protocol(plan) -> ProtocolResult:
-    """Three runs: a success, a failure, a better success; the protocol stops at 3.5 s."""
-    runs = [RunRecord(0, (7, 0), 0.0, 1.0, True, 40.0, 0.8, False),
-            RunRecord(1, (7, 1), 1.0, 2.0, False, math.inf, math.inf, False),
-            RunRecord(2, (7, 2), 2.0, 3.0, True, 35.0, 0.7, False)]
-    return ProtocolResult(planner="test-planner", trial_seed=7, key="cost", best=plan, best_index=2, runs=runs,
-                          best_so_far=[(1.0, 40.0), (3.0, 35.0)], deadline_s=3.5, elapsed_s=3.5)
 
 
 def _pursuit_controls(sc, start, target, n_max: int) -> np.ndarray:
@@ -73,41 +56,107 @@ def run(tmp_path_factory):
     rc = sc.objective.running_cost
     plan = result_from_controls("test-planner", {"n": 1}, sc, u, stats={"extensions": N_NODES})
     rng = np.random.default_rng(1)
-    nodes = np.column_stack([rng.uniform(-40, 40, N_NODES), rng.uniform(-40, 40, N_NODES),
-                             rng.uniform(-3, 3, N_NODES)])
+    nodes = np.column_stack([rng.uniform(-40, 40, N_NODES), rng.uniform(-40, 40, N_NODES), rng.uniform(-3, 3, N_NODES)])
     parents = np.concatenate([[-1], [rng.integers(0, i) for i in range(1, N_NODES)]])
     edges = [np.zeros((0, 3))] + [np.linspace(nodes[parents[i]], nodes[i], 11) for i in range(1, N_NODES)]
     plan.tree = Tree(nodes, parents, edges)
-    plan.extras = {"ce_samples": [{"step": 3 * i, "samples": rng.normal(size=(50, 80, 2)).cumsum(1),
-                                   "elites": rng.normal(size=(12, 80, 2)).cumsum(1)} for i in range(N_CE)]}
+    plan.extras = {
+        "ce_samples": [
+            {
+                "step": 3 * i,
+                "samples": rng.normal(size=(50, 80, 2)).cumsum(1),
+                "elites": rng.normal(size=(12, 80, 2)).cumsum(1),
+            }
+            for i in range(N_CE)
+        ]
+    }
     sim = execute(sc.world, rc, start, u, ts, speed, goal=sc.goal, goal_radius=sc.goal_radius)
     assert sim.reached_goal and not sim.collided
-    summary = {"scenario": sc.name, "success": True, "J_sim": sim.cost, "J_plan": plan.cost,
-               "max_position_error_m": sim.max_position_error_m, "rms_position_error_m": sim.rms_position_error_m,
-               "tracking": {"final_position_error_m": sim.final_position_error_m}}
+    summary = {
+        "scenario": sc.name,
+        "success": True,
+        "J_sim": sim.cost,
+        "J_plan": plan.cost,
+        "max_position_error_m": sim.max_position_error_m,
+        "rms_position_error_m": sim.rms_position_error_m,
+        "tracking": {"final_position_error_m": sim.final_position_error_m},
+    }
     path = tmp_path_factory.mktemp("rec") / "run.rrd"
     t0 = time.perf_counter()
-    out = write_recording(path, sc, plan=plan, protocol=_protocol(plan), sim=sim, summary=summary, running_cost=rc,
-                          params={"planner": "test-planner", "seed": 7, "mode": "closed"}, reference=plan)
+    out = write_recording(
+        path,
+        sc,
+        plan=plan,
+        protocol=three_run_protocol(plan),
+        sim=sim,
+        summary=summary,
+        running_cost=rc,
+        params={"planner": "test-planner", "seed": 7, "mode": "closed"},
+        reference=plan,
+    )
     write_s = time.perf_counter() - t0
-    return {"path": out, "sc": sc, "plan": plan, "sim": sim, "summary": summary, "rc": rc, "write_s": write_s,
-            "store": logs.open_store(out), "u": u}
+    return {
+        "path": out,
+        "sc": sc,
+        "plan": plan,
+        "sim": sim,
+        "summary": summary,
+        "rc": rc,
+        "write_s": write_s,
+        "store": logs.open_store(out),
+        "u": u,
+    }
 
 
 EXPECTED = [
-    "/info/meta", "/info/scenario", "/info/planner", "/info/params", "/info/robot", "/info/summary",
-    "/info/summary_text", "/info/legend", "/world", "/world/costmap", "/world/hover_plane",
-    "/world/legend/colorbar", "/world/legend/colorbar_ticks", "/world/legend/axes", "/world/workspace",
-    "/world/obstacles/circles", "/world/obstacles/zones", "/world/start", "/world/goal", "/world/labels",
-    "/world/plan/tree/edges", "/world/plan/tree/nodes",
-    "/world/plan/ce/samples", "/world/plan/ce/elites", "/world/plan/path", "/world/reference/test-planner/path",
-    "/world/robot", "/world/robot/geometry/boxes", "/world/robot/geometry/wheels",
-    "/world/robot/geometry/casters", "/world/robot/geometry/footprint", "/world/robot/marker",
-    "/world/sim/trail", "/world/sim/reference", "/world/sim/path",
-    "/plan/protocol/best_cost", "/plan/protocol/run_cost", "/plan/protocol/run_success",
-    "/sim/tracking/position_error_m", "/sim/tracking/heading_error_rad", "/sim/tracking/cross_track_error_m",
-    "/sim/wheels/cmd", "/sim/wheels/meas", "/sim/wheels/saturated", "/sim/cost/running", "/sim/cost/J_sim",
-    "/sim/cost/J_plan", "/summary",
+    "/info/meta",
+    "/info/scenario",
+    "/info/planner",
+    "/info/params",
+    "/info/robot",
+    "/info/summary",
+    "/info/summary_text",
+    "/info/legend",
+    "/world",
+    "/world/costmap",
+    "/world/hover_plane",
+    "/world/legend/colorbar",
+    "/world/legend/colorbar_ticks",
+    "/world/legend/axes",
+    "/world/workspace",
+    "/world/obstacles/circles",
+    "/world/obstacles/zones",
+    "/world/start",
+    "/world/goal",
+    "/world/labels",
+    "/world/plan/tree/edges",
+    "/world/plan/tree/nodes",
+    "/world/plan/ce/samples",
+    "/world/plan/ce/elites",
+    "/world/plan/path",
+    "/world/reference/test-planner/path",
+    "/world/robot",
+    "/world/robot/geometry/boxes",
+    "/world/robot/geometry/wheels",
+    "/world/robot/geometry/casters",
+    "/world/robot/geometry/footprint",
+    "/world/robot/marker",
+    "/world/sim/trail",
+    "/world/sim/reference",
+    "/world/sim/path",
+    "/plan/protocol/best_cost",
+    "/plan/protocol/run_cost",
+    "/plan/protocol/run_success",
+    "/sim/tracking/position_error_m",
+    "/sim/tracking/heading_error_rad",
+    "/sim/tracking/cross_track_error_m",
+    "/sim/wheels/cmd",
+    "/sim/wheels/meas",
+    "/sim/wheels/saturated",
+    "/sim/cost/running",
+    "/sim/cost/J_sim",
+    "/sim/cost/J_plan",
+    "/summary",
 ]
 
 
@@ -126,8 +175,10 @@ def test_expected_entities_and_timelines(run):
 
 def test_file_size_and_write_time(run):
     size = run["path"].stat().st_size
-    print(f"\nrecording {size / 1e6:.2f} MB, written in {run['write_s'] * 1e3:.0f} ms, "
-          f"sim wall {run['sim'].wall_time_s * 1e3:.0f} ms for {run['sim'].sim_time_s:.1f} s simulated")
+    print(
+        f"\nrecording {size / 1e6:.2f} MB, written in {run['write_s'] * 1e3:.0f} ms, "
+        f"sim wall {run['sim'].wall_time_s * 1e3:.0f} ms for {run['sim'].sim_time_s:.1f} s simulated"
+    )
     assert size < 20e6
     assert not [p for p in run["path"].parent.iterdir() if p.name.endswith(".part")]
 
@@ -154,7 +205,7 @@ def test_costmap_dimensions_and_value_range(run):
 
 
 def test_costmap_that_does_not_subsample_is_resampled(run, tmp_path):
-    from planner.costmap import CostMap
+    from planner.maps.costmap import CostMap
 
     sc = run["sc"]
     odd = dataclasses.replace(sc)  # 1000 x 700 nodes over 90 m x 63 m: no whole stride fits, cells not square
@@ -188,8 +239,9 @@ def test_pose_series_one_row_per_tick(run):
     np.testing.assert_allclose(trans[:, :2], sim.pose[:, :2], atol=1e-4)  # float32 in the file
     np.testing.assert_allclose(wrap_angle(yaw - sim.pose[:, 2]), 0.0, atol=1e-6)
     tp, pts = logs.read_points(run["store"], "/world/sim/trail")  # 20 Hz and the last tick
-    np.testing.assert_allclose(tp, np.append(sim.time_s[::5], sim.time_s[-1]) if (len(sim.time_s) - 1) % 5
-                               else sim.time_s[::5], atol=1e-9)
+    np.testing.assert_allclose(
+        tp, np.append(sim.time_s[::5], sim.time_s[-1]) if (len(sim.time_s) - 1) % 5 else sim.time_s[::5], atol=1e-9
+    )
     np.testing.assert_allclose(pts[-1][0, :2], sim.pose[-1, :2], atol=1e-4)
     tw, cmd = logs.read_scalars(run["store"], "/sim/wheels/cmd")
     np.testing.assert_array_equal(tw, t)
@@ -232,8 +284,9 @@ def test_costs_in_file_equal_summary(run):
     np.testing.assert_allclose(running, run["rc"](chassis[at, :2]), atol=1e-4)
     _, j_plan = logs.read_scalars(store, "/sim/cost/J_plan")
     sc = run["sc"]
-    expect, _ = plan_cost(run["rc"], sc.start, run["u"], sc.car.ts, sc.car.speed, goal=sc.goal,
-                          goal_radius=sc.goal_radius)
+    expect, _ = plan_cost(
+        run["rc"], sc.start, run["u"], sc.car.ts, sc.car.speed, goal=sc.goal, goal_radius=sc.goal_radius
+    )
     assert j_plan[-1] == pytest.approx(expect, rel=2e-3)  # 10 ms ticks vs the 1 ms reference integral
 
 
@@ -266,8 +319,7 @@ def test_tree_ce_and_protocol(run):
 def test_list_and_show_text(run, tmp_path):
     rows = logs.list_recordings(run["path"].parent)
     row = next(r for r in rows if r["file"] == run["path"].name)
-    assert (row["scenario"], row["planner"], row["seed"], row["result"]) == ("smooth-1", "test-planner", 7,
-                                                                             "success")
+    assert (row["scenario"], row["planner"], row["seed"], row["result"]) == ("smooth-1", "test-planner", 7, "success")
     assert row["error"] is None and row["size_bytes"] == run["path"].stat().st_size
     assert "smooth-1" in logs.format_list(rows)
     text = logs.format_show(logs.show_recording(run["path"]))
@@ -303,7 +355,7 @@ def test_failed_write_leaves_no_file(run, tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(record, "_log_sim", boom)
+    monkeypatch.setattr(record, "log_sim", boom)
     with pytest.raises(KeyboardInterrupt):
         write_recording(target, sc, sim=run["sim"], running_cost=run["rc"])
     assert list(tmp_path.iterdir()) == []
@@ -355,12 +407,20 @@ def _radii(store, entity: str, component: str) -> np.ndarray:
 def test_lines_and_markers_keep_their_size_on_screen(run):
     """Radii in UI points (stored negative) for what must stay visible at any zoom, in m for true sizes."""
     store = run["store"]
-    for entity, archetype in (("/world/plan/tree/edges", "LineStrips3D"), ("/world/plan/tree/nodes", "Points3D"),
-                              ("/world/plan/ce/samples", "LineStrips3D"), ("/world/plan/path", "LineStrips3D"),
-                              ("/world/sim/trail", "Points3D"), ("/world/sim/path", "LineStrips3D"),
-                              ("/world/start", "Points3D"), ("/world/start", "Arrows3D"),
-                              ("/world/goal", "LineStrips3D"), ("/world/obstacles/zones", "LineStrips3D"),
-                              ("/world/robot/marker", "Points3D"), ("/world/robot/marker", "Arrows3D")):
+    for entity, archetype in (
+        ("/world/plan/tree/edges", "LineStrips3D"),
+        ("/world/plan/tree/nodes", "Points3D"),
+        ("/world/plan/ce/samples", "LineStrips3D"),
+        ("/world/plan/path", "LineStrips3D"),
+        ("/world/sim/trail", "Points3D"),
+        ("/world/sim/path", "LineStrips3D"),
+        ("/world/start", "Points3D"),
+        ("/world/start", "Arrows3D"),
+        ("/world/goal", "LineStrips3D"),
+        ("/world/obstacles/zones", "LineStrips3D"),
+        ("/world/robot/marker", "Points3D"),
+        ("/world/robot/marker", "Arrows3D"),
+    ):
         r = _radii(store, entity, f"{archetype}:radii")
         assert np.all(r < 0), (entity, archetype, r)
     assert np.all(_radii(store, "/world/robot/geometry/wheels", "Cylinders3D:radii") > 0)
@@ -368,8 +428,7 @@ def test_lines_and_markers_keep_their_size_on_screen(run):
     # the goal circle has the goal's true radius
     _, ring = logs.read_line_strips(store, "/world/goal")
     gx, gy = run["sc"].goal
-    np.testing.assert_allclose(np.hypot(ring[0][0][:, 0] - gx, ring[0][0][:, 1] - gy), run["sc"].goal_radius,
-                               atol=1e-5)
+    np.testing.assert_allclose(np.hypot(ring[0][0][:, 0] - gx, ring[0][0][:, 1] - gy), run["sc"].goal_radius, atol=1e-5)
 
 
 def test_labels_beside_markers_and_axis_ticks(run):
@@ -392,9 +451,19 @@ def test_summary_text_and_legend_are_readable(run):
     assert not [w for w in text.replace("|", " ").split() if len(w.split(".")[-1]) > 6 and w[0].isdigit()]
     legend = logs.read_text(run["store"], "/info/legend")
     assert "colour bar" in legend and "Hover" in legend and "magenta" in legend
-    md = summary_markdown({"scenario": "s", "reached_goal": True, "collided": False, "J_plan": 1.0, "J_sim": 1.01,
-                           "J_rel_diff": 0.01, "max_position_error_m": 0.0123, "rms_position_error_m": 0.004,
-                           "collision": {"time_s": 1.23456789}})
+    md = summary_markdown(
+        {
+            "scenario": "s",
+            "reached_goal": True,
+            "collided": False,
+            "J_plan": 1.0,
+            "J_sim": 1.01,
+            "J_rel_diff": 0.01,
+            "max_position_error_m": 0.0123,
+            "rms_position_error_m": 0.004,
+            "collision": {"time_s": 1.23456789},
+        }
+    )
     assert "J_plan 1, J_sim 1.01 (+1.00 %)" in md and "12.3 mm" in md and "| collision.time_s | 1.235 |" in md
 
 
@@ -444,12 +513,14 @@ def test_logs_plot_bad_input_is_one_line_and_exit_2(run, tmp_path, capsys):
     rec.disconnect()
     (tmp_path / "adir.png").mkdir()
     good = str(run["path"])
-    cases = [([str(tmp_path / "missing.rrd"), "--out", str(tmp_path / "a.png")], "no such file"),
-             ([str(junk), "--out", str(tmp_path / "a.png")], "junk.rrd"),
-             ([str(foreign), "--out", str(tmp_path / "a.png")], "not a costaware recording"),
-             ([good, "--out", str(tmp_path / "nofolder" / "a.png")], "does not exist"),
-             ([good, "--out", str(tmp_path / "adir.png")], "is a folder"),
-             ([good, "--out", str(tmp_path / "a.jpeg")], "unknown picture format")]
+    cases = [
+        ([str(tmp_path / "missing.rrd"), "--out", str(tmp_path / "a.png")], "no such file"),
+        ([str(junk), "--out", str(tmp_path / "a.png")], "junk.rrd"),
+        ([str(foreign), "--out", str(tmp_path / "a.png")], "not a costaware recording"),
+        ([good, "--out", str(tmp_path / "nofolder" / "a.png")], "does not exist"),
+        ([good, "--out", str(tmp_path / "adir.png")], "is a folder"),
+        ([good, "--out", str(tmp_path / "a.jpeg")], "unknown picture format"),
+    ]
     for argv, text in cases:
         capsys.readouterr()
         assert main(["logs", "plot", *argv]) == 2, argv
@@ -463,7 +534,12 @@ def test_default_recording_path():
     now = dt.datetime(2025, 1, 2, 3, 4, 5, 678901, tzinfo=dt.UTC)
     p = default_recording_path("paper-1", "ce-rrt", 3, "logs", now=now, suffix="a1b2c3")
     assert p == Path("logs/paper-1__ce-rrt__seed3__20250102T030405.678901Z-a1b2c3.rrd")
-    assert logs._meta_from_name(p) == {"scenario": "paper-1", "planner": "ce-rrt", "seed": 3,
-                                       "created_utc": "20250102T030405.678901Z"}
-    assert default_recording_path("paper-1", "ce-rrt", 3, now=now) != default_recording_path("paper-1", "ce-rrt", 3,
-                                                                                               now=now)
+    assert logs._meta_from_name(p) == {
+        "scenario": "paper-1",
+        "planner": "ce-rrt",
+        "seed": 3,
+        "created_utc": "20250102T030405.678901Z",
+    }
+    assert default_recording_path("paper-1", "ce-rrt", 3, now=now) != default_recording_path(
+        "paper-1", "ce-rrt", 3, now=now
+    )

@@ -1,4 +1,4 @@
-"""The yardstick: fast-marching lower bound (planner.reference) and the lattice A* reference."""
+"""The yardstick: fast-marching lower bound (planner.methods.fields) and the lattice A* reference."""
 
 from __future__ import annotations
 
@@ -8,17 +8,20 @@ import math
 import numpy as np
 import pytest
 
-from planner.planners.base import Budget, make_planner, planner_names
+from planner.bounds import lower_bound, lower_bound_estimate, reference_report
+from planner.methods.budget import Budget
+from planner.methods.fields import cost_to_go
+from planner.model.scenario import load_scenario, parse_scenario
+from planner.planners import make_planner, planner_names
 from planner.planners.lattice import LatticeAStar, LatticeParams
-from planner.reference import cost_to_go, lower_bound, lower_bound_estimate, reference_report
-from planner.scenario import load_scenario, parse_scenario
 
 PAPER = [f"paper-{i}{suffix}" for suffix in ("", "-obstacles") for i in range(1, 6)]
 COARSE = LatticeParams(heading_bins=32, cell_size=0.25)  # quick lattice for the small scenarios
 
 
-def _constant_scenario(tmp_path, value=0.3, start=(-15.0, -12.0), goal=(17.0, 14.0), theta=None,
-                       obstacles=(), half=20.0, alpha=0.1):
+def _constant_scenario(
+    tmp_path, value=0.3, start=(-15.0, -12.0), goal=(17.0, 14.0), theta=None, obstacles=(), half=20.0, alpha=0.1
+):
     grid = np.full((41, 41), value) if np.isscalar(value) else value
     path = tmp_path / "constant.npy"
     np.save(path, grid)
@@ -110,7 +113,8 @@ def test_constant_map_lattice_within_one_percent(tmp_path):
 def test_lattice_around_obstacle_is_feasible_and_bounded(tmp_path):
     sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0), (8.0, 9.0, 2.0)], theta=-2.0)
     result = make_planner("lattice-astar", heading_bins=32, cell_size=0.25).plan(
-        sc, np.random.default_rng(0), Budget(None))
+        sc, np.random.default_rng(0), Budget(None)
+    )
     _check_plan(sc, result)
     est, _ = lower_bound_estimate(sc, resolutions=(0.2, 0.1))
     assert est.chosen <= min(est.values) <= result.cost
@@ -193,8 +197,7 @@ def test_free_start_heading_diagnostic(tmp_path):
 def test_reference_report_is_json_ready(tmp_path):
     sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
     quiet = reference_report(sc, quiet=True, lattice_params=COARSE, resolutions=(0.2, 0.1))
-    full = reference_report(sc, quiet=False, lattice_params=COARSE, resolutions=(0.2, 0.1),
-                            diagnose_heading=False)
+    full = reference_report(sc, quiet=False, lattice_params=COARSE, resolutions=(0.2, 0.1), diagnose_heading=False)
     json.dumps(quiet)
     json.dumps(full)
     lb = quiet["lower_bound"]
@@ -225,10 +228,16 @@ def test_paper_bound_below_reference_and_planners(name):
 
 
 def test_refinement_gradient_and_acceptance(tmp_path):
-    from planner.planners.lattice import _penalised, refine_controls
+    from planner.methods.refine import PenalisedObjective, RefineParams, refine_controls
 
-    sc = _constant_scenario(tmp_path, value=np.random.default_rng(4).uniform(0, 1, (41, 41)),
-                            obstacles=[(0.0, 0.0, 3.0)])
+    def _penalised(u, sc, w_zone, w_goal, margin):
+        fun = PenalisedObjective(sc, "grid", w_zone, w_goal, margin, 0.1 * margin)
+        value, grad, _ = fun.value_and_grad(np.asarray(u, dtype=float), 1.0)
+        return value, grad
+
+    sc = _constant_scenario(
+        tmp_path, value=np.random.default_rng(4).uniform(0, 1, (41, 41)), obstacles=[(0.0, 0.0, 3.0)]
+    )
     u = np.random.default_rng(0).uniform(-0.5, 0.5, 40)
     value, grad = _penalised(u, sc, 0.0, 0.0, 0.005)
     assert value == pytest.approx(sc.objective.plan_metrics(np.array(sc.start), u).cost, rel=1e-12)
@@ -237,15 +246,23 @@ def test_refinement_gradient_and_acceptance(tmp_path):
         for i in (0, 17, 39):
             e = np.zeros_like(u)
             e[i] = 1e-6
-            fd = (_penalised(u + e, sc, w_zone, w_goal, 0.005)[0]
-                  - _penalised(u - e, sc, w_zone, w_goal, 0.005)[0]) / 2e-6
+            fd = (
+                _penalised(u + e, sc, w_zone, w_goal, 0.005)[0] - _penalised(u - e, sc, w_zone, w_goal, 0.005)[0]
+            ) / 2e-6
             assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-6)
     ref = LatticeAStar(COARSE).plan(sc, np.random.default_rng(0))
-    refined = refine_controls(sc, ref.controls, iterations=50)
-    if refined is not None:
-        m = sc.objective.plan_metrics(np.array(sc.start), refined)
+    out = refine_controls(sc, ref.controls, None, RefineParams(iterations=50))
+    if out.improved:
+        m = sc.objective.plan_metrics(np.array(sc.start), out.controls)
         assert m.feasible and m.reached_goal and m.cost < ref.cost
-    res = LatticeAStar(LatticeParams(heading_bins=32, cell_size=0.25, refine=True, refine_iterations=50)).plan(
-        sc, np.random.default_rng(0))
+    refined = make_planner(
+        "lattice-astar-refined",
+        heading_bins=32,
+        cell_size=0.25,
+        heuristic_resolution=0.1,
+        refine_iterations=50,
+        fine_pass=False,
+    )
+    res = refined.plan(sc, np.random.default_rng(0))
     assert res.success and res.cost <= ref.cost
     assert res.stats["unrefined_cost"] == pytest.approx(ref.cost)

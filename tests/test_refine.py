@@ -1,4 +1,4 @@
-"""Whole-plan refinement (planner.refine): exact gradients, never worse or infeasible, plans that track."""
+"""Whole-plan refinement (planner.methods.refine): exact gradients, never worse or infeasible, plans that track."""
 
 from __future__ import annotations
 
@@ -11,31 +11,46 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scenario_helpers import cut_down, scenario_dict
 
-from planner.costmap import CostMap
-from planner.dubins import DubinsCar
-from planner.objective import Objective
-from planner.planners import Budget, make_planner
-from planner.protocol import run_until
-from planner.refine import (
+from planner.maps.costmap import CostMap
+from planner.methods.refine import (
     PenalisedObjective,
     RefineParams,
     refine_controls,
     resample_to_grid,
     signed_distance_and_gradient,
 )
-from planner.scenario import load_scenario, parse_scenario
-from planner.world import CircleObstacle, RectObstacle, Workspace, World
+from planner.model.dubins import DubinsCar
+from planner.model.objective import Objective
+from planner.model.scenario import load_scenario, parse_scenario
+from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
+from planner.planners import Budget, make_planner
+from planner.protocol import run_until
 
 
-def _toy(grid: np.ndarray, obstacles=(), half: float = 10.0, start=(-8.0, -2.0, 0.3), goal=(6.0, 3.0),
-         goal_radius: float = 1.0) -> SimpleNamespace:
+def _toy(
+    grid: np.ndarray,
+    obstacles=(),
+    half: float = 10.0,
+    start=(-8.0, -2.0, 0.3),
+    goal=(6.0, 3.0),
+    goal_radius: float = 1.0,
+) -> SimpleNamespace:
     """A scenario-like object (what refinement reads) on a bilinear grid map, built in memory."""
     ws = Workspace(-half, half, -half, half)
     world = World(ws, tuple(obstacles))
     car = DubinsCar()
     obj = Objective(CostMap(grid, ws.extent), world, car, goal, goal_radius)
-    return SimpleNamespace(objective=obj, world=world, car=car, workspace=ws, start=start, goal=goal,
-                           goal_radius=goal_radius, has_obstacles=bool(obstacles), name="toy")
+    return SimpleNamespace(
+        objective=obj,
+        world=world,
+        car=car,
+        workspace=ws,
+        start=start,
+        goal=goal,
+        goal_radius=goal_radius,
+        has_obstacles=bool(obstacles),
+        name="toy",
+    )
 
 
 def _fd_check(fun: PenalisedObjective, u: np.ndarray, scale: float, rng: np.random.Generator) -> None:
@@ -57,8 +72,10 @@ def _fd_check(fun: PenalisedObjective, u: np.ndarray, scale: float, rng: np.rand
     eps = 1e-7
     fd = (fun.value_and_grad(u, scale + eps)[0] - fun.value_and_grad(u, scale - eps)[0]) / (2 * eps)
     assert gs == pytest.approx(fd, rel=1e-4, abs=1e-6)
-    fd = (fun.value_and_grad_headings(theta, scale + eps, 10.0, 0.3)[0]
-          - fun.value_and_grad_headings(theta, scale - eps, 10.0, 0.3)[0]) / (2 * eps)
+    fd = (
+        fun.value_and_grad_headings(theta, scale + eps, 10.0, 0.3)[0]
+        - fun.value_and_grad_headings(theta, scale - eps, 10.0, 0.3)[0]
+    ) / (2 * eps)
     assert gts == pytest.approx(fd, rel=1e-4, abs=1e-6)
 
 
@@ -179,8 +196,12 @@ def test_refinement_respects_its_budget():
 @pytest.fixture(scope="module")
 def small():
     """paper-1-obstacles cut down to a 29 m trip next to an obstacle (as in test_planners)."""
-    return cut_down("paper-1-obstacles", "small", {"x": -15.0, "y": -25.0, "radius": 1.0},
-                    {"x": -40.0, "y": -40.0, "theta": 0.785398})
+    return cut_down(
+        "paper-1-obstacles",
+        "small",
+        {"x": -15.0, "y": -25.0, "radius": 1.0},
+        {"x": -40.0, "y": -40.0, "theta": 0.785398},
+    )
 
 
 def test_refined_planners_improve_their_inner_plan(small):
@@ -188,7 +209,8 @@ def test_refined_planners_improve_their_inner_plan(small):
         kw = {"heading_bins": 32, "cell_size": 0.3} if inner == "lattice-astar" else {}
         r0 = make_planner(inner, **kw).plan(small, np.random.default_rng(5))
         r1 = make_planner(name, **kw, **({"fine_pass": False} if inner == "lattice-astar" else {})).plan(
-            small, np.random.default_rng(5))
+            small, np.random.default_rng(5)
+        )
         assert r1.planner == name and r1.success and r1.feasible
         assert r1.cost <= r0.cost
         assert r1.stats["unrefined_cost"] == pytest.approx(r0.cost, rel=1e-12)
@@ -211,7 +233,7 @@ def test_protocol_refine_option(small):
 
 
 def test_refined_plan_tracks_on_mujoco():
-    from sim.execution.run import simulate
+    from sim.execution.simulate import simulate
 
     sc = load_scenario("paper-1-obstacles")
     proto = run_until(make_planner("ce-rrt-refined"), sc, 0, runs=1)
@@ -223,3 +245,14 @@ def test_refined_plan_tracks_on_mujoco():
     assert res.max_position_error_m <= 0.05
     assert res.rms_position_error_m <= 0.02
     assert rel <= 0.02
+
+
+def test_refine_fields_mirror_refine_params():
+    """The refined planners' ``refine_`` fields are RefineParams' fields, same types and defaults, in order."""
+    import dataclasses
+
+    from planner.methods.refine import RefineFields, RefineParams
+
+    mirror = [(f"refine_{f.name}", f.type, f.default) for f in dataclasses.fields(RefineParams)]
+    assert [(f.name, f.type, f.default) for f in dataclasses.fields(RefineFields)] == mirror
+    assert RefineFields(refine_iterations=7).refinement() == RefineParams(iterations=7)

@@ -1,4 +1,4 @@
-"""The scalable GP (planner.scalable_gp) against the exact one, and the risk-aware map.
+"""The scalable GP (planner.maps.scalable_gp) against the exact one, and the risk-aware map.
 
 Tolerances: the SKI posterior mean at a lattice spacing of sigma_l / 6 measured 4.4e-4 (normalised, max
 over the 901 x 901 node grid) on the 2 000-measurement case below; the bound asserted is the acceptance
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.costmap import (
+from planner.maps.costmap import CostMap
+from planner.maps.gp import (
     EXACT_MAX_SITES,
-    CostMap,
     GaussianProcess,
     Hyperparameters,
     RiskAdjustedModel,
@@ -23,13 +23,14 @@ from planner.costmap import (
     se_kernel_1d,
     std_on_grid,
 )
-from planner.mapsource import CostMapSpec, MapSourceError, build_costmap
-from planner.scalable_gp import (
+from planner.maps.scalable_gp import (
     SKIGaussianProcess,
     fit_hyperparameters_vecchia,
     local_variance,
     vecchia_log_likelihood,
 )
+from planner.maps.source import build_costmap
+from planner.maps.spec import CostMapSpec, MapSourceError
 
 WORKSPACE = (-45.0, 45.0, -45.0, 45.0)
 TRUTH = Hyperparameters(sigma_f2=1.0, length_scale2=5.0, noise_var=0.01)  # the paper's prior, 1 % noise
@@ -64,8 +65,9 @@ def test_ski_mean_matches_exact_on_2000_measurements():
     # pointwise and grid evaluation are the same surface
     gx, gy = np.meshgrid(xs[::50], ys[::50])
     grid = ski.mean_on_grid(xs[::50], ys[::50])
-    np.testing.assert_allclose(ski.mean(np.column_stack([gx.ravel(), gy.ravel()])).reshape(grid.shape), grid,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        ski.mean(np.column_stack([gx.ravel(), gy.ravel()])).reshape(grid.shape), grid, atol=1e-12
+    )
 
 
 def test_ski_handles_noise_free_data_and_few_points():
@@ -180,8 +182,7 @@ def test_risk_adjusted_map_is_mean_plus_kappa_sd(tmp_path):
     path = tmp_path / "m.csv"
     path.write_text("\n".join(f"{a},{b},{c}" for (a, b), c in zip(pts, y, strict=True)))
     extent = (-10.0, 10.0, -10.0, 10.0)
-    base = dict(source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0,
-                noise_var=0.01)
+    base = dict(source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0, noise_var=0.01)
     plain = build_costmap(CostMapSpec(**base), extent, use_cache=False)
     risky = build_costmap(CostMapSpec(**base, risk_kappa=2.0), extent, use_cache=False)
     assert isinstance(risky.model, RiskAdjustedModel) and risky.model.kappa == 2.0
@@ -204,8 +205,9 @@ def test_scalable_map_cache_roundtrip(tmp_path):
     pts, y = prior_survey(1500, 15.0, 11)
     path = tmp_path / "s.npz"
     np.savez(path, x=pts[:, 0], y=pts[:, 1], value=y)
-    spec = CostMapSpec(source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0,
-                       noise_var=0.01)
+    spec = CostMapSpec(
+        source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0, noise_var=0.01
+    )
     extent = (-15.0, 15.0, -15.0, 15.0)
     first = build_costmap(spec, extent)
     assert isinstance(first.model, SKIGaussianProcess)  # 1 500 > SCALABLE_ABOVE: "auto" scales
@@ -224,22 +226,29 @@ def test_exact_solver_cap(tmp_path):
     rng = np.random.default_rng(0)
     np.save(path, np.column_stack([rng.uniform(0, 1, (EXACT_MAX_SITES + 1, 2)), rng.random(EXACT_MAX_SITES + 1)]))
     with pytest.raises(MapSourceError, match="at most") as err:
-        build_costmap(CostMapSpec(source="measurements", file=str(path), solver="exact"), (0.0, 1.0, 0.0, 1.0),
-                      use_cache=False)
+        build_costmap(
+            CostMapSpec(source="measurements", file=str(path), solver="exact"), (0.0, 1.0, 0.0, 1.0), use_cache=False
+        )
     assert err.value.key == "costmap.solver"
 
 
 def test_exact_fit_gradient_is_analytic_and_right():
     """The exact fit's analytic gradient of -LML against central differences."""
-    from planner.costmap import _dense_neg_lml_and_gradient, _sq_dist_1d
+    from planner.maps.gp import dense_neg_lml_and_gradient, sq_dist_1d
 
     pts, y = prior_survey(80, 8.0, 12)
-    d2 = _sq_dist_1d(pts[:, 0], pts[:, 0]) + _sq_dist_1d(pts[:, 1], pts[:, 1])
+    d2 = sq_dist_1d(pts[:, 0], pts[:, 0]) + sq_dist_1d(pts[:, 1], pts[:, 1])
     theta = np.log([1.3, 2.0, 0.05])
-    _, grad = _dense_neg_lml_and_gradient(d2, y - y.mean(), theta)
+    _, grad = dense_neg_lml_and_gradient(d2, y - y.mean(), theta)
     eps = 1e-6
-    fd = [(_dense_neg_lml_and_gradient(d2, y - y.mean(), theta + e)[0]
-           - _dense_neg_lml_and_gradient(d2, y - y.mean(), theta - e)[0]) / (2 * eps) for e in np.eye(3) * eps]
+    fd = [
+        (
+            dense_neg_lml_and_gradient(d2, y - y.mean(), theta + e)[0]
+            - dense_neg_lml_and_gradient(d2, y - y.mean(), theta - e)[0]
+        )
+        / (2 * eps)
+        for e in np.eye(3) * eps
+    ]
     np.testing.assert_allclose(grad, fd, rtol=1e-5)
     fit = fit_hyperparameters(pts, y, np.random.default_rng(0), restarts=0)
     assert np.isfinite(fit.length_scale2)
@@ -254,8 +263,9 @@ def test_regional_survey_is_cropped_to_the_workspace_reach(tmp_path):
     y = np.sin(pts[:, 0] / 3) + np.cos(pts[:, 1] / 4) + 0.1 * rng.standard_normal(len(pts))
     path = tmp_path / "regional.npy"
     np.save(path, np.column_stack([pts, y]))
-    spec = CostMapSpec(source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0,
-                       noise_var=0.01)
+    spec = CostMapSpec(
+        source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=5.0, noise_var=0.01
+    )
     cmap = build_costmap(spec, (-10.0, 10.0, -10.0, 10.0), use_cache=False)
     model = cmap.model
     assert isinstance(model, SKIGaussianProcess) and len(model.ux) < 150  # (20 + 12 sigma_l) / (sigma_l / 6)

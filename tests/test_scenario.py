@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-from planner.scenario import (
+from planner.model.scenario import (
     DEFAULT_SCENARIO,
     ScenarioError,
     builtin_scenarios,
@@ -45,8 +45,20 @@ def test_every_builtin_round_trips_through_show(name, tmp_path):
     path = tmp_path / f"{name}.toml"
     path.write_text(sc.to_toml())
     again = load_scenario(path)
-    for field in ("name", "workspace", "start", "goal", "goal_radius", "world", "car", "alpha", "beta",
-                  "phi_weight", "costmap_spec", "planner"):
+    for field in (
+        "name",
+        "workspace",
+        "start",
+        "goal",
+        "goal_radius",
+        "world",
+        "car",
+        "alpha",
+        "beta",
+        "phi_weight",
+        "costmap_spec",
+        "planner",
+    ):
         assert getattr(again, field) == getattr(sc, field), field
     np.testing.assert_array_equal(again.costmap.grid, sc.costmap.grid)
 
@@ -63,12 +75,15 @@ def test_data_file_paths_are_relative_to_the_scenario(tmp_path):
 
 
 def _toml(data: dict) -> str:
-    from planner.scenario import _dump_toml, _toml_value
+    from planner.model.scenario import _dump_toml, _toml_value
 
     full = {"name": data["name"], "description": data.get("description", "")}
     full.update({k: v for k, v in data.items() if k not in ("name", "description")})
-    scalars = [f"{k} = {_toml_value(v)}" for k, v in full.items()
-               if k not in ("name", "description") and not isinstance(v, dict | list)]
+    scalars = [
+        f"{k} = {_toml_value(v)}"
+        for k, v in full.items()
+        if k not in ("name", "description") and not isinstance(v, dict | list)
+    ]
     return "\n".join(scalars) + "\n" + _dump_toml(full)
 
 
@@ -90,20 +105,44 @@ BAD_CASES = [
     ("goal in a zone", lambda: _bad(goal={"x": 3.0, "y": 0.0, "radius": 1.0}), "goal", "soft-obstacle zone"),
     ("start inside an obstacle", lambda: _bad(start={"x": 0.5, "y": 0.0, "theta": 0.0}), "start", "zone"),
     ("non-positive goal radius", lambda: _bad(goal={"x": 8.0, "y": 8.0, "radius": 0.0}), "goal.radius", "> 0"),
-    ("negative obstacle radius", lambda: _bad(obstacles=[{"type": "circle", "x": 0.0, "y": 0.0, "radius": -1.0}]),
-     "obstacles[0].radius", "> 0"),
-    ("unknown obstacle type", lambda: _bad(obstacles=[{"type": "blob", "x": 0.0, "y": 0.0}]),
-     "obstacles[0].type", "circle"),
-    ("zero length scale", lambda: _bad(costmap={"source": "gp-prior", "length_scale2": 0.0}),
-     "costmap.length_scale2", "> 0"),
+    (
+        "negative obstacle radius",
+        lambda: _bad(obstacles=[{"type": "circle", "x": 0.0, "y": 0.0, "radius": -1.0}]),
+        "obstacles[0].radius",
+        "> 0",
+    ),
+    (
+        "unknown obstacle type",
+        lambda: _bad(obstacles=[{"type": "blob", "x": 0.0, "y": 0.0}]),
+        "obstacles[0].type",
+        "circle",
+    ),
+    (
+        "zero length scale",
+        lambda: _bad(costmap={"source": "gp-prior", "length_scale2": 0.0}),
+        "costmap.length_scale2",
+        "> 0",
+    ),
     ("negative zone", lambda: _bad(zone={"radius": -1.0}), "zone.radius", "> 0"),
-    ("empty workspace", lambda: _bad(workspace={"xmin": 1.0, "xmax": 1.0, "ymin": 0.0, "ymax": 2.0}),
-     "workspace.xmax", "> xmin"),
+    (
+        "empty workspace",
+        lambda: _bad(workspace={"xmin": 1.0, "xmax": 1.0, "ymin": 0.0, "ymax": 2.0}),
+        "workspace.xmax",
+        "> xmin",
+    ),
     ("unknown map source", lambda: _bad(costmap={"source": "magic"}), "costmap.source", "gp-prior"),
-    ("missing data file", lambda: _bad(costmap={"source": "measurements", "file": "/nonexistent/m.csv"}),
-     "costmap.file", "no such file"),
-    ("partial hyperparameters", lambda: _bad(costmap={"source": "measurements", "file": __file__,
-                                                      "sigma_f2": 1.0}), "costmap.length_scale2", "all of"),
+    (
+        "missing data file",
+        lambda: _bad(costmap={"source": "measurements", "file": "/nonexistent/m.csv"}),
+        "costmap.file",
+        "no such file",
+    ),
+    (
+        "partial hyperparameters",
+        lambda: _bad(costmap={"source": "measurements", "file": __file__, "sigma_f2": 1.0}),
+        "costmap.length_scale2",
+        "all of",
+    ),
     ("table given as a value", lambda: {**_bad(), "zone": 3}, "zone", "expected a table"),
 ]
 
@@ -116,8 +155,9 @@ def test_bad_scenarios_name_file_key_and_problem(label, make, key, problem, tmp_
     msg = str(err.value)
     assert msg.startswith("bad.toml: ") and key in msg and problem in msg and "\n" not in msg
     # through the command line: one line on stderr, exit code 2, no traceback
-    if not any(isinstance(v, float) and not math.isfinite(v) for t in data.values() if isinstance(t, dict)
-               for v in t.values()):
+    if not any(
+        isinstance(v, float) and not math.isfinite(v) for t in data.values() if isinstance(t, dict) for v in t.values()
+    ):
         path = tmp_path / "bad.toml"
         path.write_text(_toml(data))
         assert main(["scenario", "validate", str(path)]) == 2
@@ -125,12 +165,15 @@ def test_bad_scenarios_name_file_key_and_problem(label, make, key, problem, tmp_
         assert err_text.count("\n") == 1 and key in err_text and "Traceback" not in err_text
 
 
-@pytest.mark.parametrize("content, problem", [
-    ("x,y,value\n0,0,1\n1,1,2\n", "at least 3 measurements"),
-    ("x,y,value\n0,0,1\n1,1\n2,2,2\n", "expected 3 columns"),
-    ("x,y,value\n0,0,1\n1,1,abc\n2,2,2\n", "non-numeric"),
-    ("0,0,1\n1,1,nan\n2,2,2\n", "NaN or infinite"),
-])
+@pytest.mark.parametrize(
+    "content, problem",
+    [
+        ("x,y,value\n0,0,1\n1,1,2\n", "at least 3 measurements"),
+        ("x,y,value\n0,0,1\n1,1\n2,2,2\n", "expected 3 columns"),
+        ("x,y,value\n0,0,1\n1,1,abc\n2,2,2\n", "non-numeric"),
+        ("0,0,1\n1,1,nan\n2,2,2\n", "NaN or infinite"),
+    ],
+)
 def test_bad_measurement_files(content, problem, tmp_path, capsys):
     (tmp_path / "m.csv").write_text(content)
     path = tmp_path / "s.toml"
@@ -140,11 +183,14 @@ def test_bad_measurement_files(content, problem, tmp_path, capsys):
     assert "costmap.file" in err and problem in err and err.count("\n") == 1
 
 
-@pytest.mark.parametrize("writer, problem", [
-    (lambda p: p.write_bytes(b"not a numpy file"), "not a readable .npy"),
-    (lambda p: np.save(p, np.zeros(5)), "2-D array"),
-    (lambda p: np.save(p, np.array([[0.0, np.inf], [1.0, 2.0]])), "NaN or infinite"),
-])
+@pytest.mark.parametrize(
+    "writer, problem",
+    [
+        (lambda p: p.write_bytes(b"not a numpy file"), "not a readable .npy"),
+        (lambda p: np.save(p, np.zeros(5)), "2-D array"),
+        (lambda p: np.save(p, np.array([[0.0, np.inf], [1.0, 2.0]])), "NaN or infinite"),
+    ],
+)
 def test_bad_raster_files(writer, problem, tmp_path, capsys):
     writer(tmp_path / "r.npy")
     if not (tmp_path / "r.npy").exists():
@@ -178,9 +224,11 @@ def test_cli_list_show_validate(tmp_path, capsys):
 
 
 def test_console_script_exits_2_without_traceback():
-    proc = subprocess.run([sys.executable, "-m", "sim.app.cli", "scenario", "show", "nope"], capture_output=True,
-                          text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "sim.app.cli", "scenario", "show", "nope"], capture_output=True, text=True, check=False
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
-    proc = subprocess.run([sys.executable, "-m", "sim.app.cli", "frobnicate"], capture_output=True, text=True,
-                          check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "sim.app.cli", "frobnicate"], capture_output=True, text=True, check=False
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1

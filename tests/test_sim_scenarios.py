@@ -14,10 +14,10 @@ import functools
 import numpy as np
 import pytest
 
+from planner.model.scenario import DEFAULT_SCENARIO, load_scenario, scenario_sets
 from planner.planners import make_planner
 from planner.protocol import run_until
-from planner.scenario import DEFAULT_SCENARIO, load_scenario, scenario_sets
-from sim.execution.run import simulate
+from sim.execution.simulate import simulate
 
 SCENARIOS = [n for n in scenario_sets()["paper"] if n.endswith("-obstacles")] + [DEFAULT_SCENARIO]
 MAX_ERR_M, RMS_ERR_M, REL_J = 0.05, 0.02, 0.02
@@ -38,9 +38,11 @@ def check_closed_loop(scenario_name: str, planner: str) -> None:
     sc, plan = plan_for(scenario_name, planner)
     res = simulate(sc, plan.controls)
     rel = abs(res.cost - plan.cost) / plan.cost
-    print(f"\n{scenario_name} {planner}: closed loop max {res.max_position_error_m:.4f} m, "
-          f"rms {res.rms_position_error_m:.4f} m, dJ {100 * rel:.3f} %, clearance {res.min_clearance_m:.3f} m, "
-          f"RTF {res.real_time_factor:.0f}x")
+    print(
+        f"\n{scenario_name} {planner}: closed loop max {res.max_position_error_m:.4f} m, "
+        f"rms {res.rms_position_error_m:.4f} m, dJ {100 * rel:.3f} %, clearance {res.min_clearance_m:.3f} m, "
+        f"RTF {res.real_time_factor:.0f}x"
+    )
     assert res.reached_goal and not res.collided, res.summary()
     assert res.max_position_error_m <= MAX_ERR_M
     assert res.rms_position_error_m <= RMS_ERR_M
@@ -63,8 +65,10 @@ def test_lattice_reference_tracks_closed_loop(scenario_name):
 def test_open_loop_error_is_reported(scenario_name):
     sc, plan = plan_for(scenario_name, "ce-rrt")
     res = simulate(sc, plan.controls, mode="open")
-    print(f"\n{scenario_name} ce-rrt: OPEN loop max {res.max_position_error_m:.3f} m, "
-          f"rms {res.rms_position_error_m:.3f} m, final {res.final_position_error_m:.3f} m, "
-          f"reached goal {res.reached_goal}, collided {res.collided}")
+    print(
+        f"\n{scenario_name} ce-rrt: OPEN loop max {res.max_position_error_m:.3f} m, "
+        f"rms {res.rms_position_error_m:.3f} m, final {res.final_position_error_m:.3f} m, "
+        f"reached goal {res.reached_goal}, collided {res.collided}"
+    )
     assert np.isfinite(res.max_position_error_m)
     assert res.max_position_error_m <= OPEN_LOOP_MAX_ERR_M

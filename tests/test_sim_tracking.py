@@ -210,8 +210,17 @@ def test_starts_moving_with_plan() -> None:
 
 def _run_perturbed(p: Perturbation, name: str = "random") -> tuple[SimResult, float]:
     start, controls, goal, j_plan = plan_case(name)
-    r = execute(synthetic_world(), running_cost, start, controls, TS_S, SPEED_MPS,
-                goal=goal, goal_radius=GOAL_RADIUS_M, perturbation=p)
+    r = execute(
+        synthetic_world(),
+        running_cost,
+        start,
+        controls,
+        TS_S,
+        SPEED_MPS,
+        goal=goal,
+        goal_radius=GOAL_RADIUS_M,
+        perturbation=p,
+    )
     rel = abs(r.cost - j_plan) / j_plan
     print(f"\n{p}\n  {r.summary()} rel_cost={rel:.2e}")
     assert r.reached_goal and not r.collided
@@ -277,8 +286,9 @@ def test_collision_with_obstacle_detected(mode: str) -> None:
     w = synthetic_world()
     start = (0.0, 6.0, 0.0)
     controls = np.zeros(150)
-    r = execute(w, running_cost, start, controls, TS_S, SPEED_MPS, goal=(28.0, 6.0),
-                goal_radius=GOAL_RADIUS_M, mode=mode)
+    r = execute(
+        w, running_cost, start, controls, TS_S, SPEED_MPS, goal=(28.0, 6.0), goal_radius=GOAL_RADIUS_M, mode=mode
+    )
     print(f"\n{r.summary()}")
     assert r.collided and not r.reached_goal
     assert r.collision is not None
@@ -293,8 +303,9 @@ def test_collision_with_obstacle_detected(mode: str) -> None:
 
 def test_collision_with_wall_detected() -> None:
     w = SimWorld(workspace=Workspace(0.0, 10.0, 0.0, 10.0), obstacles=[CircleObstacle(2.0, 8.0, 0.5)])
-    r = execute(w, running_cost, (5.0, 5.0, 0.0), np.zeros(50), TS_S, SPEED_MPS,
-                goal=(5.0, 0.5), goal_radius=GOAL_RADIUS_M)
+    r = execute(
+        w, running_cost, (5.0, 5.0, 0.0), np.zeros(50), TS_S, SPEED_MPS, goal=(5.0, 0.5), goal_radius=GOAL_RADIUS_M
+    )
     assert r.collided and r.collision is not None and r.collision.geom_name == "wall_east"
     x_contact = 10.0 - nominal_robot_params().footprint_radius_m
     assert r.collision.position_m[0] == pytest.approx(x_contact, abs=0.1)

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.costmap import CostMap, GaussianProcess, RiskAdjustedModel
-from planner.mapsource import read_measurements
-from planner.scalable_gp import SKIGaussianProcess
-from planner.scenario import load_scenario, scenario_sets
+from planner.maps.costmap import CostMap
+from planner.maps.gp import GaussianProcess, RiskAdjustedModel
+from planner.maps.readers import read_measurements
+from planner.maps.scalable_gp import SKIGaussianProcess
+from planner.model.scenario import load_scenario, scenario_sets
 from sim.app.cli import main
 
 NAMES = ["terrain-slope", "terrain-sparse", "terrain-sparse-risk", "terrain-survey"]

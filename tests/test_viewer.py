@@ -4,7 +4,7 @@ the pixels.
 The scenario has a deliberately asymmetric cost map (cheap top-left corner, expensive top-right corner, the
 bottom corners in between: no mirror or rotation of the square maps it onto itself), start and goal in known
 corners and one obstacle off-centre. ``costaware sim`` plans, executes and records it; the test then writes
-the same run again with another layout: the recording's own map view (:func:`sim.recording.record.map_view`,
+the same run again with another layout: the recording's own map view (:func:`sim.recording.blueprint.map_view`,
 the camera and contents users get) between two text views, with the time panel set where the check needs it.
 The data are what users see; the layout keeps the pointer of the virtual display and the viewer's start-up
 notices on the text views, off the map (a blueprint passed as a separate ``.rbl`` file races with the
@@ -36,9 +36,15 @@ OBSTACLE = (6.0, 8.0, 2.5)  # x, y, radius (m)
 pytestmark = pytest.mark.slow  # two viewer launches: about a minute on a loaded 2-core machine
 
 # Reasons the viewer could not start on this machine (then the test skips): no X server, no Vulkan device.
-_NO_VIEWER = ("Failed to create surface", "No graphics adapter", "No suitable graphics adapter",
-              "Failed to find an appropriate adapter", "xvfb-run: error", "Xvfb failed to start",
-              "cannot open display")
+_NO_VIEWER = (
+    "Failed to create surface",
+    "No graphics adapter",
+    "No suitable graphics adapter",
+    "Failed to find an appropriate adapter",
+    "xvfb-run: error",
+    "Xvfb failed to start",
+    "cannot open display",
+)
 
 SCENARIO_TOML = """name = "viewer-asymmetric"
 description = "viewer test: cheap top-left corner, expensive top-right corner"
@@ -82,8 +88,24 @@ def _screenshot(rrd: Path, out: Path) -> None:
     if viewer is None:
         pytest.skip("the viewer cannot start: no rerun executable next to the interpreter or on PATH")
     w, h = WINDOW
-    cmd = [xvfb, "-a", "-s", f"-screen 0 {w}x{h}x24", viewer, "--bind", "127.0.0.1", "--port", "auto",
-           "--renderer", "vulkan", "--window-size", f"{w}x{h}", "--screenshot-to", str(out), str(rrd)]
+    cmd = [
+        xvfb,
+        "-a",
+        "-s",
+        f"-screen 0 {w}x{h}x24",
+        viewer,
+        "--bind",
+        "127.0.0.1",
+        "--port",
+        "auto",
+        "--renderer",
+        "vulkan",
+        "--window-size",
+        f"{w}x{h}",
+        "--screenshot-to",
+        str(out),
+        str(rrd),
+    ]
     log = ""
     for _ in range(ATTEMPTS):  # the first frame of a software renderer is sometimes empty: try again
         out.unlink(missing_ok=True)
@@ -99,8 +121,9 @@ def _screenshot(rrd: Path, out: Path) -> None:
             plain = re.sub(r"\x1b\[[0-9;]*m", "", log)  # the viewer's log is coloured
             reason = next(r for r in _NO_VIEWER if r in plain)
             line = next(ln for ln in plain.splitlines() if reason in ln)
-            pytest.skip(f"the viewer cannot start here (no display or no Vulkan device): "
-                        f"{line[line.index(reason):][:160]}")
+            pytest.skip(
+                f"the viewer cannot start here (no display or no Vulkan device): {line[line.index(reason) :][:160]}"
+            )
     tail = "\n".join(log.strip().splitlines()[-5:])
     pytest.fail(f"no usable screenshot of {rrd.name} after {ATTEMPTS} attempts:\n{tail}")
 
@@ -110,17 +133,23 @@ def _rewrite(recorded: dict, path: Path, timeline: str, play_state: str) -> Path
     import rerun.blueprint as rrb
 
     from sim.recording import record
+    from sim.recording.blueprint import map_view
 
     def layout(scenario, **_):
         return rrb.Blueprint(
             # The map in the middle: the virtual display's pointer rests at a quarter of the window's width and
             # height (Xvfb's centre at 2 pixels per point), on the legend; the viewer's start-up notices
             # (software renderer, running in a container) stack up in the top-right corner, on the summary.
-            rrb.Horizontal(rrb.TextDocumentView(origin="/info/legend", name="Legend"), record.map_view(scenario),
-                           rrb.TextDocumentView(origin="/info/summary_text", name="Summary"),
-                           column_shares=[1.0, 1.5, 0.8]),
-            rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(state="collapsed", timeline=timeline, play_state=play_state))
+            rrb.Horizontal(
+                rrb.TextDocumentView(origin="/info/legend", name="Legend"),
+                map_view(scenario),
+                rrb.TextDocumentView(origin="/info/summary_text", name="Summary"),
+                column_shares=[1.0, 1.5, 0.8],
+            ),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline=timeline, play_state=play_state),
+        )
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(record, "blueprint", layout)
@@ -196,7 +225,7 @@ class _Frame:
         """The pixels within ``radius_m`` of (x, y), as (N, 3)."""
         u, v = self.pixel(x, y)
         r = radius_m * self.px_per_m
-        rows, cols = np.mgrid[int(v - r):int(v + r) + 1, int(u - r):int(u + r) + 1]
+        rows, cols = np.mgrid[int(v - r) : int(v + r) + 1, int(u - r) : int(u + r) + 1]
         inside = (rows - v) ** 2 + (cols - u) ** 2 <= r * r
         rows, cols = rows[inside], cols[inside]
         ok = (rows >= 0) & (rows < self.img.shape[0]) & (cols >= 0) & (cols < self.img.shape[1])
@@ -242,7 +271,7 @@ def _is_obstacle(p: np.ndarray) -> np.ndarray:  # the obstacles' brown, lit from
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """The asymmetric scenario planned with CE-RRT and executed, recorded by ``costaware sim``."""
-    from planner.scenario import load_scenario
+    from planner.model.scenario import load_scenario
     from sim.app.cli import main
     from sim.recording import logs, record
 
@@ -250,8 +279,18 @@ def recorded(tmp_path_factory):
     # grid[iy, ix] with iy = 0 at y_min: bottom row 0.5 0.5, top row 0 (cheap, left) and 1 (expensive, right)
     np.save(folder / "asym.npy", np.array([[0.5, 0.5], [0.0, 1.0]]))
     toml = folder / "asym.toml"
-    toml.write_text(SCENARIO_TOML.format(sx=START[0], sy=START[1], sth=START[2], gx=GOAL[0], gy=GOAL[1],
-                                         ox=OBSTACLE[0], oy=OBSTACLE[1], orad=OBSTACLE[2]))
+    toml.write_text(
+        SCENARIO_TOML.format(
+            sx=START[0],
+            sy=START[1],
+            sth=START[2],
+            gx=GOAL[0],
+            gy=GOAL[1],
+            ox=OBSTACLE[0],
+            oy=OBSTACLE[1],
+            orad=OBSTACLE[2],
+        )
+    )
     rrd = folder / "run.rrd"
     calls = []
     write = record.write_recording
@@ -268,8 +307,15 @@ def recorded(tmp_path_factory):
     store = logs.open_store(rrd)
     _, plan = logs.read_line_strips(store, "/world/plan/path")
     _, pose, _ = logs.read_transforms(store, "/world/robot")
-    return {"folder": folder, "rrd": rrd, "scenario": sc, "plan": plan[0][0][:, :2], "final": pose[-1, :2],
-            "args": calls[0][0], "kwargs": calls[0][1]}
+    return {
+        "folder": folder,
+        "rrd": rrd,
+        "scenario": sc,
+        "plan": plan[0][0][:, :2],
+        "final": pose[-1, :2],
+        "args": calls[0][0],
+        "kwargs": calls[0][1],
+    }
 
 
 @pytest.fixture(scope="module")
@@ -313,9 +359,15 @@ def test_cost_map_is_cheap_and_expensive_where_the_scenario_says(recorded, first
     assert len(measured) > 200
     assert np.corrcoef(measured, truth)[0, 1] > 0.97
     assert np.mean(np.abs(measured - truth)) < 0.05
-    corner = {name: float(np.median(_decode(f.patch(x, y, 1.2))[0]))
-              for name, (x, y) in {"top-left": (-18.0, 18.0), "top-right": (18.0, 18.0),
-                                   "bottom-left": (-18.0, -18.0), "bottom-right": (18.0, -18.0)}.items()}
+    corner = {
+        name: float(np.median(_decode(f.patch(x, y, 1.2))[0]))
+        for name, (x, y) in {
+            "top-left": (-18.0, 18.0),
+            "top-right": (18.0, 18.0),
+            "bottom-left": (-18.0, -18.0),
+            "bottom-right": (18.0, -18.0),
+        }.items()
+    }
     assert corner["top-left"] < 0.15 and corner["top-right"] > 0.85, corner
     assert 0.35 < corner["bottom-left"] < 0.65 and 0.35 < corner["bottom-right"] < 0.65, corner
 
@@ -344,8 +396,11 @@ def test_nothing_at_the_map_centre_before_the_first_extension(recorded, first_st
     assert abs(float(np.median(value)) - float(cmap.values_xy(np.array([0.0]), np.array([0.0]))[0])) < 0.05
     # nor the final path: it does not exist yet on plan_step 0
     plan = recorded["plan"]
-    far = [p for p in plan[:: max(1, len(plan) // 40)]
-           if math.hypot(p[0] - START[0], p[1] - START[1]) > 4 and math.hypot(p[0] - GOAL[0], p[1] - GOAL[1]) > 4]
+    far = [
+        p
+        for p in plan[:: max(1, len(plan) // 40)]
+        if math.hypot(p[0] - START[0], p[1] - START[1]) > 4 and math.hypot(p[0] - GOAL[0], p[1] - GOAL[1]) > 4
+    ]
     drawn = [np.mean(_decode(f.patch(x, y, 0.3))[1] >= VIRIDIS_TOL) > 0.3 for x, y in far]
     assert len(far) >= 5 and not any(drawn), f"{sum(drawn)} of {len(far)} points of the final path drawn at step 0"
 

@@ -1,86 +1,39 @@
-"""The planner interface: parameters, budget, result, registry.
+"""The planner interface: the protocol, how a planner uses its budget, the registry and parameter checks.
 
 A planner is built from a frozen parameter dataclass whose defaults are the paper's values. It receives a
-:class:`~planner.scenario.Scenario` (the problem), an explicit ``numpy.random.Generator`` and a
-:class:`Budget`, and returns a :class:`PlanResult`. It never prints, writes files, or reads the clock
-except through its budget. Same scenario, parameters and generator state: same result, bit for bit.
+:class:`~planner.model.scenario.Scenario` (the problem), an explicit ``numpy.random.Generator`` and a
+:class:`~planner.methods.budget.Budget`, and returns a :class:`~planner.model.result.PlanResult`. It never
+prints, writes files, or reads the clock except through its budget. Same scenario, parameters and
+generator state: same result, bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
 import types
 import typing
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-__all__ = ["BUDGET_USES", "PARAM_RANGES", "Budget", "ParamError", "PlanResult", "Planner", "Range", "Tree",
-           "budget_use", "check_params", "make_planner", "planner_names", "register", "result_from_controls"]
+from planner.methods.budget import Budget
+from planner.model.result import PlanResult
 
-
-class Budget:
-    """A wall-clock deadline (s) that a planner may consult; ``None`` means unlimited.
-
-    The clock is injectable so tests can run planners deterministically without time limits.
-    """
-
-    def __init__(self, seconds: float | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
-        self.seconds = seconds
-        self._clock = clock
-        self.started = clock()
-
-    def elapsed(self) -> float:
-        return self._clock() - self.started
-
-    def expired(self, ahead_s: float = 0.0) -> bool:
-        """True when the deadline has passed, or would have after ``ahead_s`` (s) more: a step that takes
-        that long may start only while this is False."""
-        return self.seconds is not None and self.elapsed() + ahead_s >= self.seconds
-
-
-@dataclass
-class Tree:
-    """A search tree: nodes (M, 3) states, parent index (M,) (-1 for the root), the trajectory of the
-    edge into each node as an (L_i, 3) state array, and the order in which nodes were added (plan_step)."""
-
-    nodes: np.ndarray
-    parents: np.ndarray
-    edges: list[np.ndarray]
-
-    @property
-    def size(self) -> int:
-        return int(self.nodes.shape[0])
-
-
-@dataclass
-class PlanResult:
-    """What every planner returns.
-
-    controls (K,) rad/s, one per t_s; states (K+1, 3) exact rollout of the controls from the start;
-    cost J (cost x s); mean_cost J / T; length (m); duration T (s); success: ended in the goal region and
-    feasible. ``stats`` holds extensions, rollouts evaluated, wall_time_s and planner-specific counters;
-    ``tree`` the search tree when the planner has one; ``extras`` optional data for recordings (e.g. CE
-    samples of selected extensions).
-    """
-
-    planner: str
-    params: dict[str, Any]
-    success: bool
-    controls: np.ndarray
-    states: np.ndarray
-    cost: float
-    mean_cost: float
-    length: float
-    duration: float
-    feasible: bool
-    stats: dict[str, Any] = field(default_factory=dict)
-    tree: Tree | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
+__all__ = [
+    "BUDGET_USES",
+    "PARAM_RANGES",
+    "REGISTRY",
+    "ParamError",
+    "Planner",
+    "Range",
+    "budget_use",
+    "build_planner",
+    "check_params",
+    "register",
+]
 
 
 class Planner(Protocol):
@@ -92,33 +45,6 @@ class Planner(Protocol):
     params: Any
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult: ...
-
-
-def result_from_controls(name: str, params: Any, scenario, controls: np.ndarray, *, stats: dict[str, Any],
-                         tree: Tree | None = None, extras: dict[str, Any] | None = None) -> PlanResult:
-    """Score ``controls`` with the scenario's objective and wrap them in a :class:`PlanResult`.
-
-    Every planner builds its result here, so J, feasibility and success mean the same for all.
-    """
-    u = np.asarray(controls, dtype=float).ravel()
-    obj = scenario.objective
-    metrics = obj.plan_metrics(np.array(scenario.start), u)
-    states = scenario.car.rollout(np.array(scenario.start), u)[0]
-    return PlanResult(
-        planner=name,
-        params=dataclasses.asdict(params) if dataclasses.is_dataclass(params) else dict(params or {}),
-        success=bool(metrics.feasible and metrics.reached_goal and len(u) > 0),
-        controls=u,
-        states=states,
-        cost=metrics.cost,
-        mean_cost=metrics.mean_cost,
-        length=metrics.length,
-        duration=metrics.duration,
-        feasible=metrics.feasible,
-        stats=stats,
-        tree=tree,
-        extras=extras or {},
-    )
 
 
 # How a planner uses its budget, which decides how a benchmark may run it honestly at several budgets:
@@ -138,32 +64,29 @@ def budget_use(planner) -> str:
     """The planner's declared ``budget_use`` (one of :data:`BUDGET_USES`), "schedules" when undeclared."""
     use = getattr(planner, "budget_use", "schedules")
     if use not in BUDGET_USES:
-        raise ValueError(f"planner {getattr(planner, 'name', planner)!r}: budget_use must be one of "
-                         f"{', '.join(BUDGET_USES)}, got {use!r}")
+        raise ValueError(
+            f"planner {getattr(planner, 'name', planner)!r}: budget_use must be one of "
+            f"{', '.join(BUDGET_USES)}, got {use!r}"
+        )
     return use
 
 
-_REGISTRY: dict[str, tuple[type, type]] = {}
+# Planner name -> (planner class, parameter class), filled by :func:`register` as planner modules are
+# imported; :mod:`planner.planners` imports them all, and its ``make_planner``/``planner_names`` read it.
+REGISTRY: dict[str, tuple[type, type]] = {}
 
 
 def register(name: str, params_cls: type) -> Callable[[type], type]:
-    """Class decorator: register a planner class under ``name`` with its parameter dataclass."""
+    """Class decorator: register a planner class under ``name`` with its parameter dataclass (the class
+    gets ``name`` and ``params_cls`` attributes)."""
 
     def deco(cls: type) -> type:
         cls.name = name
-        _REGISTRY[name] = (cls, params_cls)
+        cls.params_cls = params_cls
+        REGISTRY[name] = (cls, params_cls)
         return cls
 
     return deco
-
-
-def _load_all() -> None:
-    import planner.planners  # noqa: F401  (importing the package registers every planner)
-
-
-def planner_names() -> list[str]:
-    _load_all()
-    return list(_REGISTRY)
 
 
 class ParamError(ValueError):
@@ -208,15 +131,31 @@ FRACTION = Range(0.0, 1.0)
 # (lo, hi) pairs, lo <= hi. A parameter class may state its own ``RANGES`` class attribute (same form),
 # which takes precedence.
 PARAM_RANGES: dict[str, Range | tuple[str, ...]] = {
-    "goal_bias": FRACTION, "smoothing": FRACTION, "accept_floor": FRACTION,
-    "rho": Range(0.0, 1.0, lo_open=True), "goal_shrink": Range(0.0, 1.0, lo_open=True),
-    "w_a": NON_NEGATIVE, "w_a_near": NON_NEGATIVE, "eps_b": NON_NEGATIVE, "collapse_std": NON_NEGATIVE,
-    "heuristic_weight": NON_NEGATIVE, "record_samples": NON_NEGATIVE, "heading_bins": Range(4.0),
-    "margin_s": NON_NEGATIVE, "reserve_s": NON_NEGATIVE, "fine_reserve_s": NON_NEGATIVE,
-    "refine_iterations": NON_NEGATIVE, "refine_polish_iterations": NON_NEGATIVE,
-    "refine_zone_weight": NON_NEGATIVE, "refine_goal_weight": NON_NEGATIVE, "refine_bound_weight": NON_NEGATIVE,
-    "refine_zone_margin": NON_NEGATIVE, "refine_goal_margin": NON_NEGATIVE, "refine_bound_margin": NON_NEGATIVE,
-    "elite_key": ("mean_cost", "cost"), "refine_surface": ("grid", "exact"),
+    "goal_bias": FRACTION,
+    "smoothing": FRACTION,
+    "accept_floor": FRACTION,
+    "rho": Range(0.0, 1.0, lo_open=True),
+    "goal_shrink": Range(0.0, 1.0, lo_open=True),
+    "w_a": NON_NEGATIVE,
+    "w_a_near": NON_NEGATIVE,
+    "eps_b": NON_NEGATIVE,
+    "collapse_std": NON_NEGATIVE,
+    "heuristic_weight": NON_NEGATIVE,
+    "record_samples": NON_NEGATIVE,
+    "heading_bins": Range(4.0),
+    "margin_s": NON_NEGATIVE,
+    "reserve_s": NON_NEGATIVE,
+    "fine_reserve_s": NON_NEGATIVE,
+    "refine_iterations": NON_NEGATIVE,
+    "refine_polish_iterations": NON_NEGATIVE,
+    "refine_zone_weight": NON_NEGATIVE,
+    "refine_goal_weight": NON_NEGATIVE,
+    "refine_bound_weight": NON_NEGATIVE,
+    "refine_zone_margin": NON_NEGATIVE,
+    "refine_goal_margin": NON_NEGATIVE,
+    "refine_bound_margin": NON_NEGATIVE,
+    "elite_key": ("mean_cost", "cost"),
+    "refine_surface": ("grid", "exact"),
 }
 
 
@@ -229,6 +168,7 @@ def _coerce(name: str, value: Any, hint: Any, allowed: Range | tuple[str, ...], 
     # where: the planner's name, for the message
     """``value`` checked against the field's type ``hint`` and range, converted (JSON lists -> tuples,
     integral floats -> int); raises :class:`ParamError` saying what was expected."""
+
     def fail(expected: str) -> ParamError:
         return ParamError(where, name, f"expected {expected}, got {value!r}")
 
@@ -287,16 +227,16 @@ def check_params(name: str, params_cls: type, overrides: dict[str, Any]) -> dict
     return out
 
 
-def make_planner(name: str, **overrides: Any):
-    """Build the planner ``name`` with its default parameters, overridden by ``overrides``.
+def build_planner(name: str, **overrides: Any):
+    """Build the registered planner ``name`` with its default parameters, overridden by ``overrides``.
 
     Raises :class:`ParamError` (a ValueError) naming the planner or parameter when either is unknown, or a
-    value has the wrong type or is out of its range (:func:`check_params`).
+    value has the wrong type or is out of its range (:func:`check_params`). Only planners already imported
+    are known: :func:`planner.planners.make_planner` imports them all first.
     """
-    _load_all()
-    if name not in _REGISTRY:
-        raise ParamError(name, None, f"unknown planner {name!r} (known: {', '.join(_REGISTRY)})")
-    cls, params_cls = _REGISTRY[name]
+    if name not in REGISTRY:
+        raise ParamError(name, None, f"unknown planner {name!r} (known: {', '.join(REGISTRY)})")
+    cls, params_cls = REGISTRY[name]
     values = check_params(name, params_cls, overrides)
     try:
         planner = cls(params_cls(**values))

@@ -13,15 +13,11 @@ distribution is a delta, step 6) or at ``max_iterations``.
 
 ``covariance`` = "diagonal": Sigma_elite is the elites' per-component variance (independent components,
 the textbook CE for continuous optimisation), not their full covariance. The paper does not say; with
-rho N = 10 elites a full 16 x 16 covariance has rank at most 9, so after the first update only 9 of 16
-eigenvalues exceed 1e-4 (measured, median over 200 runs) and the sampling collapses onto a 9-dimensional
-subspace of the segment space it can never leave. Measured (single runs, seeds 0-19 on the ten paper
-scenarios): "diagonal" reaches the goal in 100 of 100 runs without obstacles and 93 of 100 with them,
-"full" in 81 and 24 (mean J of the successful runs 31.18 / 36.19 against 32.36 / 32.79; median run time
-0.28 / 0.21 s against 0.23 / 0.18 s). So the paper's finding that CEPP fails with obstacles (Fig. 4,
-Table IV) is reproduced by the full covariance and largely disappears with the diagonal one; the default
-is the diagonal (a comparison should not rest on a degenerate baseline), ``--param covariance=full``
-gives the other.
+rho N = 10 elites a full 16 x 16 covariance has rank at most 9, so the sampling collapses onto a
+9-dimensional subspace of the segment space it can never leave. The full covariance reproduces the paper's
+finding that CEPP fails with obstacles (Fig. 4, Table IV), which largely disappears with the diagonal one;
+the default is the diagonal (a comparison should not rest on a degenerate baseline), ``--param
+covariance=full`` gives the other. The success counts: docs/design/cepp-covariance.md.
 
 Every sample is cut at its first infeasible period (so it is feasible by construction: a sample that
 runs into an obstacle "stops" there) and at its first state inside the goal disk. The goal is handled
@@ -36,8 +32,8 @@ hidden.
 Ranking inside CE uses a coarser Simpson rule (``ce_resolution_m`` = 0.1 m between cost nodes instead of
 0.05 m) to halve the cost of a CE iteration; the returned controls are re-scored by the exact objective
 (result_from_controls), and CE-RRT re-checks the kept prefix with the exact feasibility test. Samples are
-evaluated by the compiled kernel (:func:`planner.kernel.evaluate_segments`), the Gaussian's update and
-sampling by :func:`planner.kernel.ce_update` and :func:`planner.kernel.ce_sample`, the same functions
+evaluated by the compiled kernel (:func:`planner.methods.ce.evaluate_segments`), the Gaussian's update and
+sampling by :func:`planner.methods.ce.ce_update` and :func:`planner.methods.ce.ce_sample`, the same functions
 CE-RRT's compiled extension uses.
 """
 
@@ -48,12 +44,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel
-from planner.dubins import PAPER_MAX_TURN_RATE
-from planner.planners.base import Budget, PlanResult, register, result_from_controls
+from planner.methods import ce
+from planner.methods.budget import Budget
+from planner.model import kernel
+from planner.model.dubins import PAPER_MAX_TURN_RATE
+from planner.model.result import PlanResult, result_from_controls
+from planner.planners.base import register
 
-__all__ = ["CEBatch", "CEPPParams", "CrossEntropyPlanner", "GaussianCE", "coarse_objective", "evaluate_segments",
-           "segments_to_controls"]
+__all__ = [
+    "CEBatch",
+    "CEPPParams",
+    "CrossEntropyPlanner",
+    "GaussianCE",
+    "coarse_objective",
+    "evaluate_segments",
+    "segments_to_controls",
+]
 
 
 def coarse_objective(objective, resolution_m: float):
@@ -72,19 +78,18 @@ def segments_to_controls(x: np.ndarray, n_segments: int, ts: float) -> tuple[np.
 
     Period k carries the control of the segment containing its midpoint (k + 1/2) t_s; periods beyond a
     sample's own length K_i = round(sum d / t_s) (at least 1) repeat its last control and are masked by
-    the caller. (:func:`planner.kernel.segment_controls`, the rule the compiled evaluation uses.)
+    the caller. (:func:`planner.methods.ce.segment_controls`, the rule the compiled evaluation uses.)
     """
-    return kernel.segment_controls(x, n_segments, ts)
+    return ce.segment_controls(x, n_segments, ts)
 
 
-CEBatch = kernel.SegmentBatch
+CEBatch = ce.SegmentBatch
 
 
-def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: int,
-                      target: np.ndarray) -> CEBatch:
+def evaluate_segments(objective, start: np.ndarray, x: np.ndarray, n_segments: int, target: np.ndarray) -> CEBatch:
     """Roll out and score segment vectors (N, 2M) from ``start``, each cut at its first infeasible period
-    and its first state in the goal disk (:func:`planner.kernel.evaluate_segments`)."""
-    return kernel.evaluate_segments(objective, start, x, n_segments, target)
+    and its first state in the goal disk (:func:`planner.methods.ce.evaluate_segments`)."""
+    return ce.evaluate_segments(objective, start, x, n_segments, target)
 
 
 class GaussianCE:
@@ -93,8 +98,17 @@ class GaussianCE:
     ``diagonal``: fit independent components (a diagonal covariance) instead of the full covariance.
     """
 
-    def __init__(self, n_segments: int, u_max: float, d_min: float, d_max: float, d_init: tuple[float, float],
-                 smoothing: float, reg: float = 1e-6, diagonal: bool = False) -> None:
+    def __init__(
+        self,
+        n_segments: int,
+        u_max: float,
+        d_min: float,
+        d_max: float,
+        d_init: tuple[float, float],
+        smoothing: float,
+        reg: float = 1e-6,
+        diagonal: bool = False,
+    ) -> None:
         self.m = n_segments
         self.lo = np.concatenate([np.full(n_segments, -u_max), np.full(n_segments, d_min)])
         self.hi = np.concatenate([np.full(n_segments, u_max), np.full(n_segments, d_max)])
@@ -108,12 +122,18 @@ class GaussianCE:
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.mu is None:  # iteration 0: uniform (Algorithm 1, step 2)
             r = rng.random((n, 2 * self.m))
-            x = np.concatenate([self.lo[0] + (self.hi[0] - self.lo[0]) * r[:, : self.m],
-                                self.d_init[0] + (self.d_init[1] - self.d_init[0]) * r[:, self.m:]], axis=1)
+            x = np.concatenate(
+                [
+                    self.lo[0] + (self.hi[0] - self.lo[0]) * r[:, : self.m],
+                    self.d_init[0] + (self.d_init[1] - self.d_init[0]) * r[:, self.m :],
+                ],
+                axis=1,
+            )
             return np.clip(x, self.lo, self.hi)
         x = np.empty((n, 2 * self.m))
-        kernel.ce_sample(self.mu, self.cov, rng.standard_normal((n, 2 * self.m)), self.lo, self.hi, x,
-                         np.empty_like(self.cov))
+        ce.ce_sample(
+            self.mu, self.cov, rng.standard_normal((n, 2 * self.m)), self.lo, self.hi, x, np.empty_like(self.cov)
+        )
         return x
 
     def update(self, elites: np.ndarray) -> None:
@@ -122,8 +142,7 @@ class GaussianCE:
             self.mu = np.zeros(2 * self.m)
             self.cov = np.zeros((2 * self.m, 2 * self.m))
         x = np.ascontiguousarray(elites, dtype=float)
-        kernel.ce_update(x, np.arange(len(x)), self.mu, self.cov, not first, self.smoothing, self.reg,
-                         self.diagonal)
+        ce.ce_update(x, np.arange(len(x)), self.mu, self.cov, not first, self.smoothing, self.reg, self.diagonal)
 
     def max_std(self) -> float:
         return float(np.sqrt(np.max(np.diag(self.cov)))) if self.cov is not None else np.inf
@@ -167,11 +186,15 @@ def rank_to_goal(batch: CEBatch, beta: float) -> np.ndarray:
 class CrossEntropyPlanner:
     """Algorithm 1 from the start to the goal over the whole trajectory."""
 
-    kernel_parts = ("rollout", "ce")  # compiled functions it uses (planner.kernel.warm_up)
-
     def __init__(self, params: CEPPParams) -> None:
         self.params = params
-        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
+        self.compile_kernels()
+
+    @staticmethod
+    def compile_kernels() -> None:
+        """Compile or load the compiled functions it calls now, not inside a deadline."""
+        kernel.warm_up("rollout")
+        ce.warm_up()
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         p = self.params
@@ -182,9 +205,15 @@ class CrossEntropyPlanner:
         goal = np.array(scenario.goal, dtype=float)
         t0 = max(np.hypot(*(goal - start[:2])) / scenario.car.speed, scenario.car.ts)
         seg = t0 / p.n_segments
-        dist = GaussianCE(p.n_segments, min(p.u_max, scenario.car.max_turn_rate), p.d_min,
-                          p.d_max_factor * seg, (p.d_init[0] * seg, p.d_init[1] * seg), p.smoothing,
-                          diagonal=p.covariance == "diagonal")
+        dist = GaussianCE(
+            p.n_segments,
+            min(p.u_max, scenario.car.max_turn_rate),
+            p.d_min,
+            p.d_max_factor * seg,
+            (p.d_init[0] * seg, p.d_init[1] * seg),
+            p.smoothing,
+            diagonal=p.covariance == "diagonal",
+        )
         n_elite = max(2, int(round(p.rho * p.n_samples)))
         best_u = np.empty(0)
         best_key: tuple | None = None
@@ -202,7 +231,7 @@ class CrossEntropyPlanner:
             key = (not batch.reached[i], batch.mean_cost[i] if batch.reached[i] else batch.end_dist[i])
             if best_key is None or key < best_key:
                 best_key = key
-                best_u = segments_to_controls(x[i: i + 1], p.n_segments, scenario.car.ts)[0][0, : batch.length[i]]
+                best_u = segments_to_controls(x[i : i + 1], p.n_segments, scenario.car.ts)[0][0, : batch.length[i]]
             dist.update(x[order[:n_elite]])
             if dist.max_std() < p.collapse_std:
                 stats["collapsed"] = True

@@ -7,7 +7,7 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    low-cost regions get more samples. ``accept_floor`` = 0.1 keeps the most expensive regions reachable
    (at most a 10:1 density ratio), which RRT's probabilistic completeness needs. With probability
    ``goal_bias`` = 0.2 x_rand is the goal (the paper samples the goal, Sec. IV-D, without a rate; B-RRT and
-   CA-RRT use the same rate, see :mod:`planner.planners.rrt` for the measurements behind 0.2).
+   CA-RRT use the same rate: docs/design/rrt-defaults.md).
 2. The extension from x_near (nearest by D) towards x_rand is the modified Algorithm 1: segment vectors
    as in :mod:`planner.planners.cepp` (``n_segments`` = 3: turn, run, turn is enough to reach any point
    with a Dubins car), N_t = 50 samples and N_iter = 20 iterations (100 and 50 when x_rand is the goal),
@@ -15,7 +15,7 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    eta_b = 10 of those with the smallest running cost (J / T of the sample, the discrete-time objective of
    (8)). The CE stops early once the distribution has collapsed (every std < ``collapse_std``).
    Samples are cut at their first infeasible period, so every candidate is feasible. A sample's total
-   turn sum_j |u_j| d_j is limited to ``max_turn`` = pi (see "Full loops" below).
+   turn sum_j |u_j| d_j is limited to ``max_turn`` = pi (see "Turn limit" below).
 3. Only the first tau seconds of the best trajectory (the first of the eta_b elites of the last
    iteration; a sample that entered the goal disk wins over those that did not) are added to the tree,
    re-checked with the exact feasibility test. tau = 4 s (8 m, ~6 turning radii): long enough that about
@@ -23,36 +23,18 @@ The RRT loop of :mod:`planner.planners.rrt` with three changes:
    branching. A trajectory that reaches the goal region is added whole (``connect_goal``): truncating a
    solution of (8) would only force more extensions to re-find it.
 
-Speed: one extension is one compiled call (:func:`planner.kernel.ce_extension`): sampling (the random
+Speed: one extension is one compiled call (:func:`planner.methods.ce.ce_extension`): sampling (the random
 numbers come from the run's generator, in numpy's order), segment-to-control conversion, the fused
 rollout / cost / feasibility of every sample, both elite layers and the Gaussian update, with no Python
 between iterations. The parameters are the paper's; only the implementation is faster.
 
-Full loops. CE-RRT plans used to contain full 360-degree turns. Counted as plans whose heading range
-(max - min of the unwrapped heading) reaches 2 pi, single runs, seeds 0-19 on the ten paper scenarios (200
-plans): 70 with the numpy implementation, 78 with the compiled one before the turn limit (the same
-algorithm; other random streams). A loop at the minimum radius takes 4.0 s, about tau, and most loop
-windows spanned two consecutive tree edges, each turning 2-5 rad in its kept 4 s, often towards an x_rand
-straight ahead. Where they come from:
-
-* The paper's: the second elite layer ranks by J / T, the running cost of (8). A sample that circles in
-  the cheap ground around x_near before heading for x_rand has a lower mean cost than the direct one
-  whenever its start is cheaper than its route, the first layer (the 25 closest of 50 ends) does not
-  exclude it, and tau keeps exactly the circling part. Ranking by J instead (``elite_key`` = "cost", not
-  the paper's) left 12 loops in 200 (mean J of successful runs without / with obstacles 33.87 / 37.69,
-  measured before the turn limit). The paper's ranking is kept.
-* Ours: the segment parametrisation allowed any turn. With d_max = 2 T_0 / M one segment could turn
-  u_max d_max ~ 5.2 rad and a sample 15.6 rad. A point outside the car's turning circles is reached by
-  turning less than pi towards it and going straight (closer points get the basic extension below), so
-  the admissible set now limits a sample's total turn to ``max_turn`` = pi: samples outside it are scaled
-  back onto it (all u_j by one factor, like the box clipping; the update uses the effective samples).
-  Measured: 13 loops in 200 plans (each now spread over three or more edges), successes 198 of 200 (200
-  before), mean J without / with obstacles 33.49 / 37.63 against 33.75 / 39.48. Limiting each segment's
-  turn to pi only: 71 loops; the total to 1.5 pi: 46; shorter segments (d_max = T_0 / M): 57. The cost
-  of the limit: a point behind the car next to a wall may need the long way round (up to 2 pi); other
-  nodes and the basic extension get there instead (the two failures above used their 500 extensions).
-* x_rand behind or beside the car (369 of 3496 path edges extend towards a target behind the node) needs
-  a turn of up to pi, which the limit allows: not a loop source by itself.
+Turn limit. A sample's total turn sum_j |u_j| d_j is at most ``max_turn`` = pi: samples outside that set
+are scaled back onto it (all u_j by one factor, like the box clipping; the update uses the effective
+samples). A point outside the car's turning circles is reached by turning less than pi towards it and
+going straight (closer points get the basic extension below), so the limit costs a CE extension nothing
+it needs, and it removes most full 360-degree loops: without it, a sample that circles in the cheap ground
+around x_near has the lower J / T of the paper's second elite layer, and tau keeps exactly the circling
+part. The loop counts behind pi are in docs/design/cerrt-turn-limit.md.
 
 Choices where the paper is silent (all parameters):
 
@@ -60,8 +42,8 @@ Choices where the paper is silent (all parameters):
   that distance. The CE horizon, and so its cost, grows with the target distance, and only tau = 4 s of
   it is kept; 10 m (5 s) still lets the optimiser see the cost map well beyond the kept part.
 * ``elite_key`` = "mean_cost": the second elite layer ranks by the sample's J / T, the discrete-time
-  objective of (8), as the paper says; "cost" ranks by J (see "Full loops").
-* ``max_turn`` = pi rad: the limit on a sample's total turn (see "Full loops"); inf removes it.
+  objective of (8), as the paper says; "cost" ranks by J (docs/design/j-and-jt.md).
+* ``max_turn`` = pi rad: the limit on a sample's total turn (see "Turn limit"); inf removes it.
 * ``record_samples`` = 12: the last CE iteration of each successful extension (12 of its samples and its
   elites, as state trajectories) is kept in ``PlanResult.extras["ce_samples"]`` for recordings; 0 keeps
   nothing.
@@ -77,8 +59,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel
-from planner.planners.base import Budget, PlanResult, register
+from planner.methods import ce
+from planner.methods.budget import Budget
+from planner.model import kernel
+from planner.model.result import PlanResult
+from planner.planners.base import register
 from planner.planners.cepp import coarse_objective, segments_to_controls
 from planner.planners.rrt import BRRTParams, GrowingTree, RRTBase
 
@@ -122,7 +107,11 @@ class CERRTParams(BRRTParams):
 class CERRT(RRTBase):
     """Algorithm 2: rejection-sampled x_rand, D-nearest node, CE extension with two-layer elites."""
 
-    kernel_parts = ("rollout", "ce")
+    @staticmethod
+    def compile_kernels() -> None:
+        """Compile or load the compiled functions it calls now, not inside a deadline."""
+        kernel.warm_up("rollout")
+        ce.warm_up()
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         result = super().plan(scenario, rng, budget)
@@ -132,8 +121,15 @@ class CERRT(RRTBase):
         return result
 
     def new_stats(self) -> dict:
-        return {"extensions": 0, "rollouts": 0, "failed_extensions": 0, "ce_extensions": 0,
-                "basic_extensions": 0, "goal_extensions": 0, "ce_iterations": 0}
+        return {
+            "extensions": 0,
+            "rollouts": 0,
+            "failed_extensions": 0,
+            "ce_extensions": 0,
+            "basic_extensions": 0,
+            "goal_extensions": 0,
+            "ce_iterations": 0,
+        }
 
     def sample(self, scenario, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
         if rng.random() < self.params.goal_bias:
@@ -143,7 +139,7 @@ class CERRT(RRTBase):
     def sample_costmap(self, scenario, rng: np.random.Generator) -> np.ndarray:
         """x_rand (x, y) by rejection sampling on the cost map (item 1 of the module docstring)."""
         p = self.params
-        lo, hi = _value_range(scenario.objective)
+        lo, hi = scenario.costmap.value_range
         span = max(hi - lo, 1e-12)
         while True:  # rejection sampling on the cost map, 32 candidates at a time
             cand = scenario.world.sample_free(rng, 32)
@@ -153,8 +149,16 @@ class CERRT(RRTBase):
             if ok.any():
                 return cand[int(np.argmax(ok))]
 
-    def extend(self, scenario, tree: GrowingTree, near: int, target: np.ndarray, is_goal: bool,
-               rng: np.random.Generator, stats: dict):
+    def extend(
+        self,
+        scenario,
+        tree: GrowingTree,
+        near: int,
+        target: np.ndarray,
+        is_goal: bool,
+        rng: np.random.Generator,
+        stats: dict,
+    ):
         p = self.params
         obj = scenario.objective
         car = scenario.car
@@ -177,9 +181,24 @@ class CERRT(RRTBase):
         hi = np.concatenate([np.full(m, u_max), np.full(m, p.d_max_factor * seg)])
         eta_a, eta_b = min(p.eta_a, n), min(p.eta_b, p.eta_a, n)
         coarse = coarse_objective(obj, p.ce_resolution_m)
-        xs, length, reached, elites, best, n_iter = kernel.ce_extension(
-            coarse, x_near, target, lo, hi, (p.d_init[0] * seg, p.d_init[1] * seg), m, iters, eta_a, eta_b,
-            p.smoothing, p.collapse_std, rng, n, rank_by_cost=p.elite_key == "cost", max_turn=p.max_turn)
+        xs, length, reached, elites, best, n_iter = ce.ce_extension(
+            coarse,
+            x_near,
+            target,
+            lo,
+            hi,
+            (p.d_init[0] * seg, p.d_init[1] * seg),
+            m,
+            iters,
+            eta_a,
+            eta_b,
+            p.smoothing,
+            p.collapse_std,
+            rng,
+            n,
+            rank_by_cost=p.elite_key == "cost",
+            max_turn=p.max_turn,
+        )
         stats["rollouts"] += n * n_iter
         stats["ce_iterations"] += n_iter
         keep = int(length[best])
@@ -187,7 +206,7 @@ class CERRT(RRTBase):
             keep = min(keep, max(1, round(p.tau / car.ts)))
         if keep == 0:
             return None
-        u = segments_to_controls(xs[best: best + 1], m, car.ts)[0][0, :keep]
+        u = segments_to_controls(xs[best : best + 1], m, car.ts)[0][0, :keep]
         # exact feasibility (the ranking used a coarser spacing)
         ev = kernel.evaluate(obj, x_near, u, stop_at_infeasible=True)
         k = int(ev.n_free[0])
@@ -196,17 +215,14 @@ class CERRT(RRTBase):
         if p.record_samples:  # the segment vectors only; states for all extensions at the end of the run
             rows = np.linspace(0, n - 1, min(p.record_samples, n)).round().astype(np.intp)
             stats.setdefault("ce_samples", []).append(
-                {"step": tree.size, "start": x_near.copy(), "samples": (xs[rows], length[rows]),
-                 "elites": (xs[elites], length[elites])})
+                {
+                    "step": tree.size,
+                    "start": x_near.copy(),
+                    "samples": (xs[rows], length[rows]),
+                    "elites": (xs[elites], length[elites]),
+                }
+            )
         return u[:k].copy(), ev.states[0, : k + 1].copy(), float(ev.step_cost[0, :k].sum())
-
-
-def _value_range(objective) -> tuple[float, float]:
-    """(C_min, C_max) of the cost map, computed once per objective (a full pass over the grid)."""
-    cached = objective.__dict__.get("_value_range")
-    if cached is None:
-        cached = objective.__dict__["_value_range"] = objective.costmap.value_range
-    return cached
 
 
 def _sample_records(objective, raw: list[dict], n_segments: int, n_points: int = 30) -> list[dict]:

@@ -1,18 +1,17 @@
 """``geodesic-refined``: a first plan within a fraction of a second, improved until the budget ends.
 
 An anytime planner (one call keeps improving its plan; ``budget_use = "anytime"``, its best-so-far curve in
-``stats["anytime"]``, see :mod:`planner.anytime`). Its phases, each started only while the budget allows
+``stats["anytime"]``, see :mod:`planner.methods.anytime`). Its phases, each started only while the budget allows
 and each offering its plans to the incumbent (the cheapest feasible plan so far, by the objective's J):
 
-1. **Geodesic** (:mod:`planner.geodesic`): the fast-marching cost-to-go field at ``field_resolution`` =
-   0.2 m (0.1-0.3 s on the built-in maps), its steepest-descent geodesic from the start (heading-free, the
-   lower bound's own curve), tracked by pure pursuit with each of ``lookaheads`` = 1, 1.5, 2, 3 m; the
-   cheapest feasible tracked plan is the first answer. When none is feasible (the tracker cut a zone's
-   corner) the field is marched again with the zones grown by each of ``clearances`` = 0.3, 0.6, 1.0 m in
-   turn. Measured on eight built-in maps: tracked plans 0.7-2.6 % above the lower bound, about 0.3 s for
-   the whole phase.
-2. **Refinement** of the incumbent (:func:`planner.refine.refine_controls` with the ``refine_`` parameters,
-   the same defaults as every refined planner): 0.1-0.5 s, to 0.05-1 % above the bound on those maps.
+1. **Geodesic** (:mod:`planner.methods.geodesic`): the fast-marching cost-to-go field at ``field_resolution`` =
+   0.2 m, its steepest-descent geodesic from the start (heading-free, the lower bound's own curve), tracked
+   by pure pursuit with each of ``lookaheads`` = 0.5, 1, 1.5, 2, 3 m; the cheapest feasible tracked plan is
+   the first answer, a few percent above the lower bound in a fraction of a second. When none is feasible
+   (the tracker cut a zone's corner) the field is marched again with the zones grown by each of
+   ``clearances`` = 0.3, 0.6, 1.0 m in turn.
+2. **Refinement** of the incumbent (:func:`planner.methods.refine.refine_controls` with the ``refine_`` parameters,
+   the same defaults as every refined planner), to within about 1 % of the bound.
 3. **Deep refinement**: the refinement once more from its own result, with ``deep_blocks`` = (2, 1) and
    ``deep_iterations`` = 300 per stage (0 skips it): the first pass stops at its iteration limits, well
    before L-BFGS has converged on plans of 400-600 periods.
@@ -26,8 +25,9 @@ Every phase checks the budget before each of its steps (an L-BFGS evaluation, a 
 expansions) with the time the step takes, and a long step that cannot end in time (the 0.1 m field) is not
 started: the run returns within its budget, with its incumbent. The phases' order and work never depend on
 the budget's length, which is what makes one long run's curve the result of every shorter budget
-(:mod:`planner.anytime`; tests/test_anytime_planners.py checks it). Without a budget every phase runs to
-its end (iteration limits, the lattice's exhaustion): deterministic, bit for bit.
+(:mod:`planner.methods.anytime`; tests/test_anytime_planners.py checks it). Without a budget every phase runs to
+its end (iteration limits, the lattice's exhaustion): deterministic, bit for bit. Each phase's times and
+gaps, and why this is the default planner: docs/design/default-planner.md.
 """
 
 from __future__ import annotations
@@ -38,19 +38,22 @@ from typing import ClassVar
 
 import numpy as np
 
-from planner import kernel
-from planner.anytime import AnytimeBudget, Incumbent
-from planner.planners.base import NON_NEGATIVE, Budget, PlanResult, register, result_from_controls
-from planner.planners.refined import _with_refinement
-from planner.refine import RefineParams
+from planner.methods.anytime import AnytimeBudget, Incumbent
+from planner.methods.budget import Budget
+from planner.methods.fields import cost_to_go
+from planner.methods.geodesic import geodesic_plans
+from planner.methods.refine import RefineFields, RefineParams, refine_controls
+from planner.model import kernel
+from planner.model.result import PlanResult, result_from_controls
+from planner.planners.base import NON_NEGATIVE, register
+from planner.planners.lattice import LatticeAStar, LatticeParams
+from planner.planners.refined import RefinedLatticeParams
 
 __all__ = ["GeodesicRefined", "GeodesicRefinedParams"]
 
-_PREFIX = "refine_"
-
 
 @dataclass(frozen=True)
-class _GeodesicParams:
+class GeodesicParams:
     """field_resolution (m): node spacing of the cost-to-go field the geodesic descends;
     lookaheads (m): pure-pursuit look-ahead distances tried together;
     clearances (m): zone growths tried in turn when no tracked plan is feasible (0 first, always);
@@ -66,18 +69,17 @@ class _GeodesicParams:
     lattice_passes: str = "coarse,fine"
     reserve_s: float = 0.05
 
-    RANGES: ClassVar[dict] = {"deep_iterations": NON_NEGATIVE, "clearances": NON_NEGATIVE,
-                              "reserve_s": NON_NEGATIVE,
-                              "lattice_passes": ("coarse,fine", "coarse", "fine", "none")}
+    RANGES: ClassVar[dict] = {
+        "deep_iterations": NON_NEGATIVE,
+        "clearances": NON_NEGATIVE,
+        "reserve_s": NON_NEGATIVE,
+        "lattice_passes": ("coarse,fine", "coarse", "fine", "none"),
+    }
 
 
-GeodesicRefinedParams = _with_refinement(_GeodesicParams, "GeodesicRefinedParams")
-GeodesicRefinedParams.__module__ = __name__
-
-
-def refine_params_of(params, prefix: str = _PREFIX) -> RefineParams:
-    """The RefineParams held in ``params``' prefixed fields."""
-    return RefineParams(**{f.name: getattr(params, prefix + f.name) for f in dataclasses.fields(RefineParams)})
+@dataclass(frozen=True)
+class GeodesicRefinedParams(RefineFields, GeodesicParams):
+    """The geodesic phase's parameters, then the refinement's (:class:`~planner.methods.refine.RefineFields`)."""
 
 
 @register("geodesic-refined", GeodesicRefinedParams)
@@ -85,21 +87,18 @@ class GeodesicRefined:
     """Geodesic tracking, refinement, deep refinement, refined lattice passes (see the module docstring)."""
 
     budget_use: ClassVar[str] = "anytime"
-    kernel_parts: ClassVar[tuple[str, ...]] = ("rollout",)
 
     def __init__(self, params=None) -> None:
         self.params = params if params is not None else GeodesicRefinedParams()
         # compile or load the kernel now, not inside a deadline; the refinement's gradients (~0.4 s to compile
         # once per machine) are left to their first use, as the refined planners do
-        kernel.warm_up(*self.kernel_parts)
+        kernel.warm_up("rollout")
 
     def refine_params(self) -> RefineParams:
         """The first refinement's parameters (checked when the planner is made)."""
-        return refine_params_of(self.params)
+        return self.params.refinement()
 
     def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
-        from planner.geodesic import geodesic_plans
-        from planner.reference import cost_to_go
 
         budget = budget if budget is not None else Budget(None)
         p = self.params
@@ -111,8 +110,14 @@ class GeodesicRefined:
         stats: dict = {"phases": []}
 
         def phase(name: str, t_start: float) -> None:
-            stats["phases"].append({"phase": name, "start_s": t_start - t0, "end_s": budget.elapsed() - t0,
-                                    "cost": inc.cost if inc.controls is not None else None})
+            stats["phases"].append(
+                {
+                    "phase": name,
+                    "start_s": t_start - t0,
+                    "end_s": budget.elapsed() - t0,
+                    "cost": inc.cost if inc.controls is not None else None,
+                }
+            )
 
         def offer(u: np.ndarray, cost: float, label: str) -> None:
             if inc.offer(u, cost, label):
@@ -138,8 +143,11 @@ class GeodesicRefined:
                 feasible = [c for c in cands if c.feasible]
                 if feasible:
                     best = min(feasible, key=lambda c: c.cost)
-                    offer(best.controls, best.cost,
-                          f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)")
+                    offer(
+                        best.controls,
+                        best.cost,
+                        f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)",
+                    )
                     stats["geodesic"] = {"clearance": clearance, "lookahead": best.lookahead, "repaired": False}
                     phase("geodesic", ts)
                     break
@@ -147,8 +155,9 @@ class GeodesicRefined:
                     # every tracked plan cut a corner: the refinement's penalties push the shortest look-ahead's out
                     worst = min(cands, key=lambda c: c.lookahead)
                     before = inc.cost
-                    self._refine(scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired",
-                                 repair=True)
+                    self._refine(
+                        scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired", repair=True
+                    )
                     if inc.cost < before:
                         stats["geodesic"] = {"clearance": clearance, "lookahead": worst.lookahead, "repaired": True}
                         refined = True
@@ -175,15 +184,22 @@ class GeodesicRefined:
                     offer(controls, m.cost, f"lattice {which}")
                     self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase)
 
-        stats.update(anytime=[list(c) for c in inc.curve], anytime_labels=list(inc.labels),
-                     unfinished=clock.stopped and inc.controls is None, wall_time_s=budget.elapsed() - t0,
-                     stopped_by_budget=clock.stopped, reserve_s=clock.reserve_s)
+        stats.update(
+            anytime=[list(c) for c in inc.curve],
+            anytime_labels=list(inc.labels),
+            unfinished=clock.stopped and inc.controls is None,
+            wall_time_s=budget.elapsed() - t0,
+            stopped_by_budget=clock.stopped,
+            reserve_s=clock.reserve_s,
+        )
         controls = inc.controls if inc.controls is not None else np.zeros(0)
-        return result_from_controls(self.name, p, scenario, controls, stats=stats,
-                                    extras={"anytime_controls": list(inc.plans)})
+        return result_from_controls(
+            self.name, p, scenario, controls, stats=stats, extras={"anytime_controls": list(inc.plans)}
+        )
 
-    def _improve(self, scenario, controls: np.ndarray, offer, clock: AnytimeBudget, label: str,
-                 refined: bool, phase) -> None:
+    def _improve(
+        self, scenario, controls: np.ndarray, offer, clock: AnytimeBudget, label: str, refined: bool, phase
+    ) -> None:
         """Refine ``controls`` (unless ``refined``), then deep refine the result."""
         p = self.params
         budget = clock.budget
@@ -199,33 +215,48 @@ class GeodesicRefined:
             phase(label + "refine", ts)
         if p.deep_iterations:
             ts = budget.elapsed()
-            deep = dataclasses.replace(self.refine_params(), blocks=tuple(p.deep_blocks),
-                                       iterations=p.deep_iterations, polish_iterations=p.deep_iterations)
+            deep = dataclasses.replace(
+                self.refine_params(),
+                blocks=tuple(p.deep_blocks),
+                iterations=p.deep_iterations,
+                polish_iterations=p.deep_iterations,
+            )
             self._refine(scenario, best["u"], take, clock, deep, label + "deep refined")
             phase(label + "deep refine", ts)
 
     @staticmethod
-    def _refine(scenario, controls: np.ndarray, offer, clock: AnytimeBudget, params: RefineParams,
-                label: str, repair: bool = False) -> None:
+    def _refine(
+        scenario,
+        controls: np.ndarray,
+        offer,
+        clock: AnytimeBudget,
+        params: RefineParams,
+        label: str,
+        repair: bool = False,
+    ) -> None:
         """Refine ``controls`` within ``clock``, offering every cheaper candidate it finds (partial stages
         dropped: the result must not depend on where the budget cut the work)."""
-        from planner.refine import refine_controls
 
         if clock.expired():
             return
-        refine_controls(scenario, controls, clock, params, partial=False, repair=repair,
-                        on_improve=lambda u, cost: offer(u, cost, label))
+        refine_controls(
+            scenario,
+            controls,
+            clock,
+            params,
+            partial=False,
+            repair=repair,
+            on_improve=lambda u, cost: offer(u, cost, label),
+        )
 
     def _lattice(self, scenario, which: str, field, field_s: float, clock: AnytimeBudget) -> np.ndarray | None:
         """The coarse or fine lattice search's controls (None: none found, or the budget ended)."""
-        from planner.planners.lattice import LatticeAStar, LatticeParams
-        from planner.planners.refined import RefinedLatticeParams
-        from planner.reference import cost_to_go
 
         if which == "coarse":
             d = RefinedLatticeParams()
-            params = LatticeParams(heading_bins=d.heading_bins, cell_size=d.cell_size,
-                                   heuristic_resolution=self.params.field_resolution)
+            params = LatticeParams(
+                heading_bins=d.heading_bins, cell_size=d.cell_size, heuristic_resolution=self.params.field_resolution
+            )
             heuristic = field
         else:
             params = LatticeParams()

@@ -1,23 +1,22 @@
 """``ce-rrt-informed``: CE-RRT that learns from its incumbent.
 
 The paper's CE-RRT (:mod:`planner.planners.cerrt`) stops at its first path to the goal, and every run of
-the deadline protocol starts again from nothing, so the route a run finds is left to chance (measured:
-the best route of paper-2-obstacles in 0 of 12 runs of ``ce-rrt-refined``), and refinement cannot change
-routes. This planner grows one CE-RRT tree (the paper's sampling, D-nearest selection and CE extension,
-the same parameters) for its whole budget and lets what it has found steer what it does next.
+the deadline protocol starts again from nothing, so the route a run finds is left to chance, and
+refinement cannot change routes (docs/design/informed-cerrt.md has the counts). This planner grows one
+CE-RRT tree (the paper's sampling, D-nearest selection and CE extension, the same parameters) for its
+whole budget and lets what it has found steer what it does next.
 
 It is anytime (``budget_use = "anytime"``: one call improves its plan until the budget ends, with its
-best-so-far curve in ``stats["anytime"]``, see :mod:`planner.anytime`). That is this planner's way of
+best-so-far curve in ``stats["anytime"]``, see :mod:`planner.methods.anytime`). That is this planner's way of
 letting later runs reuse what earlier ones found: within the call the tree, the incumbent, the routes and
 their refined plans persist from one solution to the next, instead of being handed from run to run by
 the protocol (a protocol run that starts after this one ends starts afresh). Each choice is a parameter:
 
 * **Admissible bounds** (``field_resolution`` = 0.2 m): the fast-marching cost-to-go T_goal and
-  cost-to-come T_start of :mod:`planner.reference` (heading-free, so lower bounds of the cost of any
+  cost-to-come T_start of :mod:`planner.methods.fields` (heading-free, so lower bounds of the cost of any
   feasible path between a point and the goal, or the start and a point), scaled by 1 -
-  ``heuristic_margin`` = 0.98, which covers the 0.2 m grid's overestimate next to zones (up to 1.2 % at
-  the start of paper-4-obstacles, measured against the converged bound). Computed inside the budget,
-  0.2-0.3 s for both.
+  ``heuristic_margin`` = 0.98, which covers the 0.2 m grid's overestimate next to zones
+  (docs/design/lower-bound.md). Computed inside the budget.
 * **Pruning** (``prune``): once a solution exists, an extension whose new node has g + T_goal >= J_prune
   is discarded and nodes with g + T_goal >= J_prune are no longer selected (g: the cost-to-come along the
   tree): nothing through them can beat J_prune, the cost of the ``routes``-th best route found (the
@@ -30,16 +29,16 @@ the protocol (a protocol run that starts after this one ends starts afresh). Eac
   probabilistically complete). Before the first solution the set is the corridor T_start + T_goal <
   (1 + ``corridor``) T_goal(start), ``corridor`` = 0.02 (0: the paper's sampling until then).
 * **Geodesic connections** (``connect_rate`` = 0.1): the root, and each new node with that probability,
-  tries to reach the goal along the geodesic of T_goal from its pose (:mod:`planner.geodesic`: steepest
+  tries to reach the goal along the geodesic of T_goal from its pose (:mod:`planner.methods.geodesic`: steepest
   descent of the field, pure pursuit with each of ``lookaheads``, the cheapest feasible tracked plan); a
   success is a solution (the tree's path to the node, then the tracked geodesic). CE extensions steer to
-  points a few metres away and a path of them costs 10-40 % above the bound (measured on four maps, 16
-  runs), which the refinement, a local method, mostly keeps; a tracked geodesic is 1-3 % above the best
-  path from its node. The tree explores (routes, headings) and the field finishes. The root's connection
+  points a few metres away, and a path of them stays far above the bound, which the refinement, a local
+  method, mostly keeps; a tracked geodesic is close to the best path from its node. The tree explores
+  (routes, headings) and the field finishes. The root's connection
   is the first answer; when every look-ahead cut a zone's corner it is repaired by the refinement.
-* **Routes** (``routes`` = 3): a solution's route is its :func:`~planner.routes.route_signature` (which
+* **Routes** (``routes`` = 3): a solution's route is its :func:`~planner.model.routes.route_signature` (which
   side of each obstacle it passes). A solution on a new route, or one cheaper before refinement than its
-  route's refined plan, is refined (:func:`planner.refine.refine_controls`, the ``refine_`` parameters);
+  route's refined plan, is refined (:func:`planner.methods.refine.refine_controls`, the ``refine_`` parameters);
   the incumbent's route is then deep refined once (``deep_iterations`` = 300 per stage of
   ``deep_blocks`` = (2, 1), as in ``geodesic-refined``; 0 skips it). The k cheapest distinct routes set
   J_prune.
@@ -71,20 +70,23 @@ from typing import ClassVar
 
 import numpy as np
 
-from planner import kernel
-from planner.anytime import AnytimeBudget, Incumbent
-from planner.planners.base import FRACTION, NON_NEGATIVE, Budget, PlanResult, register, result_from_controls
+from planner.methods.anytime import AnytimeBudget, Incumbent
+from planner.methods.budget import Budget
+from planner.methods.fields import cost_to_come, cost_to_go
+from planner.methods.geodesic import geodesic_plans
+from planner.methods.refine import RefineFields, RefineParams, refine_controls
+from planner.model import kernel
+from planner.model.result import PlanResult, result_from_controls
+from planner.model.routes import route_signature
+from planner.planners.base import FRACTION, NON_NEGATIVE, register
 from planner.planners.cerrt import CERRT, CERRTParams
-from planner.planners.geodesic import refine_params_of
-from planner.planners.refined import _with_refinement
 from planner.planners.rrt import GrowingTree
-from planner.refine import RefineParams
 
 __all__ = ["InformedCERRT", "InformedCERRTParams"]
 
 
 @dataclass(frozen=True)
-class _InformedParams(CERRTParams):
+class InformedParams(CERRTParams):
     """CE-RRT's parameters (the paper's values, but elite_key "cost", max_extensions 3000 in all,
     record_samples 0) and this planner's (module docstring): field_resolution (m), heuristic_margin
     (fraction), prune, informed_rate (probability), corridor (fraction of the bound), connect_rate
@@ -109,13 +111,20 @@ class _InformedParams(CERRTParams):
     patience: int = 400
     reserve_s: float = 0.05
 
-    RANGES: ClassVar[dict] = {"heuristic_margin": FRACTION, "informed_rate": FRACTION, "connect_rate": FRACTION,
-                              "corridor": NON_NEGATIVE, "route_slack": NON_NEGATIVE,
-                              "deep_iterations": NON_NEGATIVE, "reserve_s": NON_NEGATIVE}
+    RANGES: ClassVar[dict] = {
+        "heuristic_margin": FRACTION,
+        "informed_rate": FRACTION,
+        "connect_rate": FRACTION,
+        "corridor": NON_NEGATIVE,
+        "route_slack": NON_NEGATIVE,
+        "deep_iterations": NON_NEGATIVE,
+        "reserve_s": NON_NEGATIVE,
+    }
 
 
-InformedCERRTParams = _with_refinement(_InformedParams, "InformedCERRTParams")
-InformedCERRTParams.__module__ = __name__
+@dataclass(frozen=True)
+class InformedCERRTParams(RefineFields, InformedParams):
+    """The informed search's parameters, then the refinement's (:class:`~planner.methods.refine.RefineFields`)."""
 
 
 class _Bounds:
@@ -123,7 +132,6 @@ class _Bounds:
     informed set's nodes for a threshold (kept until the threshold changes)."""
 
     def __init__(self, scenario, resolution: float, margin: float) -> None:
-        from planner.reference import cost_to_come, cost_to_go
 
         self.goal = cost_to_go(scenario, resolution)
         self.start = cost_to_come(scenario, resolution)
@@ -192,7 +200,7 @@ class InformedCERRT(CERRT):
 
     def refine_params(self) -> RefineParams:
         """The refinement's parameters (checked when the planner is made)."""
-        return refine_params_of(self.params)
+        return self.params.refinement()
 
     def distances(self, tree: GrowingTree, target: np.ndarray) -> np.ndarray:
         """D to every node (the paper's selection), inf for the nodes pruned (they cannot lead to a plan
@@ -209,19 +217,52 @@ class InformedCERRT(CERRT):
         t0 = budget.elapsed()
         clock = AnytimeBudget(budget, p.reserve_s)
         stats = self.new_stats()
-        stats.update(pruned=0, informed_samples=0, solutions=0, refinements=0, grafted=0, connections=0,
-                     connected=0, repaired=False)
+        stats.update(
+            pruned=0,
+            informed_samples=0,
+            solutions=0,
+            refinements=0,
+            grafted=0,
+            connections=0,
+            connected=0,
+            repaired=False,
+        )
         start = np.array(scenario.start, dtype=float)
         if clock.expired():  # a budget already over: nothing is started
             stats.pop("ce_samples", None)
-            stats.update(tree_size=1, wall_time_s=budget.elapsed() - t0, reached_goal=False, unfinished=True,
-                         stopped_by_budget=True, anytime=[], anytime_labels=[], routes={}, reserve_s=clock.reserve_s)
-            return result_from_controls(self.name, p, scenario, np.zeros(0), stats=stats,
-                                        tree=GrowingTree(start).freeze(), extras={"anytime_controls": []})
+            stats.update(
+                tree_size=1,
+                wall_time_s=budget.elapsed() - t0,
+                reached_goal=False,
+                unfinished=True,
+                stopped_by_budget=True,
+                anytime=[],
+                anytime_labels=[],
+                routes={},
+                reserve_s=clock.reserve_s,
+            )
+            return result_from_controls(
+                self.name,
+                p,
+                scenario,
+                np.zeros(0),
+                stats=stats,
+                tree=GrowingTree(start).freeze(),
+                extras={"anytime_controls": []},
+            )
         bounds = _Bounds(scenario, p.field_resolution, p.heuristic_margin)
         stats["field_time_s"] = budget.elapsed() - t0
-        run = _Run(scenario, p, clock, Incumbent(clock), bounds, GrowingTree(start), np.ones(512, dtype=bool),
-                   [bounds.root], stats)
+        run = _Run(
+            scenario,
+            p,
+            clock,
+            Incumbent(clock),
+            bounds,
+            GrowingTree(start),
+            np.ones(512, dtype=bool),
+            [bounds.root],
+            stats,
+        )
         self._run = run
         try:
             if p.connect_rate > 0 and not clock.expired():
@@ -240,24 +281,37 @@ class InformedCERRT(CERRT):
         finally:
             self._run = None
         tree, inc = run.tree, run.incumbent
-        stats.update(tree_size=tree.size, wall_time_s=budget.elapsed() - t0, reached_goal=inc.controls is not None,
-                     unfinished=clock.stopped and inc.controls is None, stopped_by_budget=clock.stopped,
-                     anytime=[list(c) for c in inc.curve], anytime_labels=list(inc.labels),
-                     routes={str(s): r.cost for s, r in run.routes.items()}, reserve_s=clock.reserve_s,
-                     threshold=run.threshold())
+        stats.update(
+            tree_size=tree.size,
+            wall_time_s=budget.elapsed() - t0,
+            reached_goal=inc.controls is not None,
+            unfinished=clock.stopped and inc.controls is None,
+            stopped_by_budget=clock.stopped,
+            anytime=[list(c) for c in inc.curve],
+            anytime_labels=list(inc.labels),
+            routes={str(s): r.cost for s, r in run.routes.items()},
+            reserve_s=clock.reserve_s,
+            threshold=run.threshold(),
+        )
         stats.pop("ce_samples", None)
         if inc.controls is not None:
             controls = inc.controls
         else:  # the node nearest the goal: a feasible, unsuccessful plan, reported as such
             d = np.hypot(tree.active_nodes[:, 0] - scenario.goal[0], tree.active_nodes[:, 1] - scenario.goal[1])
             controls = tree.path_controls(int(np.argmin(d)))
-        return result_from_controls(self.name, p, scenario, controls, stats=stats, tree=tree.freeze(),
-                                    extras={"anytime_controls": list(inc.plans)})
+        return result_from_controls(
+            self.name,
+            p,
+            scenario,
+            controls,
+            stats=stats,
+            tree=tree.freeze(),
+            extras={"anytime_controls": list(inc.plans)},
+        )
 
     def _iterate(self, run: _Run, rng: np.random.Generator) -> None:
         """One extension: sample, select, extend, prune; a solution or a connection when it comes."""
         p, sc, stats, tree = self.params, run.scenario, run.stats, run.tree
-        obj = sc.objective
         limit = run.threshold()
         target, is_goal = None, False
         if rng.random() < p.goal_bias:
@@ -267,21 +321,10 @@ class InformedCERRT(CERRT):
             stats["informed_samples"] += target is not None
         if target is None:
             target = self.sample_costmap(sc, rng)
-        near = self.select(sc, tree, target)
-        stats["extensions"] += 1
-        out = self.extend(sc, tree, near, target, is_goal, rng, stats)
+        out = self.step(sc, tree, target, is_goal, rng, stats)
         if out is None:
-            stats["failed_extensions"] += 1
-            tree.failures[near] += 1
             return
-        u, states, seg = out
-        inside = obj.in_goal(states[1:])
-        reached = bool(inside.any())
-        if reached:  # cut at the first state inside the goal disk
-            k = int(np.argmax(inside)) + 1
-            if k < len(u):
-                seg = float(kernel.evaluate(obj, states[0], u[:k]).step_cost.sum())
-            u, states = u[:k], states[: k + 1]
+        near, u, states, seg, reached = out
         g = float(tree.cost[near]) + seg
         h = 0.0 if reached else run.bounds.to_go(states[-1, :2])
         if p.prune and run.routes and g + h >= limit:
@@ -323,8 +366,6 @@ class InformedCERRT(CERRT):
     def _connect(self, run: _Run, node: int, repair: bool = False) -> None:
         """The tracked geodesic of T_goal from ``node``'s pose; a solution if one look-ahead is feasible
         (else, with ``repair``, the refinement's repair of the shortest look-ahead's plan)."""
-        from planner.geodesic import geodesic_plans
-        from planner.refine import refine_controls
 
         sc, tree = run.scenario, run.tree
         run.stats["connections"] += 1
@@ -359,8 +400,6 @@ class InformedCERRT(CERRT):
     def _solution(self, run: _Run, u: np.ndarray, raw: float, states: np.ndarray, label: str) -> None:
         """A path to the goal (controls (K,), J): offered as it is; refined if it is on a new route or
         cheaper than its route's plan; then the incumbent's route deep refined once and grafted."""
-        from planner.refine import refine_controls
-        from planner.routes import route_signature
 
         p, sc, clock = self.params, run.scenario, run.clock
         run.stats["solutions"] += 1
@@ -370,18 +409,29 @@ class InformedCERRT(CERRT):
         if (known is not None and raw >= known.cost) or clock.expired():
             return
         run.stats["refinements"] += 1
-        out = refine_controls(sc, u, clock, self.refine_params(), partial=False,
-                              on_improve=lambda v, c: self._offer(run, v, c, "refined"))
+        out = refine_controls(
+            sc, u, clock, self.refine_params(), partial=False, on_improve=lambda v, c: self._offer(run, v, c, "refined")
+        )
         plan = _Route(out.controls, out.cost) if out.improved else _Route(u, raw)
         if known is None or plan.cost < known.cost:
             run.routes[sig] = plan
         best_sig = min(run.routes, key=lambda s: run.routes[s].cost)
         best = run.routes[best_sig]
         if p.deep_iterations and not best.deep and not clock.expired():
-            deep = dataclasses.replace(self.refine_params(), blocks=tuple(p.deep_blocks), iterations=p.deep_iterations,
-                                       polish_iterations=p.deep_iterations)
-            out = refine_controls(sc, best.controls, clock, deep, partial=False,
-                                  on_improve=lambda v, c: self._offer(run, v, c, "deep refined"))
+            deep = dataclasses.replace(
+                self.refine_params(),
+                blocks=tuple(p.deep_blocks),
+                iterations=p.deep_iterations,
+                polish_iterations=p.deep_iterations,
+            )
+            out = refine_controls(
+                sc,
+                best.controls,
+                clock,
+                deep,
+                partial=False,
+                on_improve=lambda v, c: self._offer(run, v, c, "deep refined"),
+            )
             if out.improved:
                 best.controls, best.cost = out.controls, out.cost
             best.deep = not clock.expired()
@@ -401,7 +451,13 @@ class InformedCERRT(CERRT):
         every = max(1, round(self.params.tau / sc.car.ts))
         parent, k = 0, 0
         while k + every < len(u):
-            parent = self._add(run, parent, states[k: k + every + 1].copy(), u[k: k + every].copy(),
-                               float(step[k: k + every].sum()), True)
+            parent = self._add(
+                run,
+                parent,
+                states[k : k + every + 1].copy(),
+                u[k : k + every].copy(),
+                float(step[k : k + every].sum()),
+                True,
+            )
             k += every
             run.stats["grafted"] += 1

@@ -8,35 +8,39 @@ continuous (hybrid A*): a node keeps the exact end pose of its primitive chain, 
 and the search's J is the objective's J (same exact arcs, same Simpson rule, same feasibility test),
 up to round-off; the result is rescored by :func:`result_from_controls` like every planner's.
 
-The heuristic is the fast-marching cost-to-go from the goal disk (:mod:`planner.reference`), which ignores
+The heuristic is the fast-marching cost-to-go from the goal disk (:mod:`planner.methods.fields`), which ignores
 the heading and the turning limit: admissible up to its discretisation error (at 0.1 m it overestimates
 by up to ~0.3 % next to zones, so the plan may be that much above the lattice optimum). Hybrid A*'s
-one-node-per-cell pruning is the other approximation; defaults (64 heading bins, 0.15 m cells, 0.4 /
-0.8 / 1.6 s primitives) were measured at 0.07-0.4 % above the lower bound in 2-11 s on the built-in
-maps, most of the largest gap (paper-4) being the start heading. Expansions are batched:
+one-node-per-cell pruning is the other approximation. The defaults (64 heading bins, 0.15 m cells,
+primitives of 2, 4 and 8 control periods) keep the plan within a few tenths of a percent of the lower
+bound on the built-in maps in seconds (docs/design/lattice-defaults.md). Expansions are batched:
 the ``batch_size`` best open nodes are popped together, and every primitive of every popped node is
 rolled out from the node's exact pose, costed and checked in one call of the compiled kernel
-(:func:`planner.kernel.evaluate`, each primitive stopped at its first infeasible node or goal entry).
+(:func:`planner.model.kernel.evaluate`, each primitive stopped at its first infeasible node or goal entry).
 
 The plan ends at the first state (end of a control period) inside the goal disk: a primitive entering the
 disk is truncated there and becomes a goal entry of the open list; the search stops when a goal entry is
 the cheapest open entry.
 
-Optional refinement (``refine``, off by default): the plan is polished by :mod:`planner.refine` (whole-plan
-L-BFGS-B with a free duration scale, kept only if feasible and cheaper), within the same budget; the
-registered ``lattice-astar-refined`` (:mod:`planner.planners.refined`) is this search followed by it.
+The registered ``lattice-astar-refined`` (:mod:`planner.planners.refined`) is this search followed by
+whole-plan refinement (:mod:`planner.methods.refine`).
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel
-from planner.planners.base import Budget, PlanResult, register, result_from_controls
+from planner.methods import openlist
+from planner.methods.budget import Budget
+from planner.methods.fields import cost_to_go, fmm_estimate
+from planner.methods.openlist import OpenList
+from planner.model import kernel
+from planner.model.result import PlanResult, result_from_controls
+from planner.planners.base import register
+from planner.util.sizes import SizeEstimate, side_text
 
 __all__ = ["LatticeAStar", "LatticeParams"]
 
@@ -53,8 +57,6 @@ class LatticeParams:
     heuristic_weight: f = g + w h; 1 keeps A* (near-)optimal.
     batch_size: open nodes expanded together.
     max_expansions: give up after this many expansions (returns no plan).
-    refine: polish the plan by :func:`planner.refine.refine_controls` (kept only if feasible and cheaper).
-    refine_iterations: its L-BFGS-B iteration limit per stage (RefineParams.iterations).
     """
 
     heading_bins: int = 64
@@ -64,8 +66,6 @@ class LatticeParams:
     heuristic_weight: float = 1.0
     batch_size: int = 256
     max_expansions: int = 2_000_000
-    refine: bool = False
-    refine_iterations: int = 60
 
     def __post_init__(self) -> None:
         if self.heading_bins < 4:
@@ -78,6 +78,29 @@ class LatticeParams:
             raise ValueError(f"heuristic_weight: expected >= 0, got {self.heuristic_weight}")
         if self.batch_size < 1:
             raise ValueError(f"batch_size: expected >= 1, got {self.batch_size}")
+
+    def size_estimates(
+        self,
+        workspace: tuple[float, float, float, float],
+        who: str,
+        key: str = "--param cell_size/heading_bins/heuristic_resolution",
+    ) -> list[SizeEstimate]:
+        """The search's (cell, heading bin) table and its heuristic's fast-marching grid over the workspace;
+        ``who`` names the search in the message, ``key`` what sets the sizes."""
+        ncx = int(math.ceil((workspace[1] - workspace[0]) / self.cell_size)) + 1
+        ncy = int(math.ceil((workspace[3] - workspace[2]) / self.cell_size)) + 1
+        keys = ncx * ncy * self.heading_bins
+        return [
+            SizeEstimate(
+                "lattice_keys",
+                key,
+                f"{who} (cell_size = {self.cell_size:g} m, heading_bins = "
+                f"{self.heading_bins}) over the {side_text(workspace)} workspace has {{n}} keys",
+                keys,
+                16.0 * keys,
+            ),
+            fmm_estimate(key, self.heuristic_resolution, workspace, f"{who}'s heuristic"),
+        ]
 
 
 @dataclass
@@ -136,24 +159,22 @@ class _Nodes:
 class LatticeAStar:
     """Hybrid A* over Dubins motion primitives with a fast-marching heuristic (see the module docstring)."""
 
-    kernel_parts = ("rollout",)  # compiled functions it warms up (planner.kernel.warm_up); see RefinedPlanner
-
     def __init__(self, params: LatticeParams | None = None, heuristic=None) -> None:
-        """``heuristic``: an optional precomputed :class:`~planner.reference.CostToGo` of this scenario at
+        """``heuristic``: an optional precomputed :class:`~planner.methods.fields.CostToGo` of this scenario at
         ``params.heuristic_resolution`` (the reference report reuses the lower bound's field)."""
         self.params = params if params is not None else LatticeParams()
         self.heuristic = heuristic
-        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
+        self.compile_kernels()
 
-    @property
-    def budget_use(self) -> str:
-        """A search stopped by the budget returns no plan ("stops"); refining spends the rest of the budget
-        ("schedules"). See planner.planners.base.BUDGET_USES."""
-        return "schedules" if self.params.refine else "stops"
+    @staticmethod
+    def compile_kernels() -> None:
+        """Compile or load the compiled functions it calls now, not inside a deadline."""
+        kernel.warm_up("rollout")
+        openlist.warm_up()
+
+    budget_use = "stops"  # a search stopped by the budget returns no plan (planner.planners.base.BUDGET_USES)
 
     def plan(self, scenario, rng: np.random.Generator | None = None, budget: Budget | None = None) -> PlanResult:
-        from planner.reference import cost_to_go
-
         budget = budget if budget is not None else Budget(None)
         p = self.params
         t0 = budget.elapsed()
@@ -164,33 +185,27 @@ class LatticeAStar:
         stats["heuristic_time_s"] = t_heur
         stats["search_time_s"] = budget.elapsed() - t0 - t_heur
         stats["refined"] = False
-        if controls is not None and p.refine and not budget.expired():
-            from planner.refine import BudgetLess, RefineParams
-            from planner.refine import refine_controls as refine
-
-            out = refine(scenario, controls, BudgetLess(budget, 0.05), RefineParams(iterations=p.refine_iterations))
-            stats.update(out.stats)
-            controls = out.controls
-            stats["refined"] = out.improved
+        stats["unfinished"] = stats["status"] == "budget expired"  # stopped by the budget, like every planner
         stats["wall_time_s"] = budget.elapsed() - t0
         if controls is None:
             controls = np.zeros(0)
         return result_from_controls(self.name, p, scenario, controls, stats=stats)
 
     # ------------------------------------------------------------------------------------------ search
-    def search(self, scenario, heuristic, budget: Budget | None = None,
-               free_start_heading: bool = False) -> tuple[np.ndarray | None, dict]:
+    def search(
+        self, scenario, heuristic, budget: Budget | None = None, free_start_heading: bool = False
+    ) -> tuple[np.ndarray | None, dict]:
         """The lattice search alone: controls (K,) or None, and counters.
 
         ``free_start_heading`` (a diagnostic) starts from every heading bin at cost 0; the controls then
         start from ``stats["start_heading"]`` instead of the scenario's heading. The difference in J
         between the two searches is what the start heading costs the lattice plan (the bound ignores it).
         """
-        return self._search(scenario, heuristic, budget if budget is not None else Budget(None),
-                            free_start_heading)
+        return self._search(scenario, heuristic, budget if budget is not None else Budget(None), free_start_heading)
 
-    def _search(self, scenario, heuristic, budget: Budget,
-                free_start_heading: bool = False) -> tuple[np.ndarray | None, dict]:
+    def _search(
+        self, scenario, heuristic, budget: Budget, free_start_heading: bool = False
+    ) -> tuple[np.ndarray | None, dict]:
         p = self.params
         obj = scenario.objective
         car = scenario.car
@@ -217,8 +232,14 @@ class LatticeAStar:
 
         nodes = _Nodes()
         sx, sy = float(scenario.start[0]), float(scenario.start[1])
-        stats = {"expansions": 0, "generated": 1, "batches": 0, "goal_entries": 0, "primitives":
-                 int(sum(len(gr.turns) for gr in groups)), "search_cost": None}
+        stats = {
+            "expansions": 0,
+            "generated": 1,
+            "batches": 0,
+            "goal_entries": 0,
+            "primitives": int(sum(len(gr.turns) for gr in groups)),
+            "search_cost": None,
+        }
         if not bool(world.is_free_xy(np.array(sx), np.array(sy))):
             stats["status"] = "start not free"
             return None, stats
@@ -228,13 +249,23 @@ class LatticeAStar:
         k_roots = np.arange(k_bins) if free_start_heading else np.array([0])
         nr = len(k_roots)
         key0 = keys_of(np.full(nr, sx), np.full(nr, sy), k_roots)
-        roots = nodes.add(x=np.full(nr, sx), y=np.full(nr, sy), k=k_roots, g=np.zeros(nr), parent=np.full(nr, -1),
-                          group=np.full(nr, -1), prim=np.full(nr, -1), periods=np.zeros(nr), key=key0)
+        roots = nodes.add(
+            x=np.full(nr, sx),
+            y=np.full(nr, sy),
+            k=k_roots,
+            g=np.zeros(nr),
+            parent=np.full(nr, -1),
+            group=np.full(nr, -1),
+            prim=np.full(nr, -1),
+            periods=np.zeros(nr),
+            key=key0,
+        )
         best_g[key0] = 0.0
         best_id[key0] = roots
         h0 = float(heuristic.at_xy(np.array(sx), np.array(sy)))
-        # Heap entries: (f, id, is_goal). Goal entries are nodes too (key -1: never stale).
-        heap: list[tuple[float, int, int]] = [(w * h0, int(r), 0) for r in roots]
+        # Open entries: (f, id, goal). Goal entries are nodes too (key -1: never stale).
+        heap = OpenList()
+        heap.push(np.full(nr, w * h0), roots)
         goal_id = -1
         status = "exhausted"
         batch_s = 0.0  # the longest recent batch (s): the next one starts only if it can end in time
@@ -249,22 +280,13 @@ class LatticeAStar:
             if stats["expansions"] >= p.max_expansions:
                 status = "max expansions"
                 break
-            batch: list[int] = []
-            while heap and len(batch) < p.batch_size:
-                f, nid, is_goal = heap[0]
-                if is_goal:
-                    if not batch:
-                        goal_id = nid
-                    break
-                heapq.heappop(heap)
-                if best_id[nodes.key[nid]] == nid:  # not superseded by a cheaper node of its key
-                    batch.append(nid)
+            # the best current entries (not superseded by a cheaper node of their key), or the goal on top
+            ids, goal_id = heap.pop_batch(best_id, nodes.key, p.batch_size)
             if goal_id >= 0:
                 status = "found"
                 break
-            if not batch:
+            if not len(ids):
                 continue
-            ids = np.asarray(batch, dtype=np.intp)
             best_id[nodes.key[ids]] = -2  # expanded: a later node of the key must be strictly cheaper
             stats["expansions"] += len(ids)
             stats["batches"] += 1
@@ -274,10 +296,17 @@ class LatticeAStar:
                 nprim = len(gr.turns)
                 # every primitive of every popped node, rolled out, costed and checked by the kernel, each
                 # stopped at its first infeasible node or its first state in the goal disk
-                starts = np.column_stack([np.repeat(bx, nprim), np.repeat(by, nprim),
-                                          np.repeat(theta0 + bk * dtheta, nprim)])
-                ev = kernel.evaluate(obj, starts, np.repeat(np.tile(gr.u, len(ids))[:, None], n, axis=1),
-                                     stop_at_infeasible=True, stop_at_goal=True, keep_states=False)
+                starts = np.column_stack(
+                    [np.repeat(bx, nprim), np.repeat(by, nprim), np.repeat(theta0 + bk * dtheta, nprim)]
+                )
+                ev = kernel.evaluate(
+                    obj,
+                    starts,
+                    np.repeat(np.tile(gr.u, len(ids))[:, None], n, axis=1),
+                    stop_at_infeasible=True,
+                    stop_at_goal=True,
+                    keep_states=False,
+                )
                 rows = np.arange(len(starts))
                 bi, pi = np.divmod(rows, nprim)
                 enters = ev.goal_state > 0  # reached before any infeasible node
@@ -286,11 +315,18 @@ class LatticeAStar:
                     ji = ev.goal_state[gsel]  # == evaluated: the search stopped there
                     gcost = bg[bi[gsel]] + ev.cost[gsel]
                     kk = (bk[bi[gsel]] + gr.turns[pi[gsel]]) % k_bins
-                    gids = nodes.add(x=ev.end[gsel, 0], y=ev.end[gsel, 1], k=kk, g=gcost,
-                                     parent=ids[bi[gsel]], group=np.full(len(gsel), gi), prim=pi[gsel], periods=ji,
-                                     key=np.full(len(gsel), -1))
-                    for f, nid in zip(gcost.tolist(), gids.tolist(), strict=True):
-                        heapq.heappush(heap, (f, nid, 1))
+                    gids = nodes.add(
+                        x=ev.end[gsel, 0],
+                        y=ev.end[gsel, 1],
+                        k=kk,
+                        g=gcost,
+                        parent=ids[bi[gsel]],
+                        group=np.full(len(gsel), gi),
+                        prim=pi[gsel],
+                        periods=ji,
+                        key=np.full(len(gsel), -1),
+                    )
+                    heap.push(gcost, gids, goal=True)
                     stats["goal_entries"] += len(gsel)
                 # Ordinary children: whole primitive feasible and not entering the goal.
                 full = np.flatnonzero((ev.n_free == n) & ~enters)
@@ -311,15 +347,22 @@ class LatticeAStar:
                     continue
                 bi, pi, keys, g_child = bi[sel], pi[sel], keys[sel], g_child[sel]
                 cx, cy, kk = cx[sel], cy[sel], kk[sel]
-                cids = nodes.add(x=cx, y=cy, k=kk, g=g_child, parent=ids[bi], group=np.full(len(bi), gi), prim=pi,
-                                 periods=np.full(len(bi), n), key=keys)
+                cids = nodes.add(
+                    x=cx,
+                    y=cy,
+                    k=kk,
+                    g=g_child,
+                    parent=ids[bi],
+                    group=np.full(len(bi), gi),
+                    prim=pi,
+                    periods=np.full(len(bi), n),
+                    key=keys,
+                )
                 best_g[keys] = g_child
                 best_id[keys] = cids
                 fvals = g_child + w * heuristic.at_xy(cx, cy)
                 stats["generated"] += len(cids)
-                for f, nid in zip(fvals.tolist(), cids.tolist(), strict=True):
-                    if math.isfinite(f):
-                        heapq.heappush(heap, (f, nid, 0))
+                heap.push(fvals, cids)
         stats["status"] = status
         stats["open_size"] = len(heap)
         if goal_id < 0:
@@ -334,24 +377,3 @@ class LatticeAStar:
         stats["start_heading"] = theta0 + float(nodes.k[nid]) * 2 * math.pi / k_bins
         controls = np.concatenate(chain[::-1]) if chain else np.zeros(0)
         return controls, stats
-
-
-# ---------------------------------------------------------------------------------------------- refinement
-# The one refinement implementation is planner.refine; these two names remain for older callers.
-def _penalised(u: np.ndarray, scenario, w_zone: float, w_goal: float, margin: float):
-    """J + penalties and dJ/du at the fixed grid (s = 1); see :class:`planner.refine.PenalisedObjective`."""
-    from planner.refine import PenalisedObjective
-
-    fun = PenalisedObjective(scenario, "grid", w_zone, w_goal, margin, 0.1 * margin)
-    value, grad, _ = fun.value_and_grad(np.asarray(u, dtype=float), 1.0)
-    return value, grad
-
-
-def refine_controls(scenario, controls: np.ndarray, iterations: int = 60) -> np.ndarray | None:
-    """:func:`planner.refine.refine_controls` with ``iterations``; the refined controls, or None if not
-    improved."""
-    from planner.refine import RefineParams
-    from planner.refine import refine_controls as refine
-
-    out = refine(scenario, controls, None, RefineParams(iterations=int(iterations)))
-    return out.controls if out.improved else None

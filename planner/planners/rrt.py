@@ -6,20 +6,15 @@ Shared rules (the paper is silent on them; each is a parameter):
 * Goal bias: x_rand is the goal with probability ``goal_bias`` = 0.2, otherwise uniform over the free
   space (workspace minus soft-obstacle zones). The paper samples the goal without giving a rate; B-RRT,
   CA-RRT and CE-RRT use the same one, so that the comparison is not confounded by it. 0.2 rather than the
-  usual 0.1 because it measured better for all three (single runs, seeds 0-19 on the ten paper scenarios,
-  mean J of the successful runs without / with obstacles, median wall time): B-RRT 37.59 / 43.09 at 0.2
-  against 39.08 / 44.30 at 0.1 (0.04 s against 0.11 s per run without obstacles), CA-RRT 30.21 / 33.86
-  against 30.13 / 34.43 (0.13 s against 0.33 s), CE-RRT 33.49 / 37.63 against 34.83 / 39.22.
+  usual 0.1: lower mean J and shorter runs for all three (docs/design/rrt-defaults.md).
 * Node selection uses the metric D of Sec. IV-C. A random point has no heading; we give it, for each
   node, the bearing from that node (``bearing_heading``), so D's heading term counts how far a node must
   turn to face x_rand. Without it the nearest node is often one pointing away from x_rand, which a
   Dubins car with a 1.28 m turning radius cannot extend towards.
 * Extension of B-RRT: each of the 99 controls of Sec. IV-D applied for ``extension_duration`` = 2.0 s
   (20 periods, 4 m of arc, about 3 turning radii: long enough to turn 180 degrees, short enough for the
-  tree to bend around the obstacles). Measured on paper-{1,2,4}-obstacles, 10 seeds each, against 1.0 s:
-  B-RRT reached the goal within the 500-extension cap in 29 of 30 runs (1.0 s: 18), CA-RRT in 21 of 30
-  (1.0 s: 9; the paper's Table IV has 321 of 492 = 65 % for CA-RRT). Every candidate is truncated at
-  its first infeasible period
+  tree to bend around the obstacles; with 1.0 s far fewer runs reach the goal within the extension cap,
+  docs/design/rrt-defaults.md). Every candidate is truncated at its first infeasible period
   (Evaluation.feasible_prefix); the kept control is the one whose (truncated) end is nearest to x_rand
   by D (position only, x_rand has no heading).
 * Goal: an added edge whose states enter the goal disk is cut at the first state inside; the run stops.
@@ -47,13 +42,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import kernel
-from planner.dubins import PAPER_MAX_TURN_RATE
-from planner.metric import DistanceMetric
-from planner.planners.base import Budget, PlanResult, Tree, register, result_from_controls
+from planner.methods.budget import Budget
+from planner.methods.metric import DistanceMetric
+from planner.model import kernel
+from planner.model.dubins import PAPER_MAX_TURN_RATE
+from planner.model.result import PlanResult, Tree, result_from_controls
+from planner.planners.base import register
 
-__all__ = ["BRRTParams", "BasicRRT", "CARRTParams", "CostAwareRRT", "GrowingTree", "RRTBase",
-           "basic_extension", "fixed_controls", "line_cost"]
+__all__ = [
+    "BRRTParams",
+    "BasicRRT",
+    "CARRTParams",
+    "CostAwareRRT",
+    "GrowingTree",
+    "RRTBase",
+    "basic_extension",
+    "fixed_controls",
+    "line_cost",
+]
 
 
 def fixed_controls(n: int = 99, u_max: float = PAPER_MAX_TURN_RATE) -> np.ndarray:
@@ -120,8 +126,16 @@ def line_cost(objective, p_from: np.ndarray, p_to: np.ndarray, n_points: int = 8
     return c * np.hypot(d[:, 0], d[:, 1]) / objective.car.speed
 
 
-def basic_extension(objective, x_near: np.ndarray, target: np.ndarray, controls: np.ndarray, n_steps: int,
-                    metric: DistanceMetric, cost_weighted: bool = False, line_points: int = 8):
+def basic_extension(
+    objective,
+    x_near: np.ndarray,
+    target: np.ndarray,
+    controls: np.ndarray,
+    n_steps: int,
+    metric: DistanceMetric,
+    cost_weighted: bool = False,
+    line_points: int = 8,
+):
     """Apply each fixed control for ``n_steps`` periods from ``x_near`` (one batched rollout), truncate
     each at its first infeasible period and keep the best: nearest end to ``target`` (x, y) by D, or with
     ``cost_weighted`` the least segment cost + straight-line cost to go (CA-RRT).
@@ -176,12 +190,16 @@ class RRTBase:
 
     name = "rrt"
     budget_use = "stops"  # a run stopped by its budget returns no path to the goal (planner.planners.base)
-    kernel_parts: tuple[str, ...] = ("rollout",)  # compiled functions it uses (planner.kernel.warm_up)
 
     def __init__(self, params) -> None:
         self.params = params
         self.metric = DistanceMetric(1.0, params.w_a, params.w_a_near, params.eps_b)
-        kernel.warm_up(*self.kernel_parts)  # compile or load now, not inside a deadline
+        self.compile_kernels()
+
+    @staticmethod
+    def compile_kernels() -> None:
+        """Compile or load the compiled functions it calls now, not inside a deadline."""
+        kernel.warm_up("rollout")
 
     # -- hooks ----------------------------------------------------------------------------------------
     def sample(self, scenario, rng: np.random.Generator) -> tuple[np.ndarray, bool]:
@@ -196,8 +214,12 @@ class RRTBase:
             heading = np.arctan2(target[1] - nodes[:, 1], target[0] - nodes[:, 0])
         else:
             heading = np.full(len(nodes), np.nan)
-        d = self.metric(nodes, np.column_stack([np.broadcast_to(target[0], heading.shape),
-                                                np.broadcast_to(target[1], heading.shape), heading]))
+        d = self.metric(
+            nodes,
+            np.column_stack(
+                [np.broadcast_to(target[0], heading.shape), np.broadcast_to(target[1], heading.shape), heading]
+            ),
+        )
         # a node whose extensions keep failing (stuck against a zone) is retired, so a goal-biased
         # sample does not pick it again and again; the root is never retired
         dead = tree.failures[: tree.size] >= self.params.max_node_failures
@@ -207,12 +229,21 @@ class RRTBase:
     def select(self, scenario, tree: GrowingTree, target: np.ndarray) -> int:
         return int(np.argmin(self.distances(tree, target)))
 
-    def extend(self, scenario, tree: GrowingTree, near: int, target: np.ndarray, is_goal: bool,
-               rng: np.random.Generator, stats: dict):
+    def extend(
+        self,
+        scenario,
+        tree: GrowingTree,
+        near: int,
+        target: np.ndarray,
+        is_goal: bool,
+        rng: np.random.Generator,
+        stats: dict,
+    ):
         n_steps = max(1, round(self.params.extension_duration / scenario.car.ts))
         stats["rollouts"] += self.params.n_controls
-        return basic_extension(scenario.objective, tree.nodes[near], target, self._controls(scenario),
-                               n_steps, self.metric)
+        return basic_extension(
+            scenario.objective, tree.nodes[near], target, self._controls(scenario), n_steps, self.metric
+        )
 
     def new_stats(self) -> dict:
         return {"extensions": 0, "rollouts": 0, "failed_extensions": 0}
@@ -222,9 +253,32 @@ class RRTBase:
         return fixed_controls(self.params.n_controls, u_max)
 
     # -- loop -----------------------------------------------------------------------------------------
+    def step(
+        self, scenario, tree: GrowingTree, target: np.ndarray, is_goal: bool, rng: np.random.Generator, stats: dict
+    ) -> tuple[int, np.ndarray, np.ndarray, float, bool] | None:
+        """One extension towards ``target``: select x_near, extend it, and cut the new edge at its first state
+        inside the goal disk. Returns (x_near's index, controls, states, the edge's cost, whether it reached
+        the goal), or None when the extension failed (counted in ``stats`` and on the node)."""
+        near = self.select(scenario, tree, target)
+        stats["extensions"] += 1
+        out = self.extend(scenario, tree, near, target, is_goal, rng, stats)
+        if out is None:
+            stats["failed_extensions"] += 1
+            tree.failures[near] += 1
+            return None
+        u, states, seg_cost = out
+        obj = scenario.objective
+        inside = obj.in_goal(states[1:])
+        reached = bool(inside.any())
+        if reached:
+            k = int(np.argmax(inside)) + 1
+            if k < len(u):
+                seg_cost = float(kernel.evaluate(obj, states[0], u[:k]).step_cost.sum())
+            u, states = u[:k], states[: k + 1]
+        return near, u, states, seg_cost, reached
+
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         budget = budget if budget is not None else Budget()
-        obj = scenario.objective
         tree = GrowingTree(np.array(scenario.start, dtype=float))
         stats = self.new_stats()
         reached = -1
@@ -234,22 +288,12 @@ class RRTBase:
                 unfinished = True
                 break
             target, is_goal = self.sample(scenario, rng)
-            near = self.select(scenario, tree, target)
-            stats["extensions"] += 1
-            out = self.extend(scenario, tree, near, target, is_goal, rng, stats)
+            out = self.step(scenario, tree, target, is_goal, rng, stats)
             if out is None:
-                stats["failed_extensions"] += 1
-                tree.failures[near] += 1
                 continue
-            u, states, seg_cost = out
-            inside = obj.in_goal(states[1:])
-            if inside.any():
-                k = int(np.argmax(inside)) + 1
-                if k < len(u):
-                    seg_cost = float(kernel.evaluate(obj, states[0], u[:k]).step_cost.sum())
-                u, states = u[:k], states[: k + 1]
+            near, u, states, seg_cost, at_goal = out
             node = tree.add(near, states, u, seg_cost)
-            if inside.any():
+            if at_goal:
                 reached = node
                 break
         if reached < 0:
@@ -258,11 +302,19 @@ class RRTBase:
             best = int(np.argmin(d))
         else:
             best = reached
-        stats.update(tree_size=tree.size, unfinished=unfinished, wall_time_s=budget.elapsed(),
-                     reached_goal=reached >= 0)
+        stats.update(
+            tree_size=tree.size, unfinished=unfinished, wall_time_s=budget.elapsed(), reached_goal=reached >= 0
+        )
         samples = stats.pop("ce_samples", None)
-        return result_from_controls(self.name, self.params, scenario, tree.path_controls(best), stats=stats,
-                                    tree=tree.freeze(), extras={"ce_samples": samples} if samples else None)
+        return result_from_controls(
+            self.name,
+            self.params,
+            scenario,
+            tree.path_controls(best),
+            stats=stats,
+            tree=tree.freeze(),
+            extras={"ce_samples": samples} if samples else None,
+        )
 
 
 @register("b-rrt", BRRTParams)
@@ -283,9 +335,25 @@ class CostAwareRRT(RRTBase):
         score = tree.cost[cand] + line_cost(scenario.objective, tree.nodes[cand], target, self.params.line_points)
         return int(cand[np.argmin(score)])
 
-    def extend(self, scenario, tree: GrowingTree, near: int, target: np.ndarray, is_goal: bool,
-               rng: np.random.Generator, stats: dict):
+    def extend(
+        self,
+        scenario,
+        tree: GrowingTree,
+        near: int,
+        target: np.ndarray,
+        is_goal: bool,
+        rng: np.random.Generator,
+        stats: dict,
+    ):
         n_steps = max(1, round(self.params.extension_duration / scenario.car.ts))
         stats["rollouts"] += self.params.n_controls
-        return basic_extension(scenario.objective, tree.nodes[near], target, self._controls(scenario),
-                               n_steps, self.metric, cost_weighted=True, line_points=self.params.line_points)
+        return basic_extension(
+            scenario.objective,
+            tree.nodes[near],
+            target,
+            self._controls(scenario),
+            n_steps,
+            self.metric,
+            cost_weighted=True,
+            line_points=self.params.line_points,
+        )

@@ -113,9 +113,7 @@ def robot_params(model: mujoco.MjModel, prefix: str = "") -> RobotParams:
         size = model.geom_size[g]
         if gtype == mujoco.mjtGeom.mjGEOM_BOX:
             rot = c_mat.T @ data.geom_xmat[g].reshape(3, 3)
-            corners = np.array(
-                [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float
-            ) * size
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * size
             pts = centre + corners @ rot.T
             extent = float(np.max(np.hypot(pts[:, 0], pts[:, 1])))
         elif gtype in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER):
@@ -136,9 +134,7 @@ def robot_params(model: mujoco.MjModel, prefix: str = "") -> RobotParams:
     )
 
 
-def robot_spec(
-    *, wheel_radius_scale: float = 1.0, payload_kg: float = 0.0
-) -> mujoco.MjSpec:
+def robot_spec(*, wheel_radius_scale: float = 1.0, payload_kg: float = 0.0) -> mujoco.MjSpec:
     """Load models/diffdrive.xml as an ``MjSpec``, optionally modified.
 
     Args:
@@ -197,9 +193,7 @@ def nominal_robot_params() -> RobotParams:
         numeric = {spec.numerics[i].name: spec.numerics[i].data[0] for i in range(len(spec.numerics))}
         for key, value in (("wheel_radius", params.wheel_radius_m), ("track_width", params.track_width_m)):
             if key in numeric and abs(numeric[key] - value) > 1e-4:
-                raise ValueError(
-                    f"models/diffdrive.xml: numeric {key}={numeric[key]} disagrees with geometry {value}"
-                )
+                raise ValueError(f"models/diffdrive.xml: numeric {key}={numeric[key]} disagrees with geometry {value}")
         _NOMINAL_PARAMS = params
     return _NOMINAL_PARAMS
 

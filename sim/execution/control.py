@@ -14,7 +14,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from planner.dubins import wrap_angle
+from planner.model.dubins import wrap_angle
 
 ArrayLike = TypeVar("ArrayLike", float, np.ndarray)
 

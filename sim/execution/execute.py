@@ -51,7 +51,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from planner.dubins import DubinsCar
+from planner.model.dubins import DubinsCar
 from sim.execution.arena import (
     ROBOT_PREFIX,
     RobotParams,
@@ -72,7 +72,7 @@ from sim.execution.control import (
 RunningCost = Callable[[np.ndarray], np.ndarray]
 
 
-MIN_FRICTION_SCALE = 0.01  # measured on smooth-1: 0.01 runs (the wheels slip), 1e-6 makes MuJoCo unstable
+MIN_FRICTION_SCALE = 0.01  # the wheels slip but MuJoCo stays stable; far lower is unstable (docs/design/execution.md)
 
 
 @dataclass(frozen=True)
@@ -104,17 +104,28 @@ class Perturbation:
     payload_kg: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("offset_x_m", "offset_y_m", "offset_theta_rad", "wheel_radius_mismatch",
-                     "floor_friction_scale", "actuator_noise_rad_s", "payload_kg"):
+        for name in (
+            "offset_x_m",
+            "offset_y_m",
+            "offset_theta_rad",
+            "wheel_radius_mismatch",
+            "floor_friction_scale",
+            "actuator_noise_rad_s",
+            "payload_kg",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
         if not self.wheel_radius_mismatch > -1.0:
-            raise ValueError(f"wheel_radius_mismatch: expected > -1 (the true radius is nominal x (1 + this)), "
-                             f"got {self.wheel_radius_mismatch}")
+            raise ValueError(
+                f"wheel_radius_mismatch: expected > -1 (the true radius is nominal x (1 + this)), "
+                f"got {self.wheel_radius_mismatch}"
+            )
         if not self.floor_friction_scale >= MIN_FRICTION_SCALE:
-            raise ValueError(f"floor_friction_scale: expected >= {MIN_FRICTION_SCALE} (below, MuJoCo's contact "
-                             f"solver goes unstable), got {self.floor_friction_scale}")
+            raise ValueError(
+                f"floor_friction_scale: expected >= {MIN_FRICTION_SCALE} (below, MuJoCo's contact "
+                f"solver goes unstable), got {self.floor_friction_scale}"
+            )
         for name in ("actuator_noise_rad_s", "payload_kg"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
@@ -166,11 +177,7 @@ class SimResult:
 
     def summary(self) -> str:
         """One-line human-readable summary."""
-        col = (
-            f" COLLISION t={self.collision.time_s:.2f}s with {self.collision.geom_name}"
-            if self.collision
-            else ""
-        )
+        col = f" COLLISION t={self.collision.time_s:.2f}s with {self.collision.geom_name}" if self.collision else ""
         return (
             f"{self.mode}: goal={self.reached_goal} err max/rms/final="
             f"{self.max_position_error_m:.4f}/{self.rms_position_error_m:.4f}/"
@@ -340,15 +347,22 @@ class _Reference:
     ff: list[tuple[float, float]]  # (left, right) rad/s
 
     @classmethod
-    def at_ticks(cls, start: Sequence[float], u: np.ndarray, ts: float, speed: float, robot: _Robot,
-                 settle_s: float) -> _Reference:
+    def at_ticks(
+        cls, start: Sequence[float], u: np.ndarray, ts: float, speed: float, robot: _Robot, settle_s: float
+    ) -> _Reference:
         n_ticks = int(math.ceil((u.size * ts + settle_s) / robot.tick_s - 1e-9))
         times = np.arange(n_ticks + 1) * robot.tick_s
         x, y, theta, v, omega = reference_rollout(start, u, ts, speed, times)
         left, right = wheel_speeds_from_twist(v, omega, robot.nominal.wheel_radius_m, robot.nominal.track_width_m)
         pose = np.column_stack([x, y, theta])
-        return cls(times, pose, pose.tolist(), v.tolist(), omega.tolist(),
-                   list(zip(left.tolist(), right.tolist(), strict=True)))
+        return cls(
+            times,
+            pose,
+            pose.tolist(),
+            v.tolist(),
+            omega.tolist(),
+            list(zip(left.tolist(), right.tolist(), strict=True)),
+        )
 
 
 def _place_at_start(robot: _Robot, start: Sequence[float], speed: float, u0: float, pert: Perturbation) -> None:
@@ -385,12 +399,17 @@ def _first_collision(robot: _Robot, time_s: float, x: float, y: float) -> Collis
         return None
     row = int(np.nonzero(hit.any(axis=1))[0][0])
     g_obs, g_rob = geoms[row] if hit[row, 0] else geoms[row, ::-1]
-    return CollisionEvent(time_s=time_s, position_m=(x, y), geom_name=robot.model.geom(int(g_obs)).name,
-                          robot_geom_name=robot.model.geom(int(g_rob)).name)
+    return CollisionEvent(
+        time_s=time_s,
+        position_m=(x, y),
+        geom_name=robot.model.geom(int(g_obs)).name,
+        robot_geom_name=robot.model.geom(int(g_rob)).name,
+    )
 
 
-def _wheel_command(closed: bool, ref: _Reference, i: int, x: float, y: float, th: float, gains: KanayamaGains,
-                   nominal: RobotParams) -> tuple[float, float]:
+def _wheel_command(
+    closed: bool, ref: _Reference, i: int, x: float, y: float, th: float, gains: KanayamaGains, nominal: RobotParams
+) -> tuple[float, float]:
     """Wheel speed commands (rad/s) for tick i: the Kanayama law on the measured pose, or the feed-forward."""
     if not closed:
         return ref.ff[i]
@@ -492,14 +511,44 @@ def execute(
         sat[i] = _step_with(robot, c_l, c_r)
 
     n = last + 1
-    return _result(world, running_cost, mode, ref, robot, pose[:n], cmd[:n], meas[:n], sat[:n], reached,
-                   collision, goal, goal_radius, u_plan.size * ts, control_rate_hz, wall0)
+    return _result(
+        world,
+        running_cost,
+        mode,
+        ref,
+        robot,
+        pose[:n],
+        cmd[:n],
+        meas[:n],
+        sat[:n],
+        reached,
+        collision,
+        goal,
+        goal_radius,
+        u_plan.size * ts,
+        control_rate_hz,
+        wall0,
+    )
 
 
-def _result(world: Any, running_cost: RunningCost, mode: str, ref: _Reference, robot: _Robot, pose: np.ndarray,
-            cmd: np.ndarray, meas: np.ndarray, sat: np.ndarray, reached: bool, collision: CollisionEvent | None,
-            goal: Sequence[float], goal_radius: float, plan_duration: float, control_rate_hz: float,
-            wall0: float) -> SimResult:
+def _result(
+    world: Any,
+    running_cost: RunningCost,
+    mode: str,
+    ref: _Reference,
+    robot: _Robot,
+    pose: np.ndarray,
+    cmd: np.ndarray,
+    meas: np.ndarray,
+    sat: np.ndarray,
+    reached: bool,
+    collision: CollisionEvent | None,
+    goal: Sequence[float],
+    goal_radius: float,
+    plan_duration: float,
+    control_rate_hz: float,
+    wall0: float,
+) -> SimResult:
     """Errors, J_sim and clearances from the per-tick log of the first len(pose) ticks."""
     n = len(pose)
     t = ref.times[:n]
@@ -511,9 +560,7 @@ def _result(world: Any, running_cost: RunningCost, mode: str, ref: _Reference, r
     footprint = robot.true_params.footprint_radius_m
     sd = np.asarray(world.signed_distance(pose[:, :2]), dtype=float)
     ws = world.workspace
-    wall_d = np.minimum.reduce(
-        [pose[:, 0] - ws.xmin, ws.xmax - pose[:, 0], pose[:, 1] - ws.ymin, ws.ymax - pose[:, 1]]
-    )
+    wall_d = np.minimum.reduce([pose[:, 0] - ws.xmin, ws.xmax - pose[:, 0], pose[:, 1] - ws.ymin, ws.ymax - pose[:, 1]])
     wall_time = time.perf_counter() - wall0
     sim_time = float(t_end) if reached else float(t[-1])
     return SimResult(

@@ -5,8 +5,7 @@ Functions behind ``costaware logs list [DIR]`` (:func:`list_recordings`, :func:`
 that return the logged data of one entity (:func:`read_scalars`, :func:`read_transforms`,
 :func:`read_points`, :func:`read_text`, :func:`read_json`, :func:`read_any_values`,
 :func:`read_grid_map`, :func:`read_costmap`, :func:`read_line_strips`, :func:`read_component`); the entity
-hierarchy is documented in :mod:`sim.recording.record`. Only this module and :mod:`sim.recording.record`
-import ``rerun``.
+hierarchy is documented in docs/recording.md.
 
 A file that is missing, not a Rerun recording, or truncated (no footer / manifest) raises
 :class:`RecordingReadError`, a ValueError with a one-line message.
@@ -204,12 +203,29 @@ def read_grid_map(src, entity: str = "/world/costmap") -> dict[str, Any]:
     f = fmt[-1][0]
     blob = data[-1][0]
     # rerun ChannelDatatype codes
-    codes = {6: np.uint8, 7: np.int8, 8: np.uint16, 9: np.int16, 10: np.uint32, 11: np.int32, 12: np.uint64,
-             13: np.int64, 33: np.float16, 34: np.float32, 35: np.float64}
+    codes = {
+        6: np.uint8,
+        7: np.int8,
+        8: np.uint16,
+        9: np.int16,
+        10: np.uint32,
+        11: np.int32,
+        12: np.uint64,
+        13: np.int64,
+        33: np.float16,
+        34: np.float32,
+        35: np.float64,
+    }
     np_type = codes.get(f.get("channel_datatype") or 6, np.uint8)
     arr = np.frombuffer(bytes(blob), dtype=np_type).reshape(int(f["height"]), int(f["width"]))
-    return {"width": int(f["width"]), "height": int(f["height"]), "cell_size": float(cell[-1][0]),
-            "translation": list(trans[-1][0]), "data": arr, "format": f}
+    return {
+        "width": int(f["width"]),
+        "height": int(f["height"]),
+        "cell_size": float(cell[-1][0]),
+        "translation": list(trans[-1][0]),
+        "data": arr,
+        "format": f,
+    }
 
 
 def read_costmap(src, entity: str = "/world/costmap") -> dict[str, Any]:
@@ -232,8 +248,13 @@ def read_costmap(src, entity: str = "/world/costmap") -> dict[str, Any]:
         grid = lo + data * (hi - lo)
     else:
         grid = data
-    return {"grid": grid, "extent": tuple(float(v) for v in av["extent"]), "value_range": (lo, hi),
-            "hx": float(av["hx"]), "hy": float(av["hy"])}
+    return {
+        "grid": grid,
+        "extent": tuple(float(v) for v in av["extent"]),
+        "value_range": (lo, hi),
+        "hx": float(av["hx"]),
+        "hy": float(av["hy"]),
+    }
 
 
 def read_component(src, entity: str, component: str, timeline: str | None = None) -> tuple[np.ndarray | None, list]:
@@ -302,9 +323,15 @@ def show_recording(path: str | Path) -> dict[str, Any]:
     store = open_store(path)
     entities, ranges = _entity_table(store)
     has_blueprint = bool(rr.chunk.RrdReader(path).blueprints())
-    return {"path": str(path), "size_bytes": path.stat().st_size, "blueprint": has_blueprint,
-            "meta": _safe_json(store, "/info/meta"),
-            "summary": _safe_json(store, "/info/summary"), "timelines": ranges, "entities": entities}
+    return {
+        "path": str(path),
+        "size_bytes": path.stat().st_size,
+        "blueprint": has_blueprint,
+        "meta": _safe_json(store, "/info/meta"),
+        "summary": _safe_json(store, "/info/summary"),
+        "timelines": ranges,
+        "entities": entities,
+    }
 
 
 def _meta_from_name(path: Path) -> dict[str, Any]:
@@ -334,9 +361,17 @@ def list_recordings(directory: str | Path = "logs") -> list[dict[str, Any]]:
     files.sort(key=lambda p: (p.stat().st_mtime, p.name), reverse=True)
     rows = []
     for p in files:
-        row: dict[str, Any] = {"path": str(p), "file": p.name, "scenario": None, "planner": None, "seed": None,
-                               "created_utc": None, "result": None, "size_bytes": p.stat().st_size,
-                               "error": None}
+        row: dict[str, Any] = {
+            "path": str(p),
+            "file": p.name,
+            "scenario": None,
+            "planner": None,
+            "seed": None,
+            "created_utc": None,
+            "result": None,
+            "size_bytes": p.stat().st_size,
+            "error": None,
+        }
         row.update(_meta_from_name(p))
         try:
             store = open_store(p)
@@ -363,23 +398,30 @@ def format_list(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         result = "BROKEN" if r["error"] else (r["result"] or "?")
         seed = "" if r["seed"] is None else str(r["seed"])
-        lines.append(f"{r['scenario'] or '?':<18} {r['planner'] or '?':<12} {seed:>5} {r['created_utc'] or '?':<20} "
-                     f"{result:<8} {_size(r['size_bytes']):>8}  {r['file']}")
+        lines.append(
+            f"{r['scenario'] or '?':<18} {r['planner'] or '?':<12} {seed:>5} {r['created_utc'] or '?':<20} "
+            f"{result:<8} {_size(r['size_bytes']):>8}  {r['file']}"
+        )
     return "\n".join(lines)
 
 
 def format_show(info: dict[str, Any]) -> str:
     """The text ``costaware logs show FILE`` prints."""
     meta = info.get("meta") or {}
-    lines = [f"{info['path']}: {_size(info['size_bytes'])}, scenario {meta.get('scenario', '?')}, planner "
-             f"{meta.get('planner', '?')}, seed {meta.get('seed', '?')}, {meta.get('created_utc', '?')}, "
-             f"result {meta.get('result', '?')}"]
+    lines = [
+        f"{info['path']}: {_size(info['size_bytes'])}, scenario {meta.get('scenario', '?')}, planner "
+        f"{meta.get('planner', '?')}, seed {meta.get('seed', '?')}, {meta.get('created_utc', '?')}, "
+        f"result {meta.get('result', '?')}"
+    ]
     for tl, (lo, hi) in sorted(info["timelines"].items()):
         lines.append(f"timeline {tl}: {lo:g} .. {hi:g}")
     lines.append("entities:")
     for e in info["entities"]:
-        when = "static" if e["static"] and not e["rows"] else ", ".join(
-            f"{tl} {lo:g}..{hi:g}" for tl, (lo, hi) in e["timelines"].items())
+        when = (
+            "static"
+            if e["static"] and not e["rows"]
+            else ", ".join(f"{tl} {lo:g}..{hi:g}" for tl, (lo, hi) in e["timelines"].items())
+        )
         rows = f"{e['rows']} rows" if e["rows"] else ""
         comps = ", ".join(dict.fromkeys(c.split(":")[0] for c in e["components"]))
         lines.append(f"  {e['entity']:<40} {comps:<24} {rows:>11}  {when}")

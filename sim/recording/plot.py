@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from sim.recording import logs
-from sim.recording.record import COLORS
+from sim.recording.style import COLORS
 
 __all__ = ["PLOT_FORMATS", "PlotError", "plot_recording", "read_run"]
 
@@ -65,14 +65,21 @@ def read_run(path: str | Path) -> dict[str, Any]:
         costmap = logs.read_costmap(store)
     except KeyError:
         raise PlotError(f"{path}: not a costaware recording (no /world/costmap cost map)") from None
-    run: dict[str, Any] = {"path": str(path), "costmap": costmap,
-                           "meta": _optional(logs.read_json, store, "/info/meta") or {},
-                           "summary": _optional(logs.read_json, store, "/info/summary") or {}}
-    run["circles"] = (_last(store, "/world/obstacles/circles", "Cylinders3D:centers"),
-                      _last(store, "/world/obstacles/circles", "Cylinders3D:radii"))
-    run["boxes"] = (_last(store, "/world/obstacles/rectangles", "Boxes3D:centers"),
-                    _last(store, "/world/obstacles/rectangles", "Boxes3D:half_sizes"),
-                    _last(store, "/world/obstacles/rectangles", "Boxes3D:quaternions"))
+    run: dict[str, Any] = {
+        "path": str(path),
+        "costmap": costmap,
+        "meta": _optional(logs.read_json, store, "/info/meta") or {},
+        "summary": _optional(logs.read_json, store, "/info/summary") or {},
+    }
+    run["circles"] = (
+        _last(store, "/world/obstacles/circles", "Cylinders3D:centers"),
+        _last(store, "/world/obstacles/circles", "Cylinders3D:radii"),
+    )
+    run["boxes"] = (
+        _last(store, "/world/obstacles/rectangles", "Boxes3D:centers"),
+        _last(store, "/world/obstacles/rectangles", "Boxes3D:half_sizes"),
+        _last(store, "/world/obstacles/rectangles", "Boxes3D:quaternions"),
+    )
     run["zones"] = _strips(store, "/world/obstacles/zones")
     run["tree"] = _strips(store, "/world/plan/tree/edges")
     run["plan"] = _strips(store, "/world/plan/path")
@@ -89,8 +96,9 @@ def read_run(path: str | Path) -> dict[str, Any]:
     goal = _last(store, "/world/goal", "Points3D:positions")
     run["goal"] = None if goal is None else goal[0, :2]
     circle = _strips(store, "/world/goal")
-    run["goal_radius"] = (float(np.median(np.hypot(*(circle[0] - run["goal"]).T)))
-                          if circle and run["goal"] is not None else None)
+    run["goal_radius"] = (
+        float(np.median(np.hypot(*(circle[0] - run["goal"]).T))) if circle and run["goal"] is not None else None
+    )
     run["series"] = {}
     for key in ("position_error_m", "cross_track_error_m", "heading_error_rad"):
         got = _optional(logs.read_scalars, store, f"/sim/tracking/{key}", "sim_time")
@@ -129,8 +137,15 @@ def _draw_map(ax, fig, run: dict[str, Any]) -> None:
     xmin, xmax, ymin, ymax = cm["extent"]
     hx, hy = cm["hx"], cm["hy"]
     lo, hi = cm["value_range"]
-    im = ax.imshow(cm["grid"], origin="lower", cmap="viridis", vmin=lo, vmax=hi, interpolation="nearest",
-                   extent=(xmin - hx / 2, xmax + hx / 2, ymin - hy / 2, ymax + hy / 2))
+    im = ax.imshow(
+        cm["grid"],
+        origin="lower",
+        cmap="viridis",
+        vmin=lo,
+        vmax=hi,
+        interpolation="nearest",
+        extent=(xmin - hx / 2, xmax + hx / 2, ymin - hy / 2, ymax + hy / 2),
+    )
     bar = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03)
     bar.set_label("C_map (cost map value)")
     brown, zone = _rgb("obstacle"), _rgb("zone")
@@ -144,31 +159,53 @@ def _draw_map(ax, fig, run: dict[str, Any]) -> None:
         for (cx, cy, _), (hx_, hy_, _), (qx, qy, qz, qw) in zip(centres, halves, quats, strict=False):
             yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
             c, s = math.cos(yaw), math.sin(yaw)
-            corners = [(cx + c * u - s * v, cy + s * u + c * v)
-                       for u, v in ((hx_, hy_), (-hx_, hy_), (-hx_, -hy_), (hx_, -hy_))]
+            corners = [
+                (cx + c * u - s * v, cy + s * u + c * v)
+                for u, v in ((hx_, hy_), (-hx_, hy_), (-hx_, -hy_), (hx_, -hy_))
+            ]
             ax.add_patch(Polygon(corners, closed=True, facecolor=brown, edgecolor="none", zorder=3))
     for k, z in enumerate(run["zones"]):
         ax.plot(z[:, 0], z[:, 1], color=zone, lw=1.0, zorder=3, label="soft-obstacle zone" if k == 0 else None)
     if run["tree"]:
-        ax.add_collection(LineCollection(run["tree"], colors=[(0.92, 0.92, 0.92, 0.55)], linewidths=0.6,
-                                         zorder=4, label="search tree"))
+        ax.add_collection(
+            LineCollection(
+                run["tree"], colors=[(0.92, 0.92, 0.92, 0.55)], linewidths=0.6, zorder=4, label="search tree"
+            )
+        )
     for name, strips in run["references"].items():
         for k, p in enumerate(strips):
-            ax.plot(p[:, 0], p[:, 1], color=_rgb("reference"), lw=1.2, zorder=5,
-                    label=f"reference ({name})" if k == 0 else None)
+            ax.plot(
+                p[:, 0],
+                p[:, 1],
+                color=_rgb("reference"),
+                lw=1.2,
+                zorder=5,
+                label=f"reference ({name})" if k == 0 else None,
+            )
     for k, p in enumerate(run["plan"]):
         ax.plot(p[:, 0], p[:, 1], color=_rgb("plan"), lw=2.4, zorder=6, label="planned path" if k == 0 else None)
     for k, p in enumerate(run["executed"]):
-        ax.plot(p[:, 0], p[:, 1], color=_rgb("trail"), lw=1.1, ls=(0, (4, 2)), zorder=7,
-                label="executed path (MuJoCo)" if k == 0 else None)
+        ax.plot(
+            p[:, 0],
+            p[:, 1],
+            color=_rgb("trail"),
+            lw=1.1,
+            ls=(0, (4, 2)),
+            zorder=7,
+            label="executed path (MuJoCo)" if k == 0 else None,
+        )
     if run["start"] is not None:
         sx, sy = run["start"]
         ax.plot([sx], [sy], "o", color=_rgb("start"), ms=8, mec="white", mew=1.0, zorder=8, label="start")
         if run["start_heading"] is not None:
             d = 0.05 * max(xmax - xmin, ymax - ymin)
-            ax.annotate("", xy=(sx + d * math.cos(run["start_heading"]), sy + d * math.sin(run["start_heading"])),
-                        xytext=(sx, sy), arrowprops={"arrowstyle": "->", "color": _rgb("start"), "lw": 1.6},
-                        zorder=8)
+            ax.annotate(
+                "",
+                xy=(sx + d * math.cos(run["start_heading"]), sy + d * math.sin(run["start_heading"])),
+                xytext=(sx, sy),
+                arrowprops={"arrowstyle": "->", "color": _rgb("start"), "lw": 1.6},
+                zorder=8,
+            )
     if run["goal"] is not None:
         gx, gy = run["goal"]
         ax.plot([gx], [gy], "o", color=_rgb("goal"), ms=6, mec="white", mew=1.0, zorder=8, label="goal")
@@ -181,16 +218,31 @@ def _draw_map(ax, fig, run: dict[str, Any]) -> None:
     ax.set_ylabel("y (m)")
     # below the figure, in a dark box so that the white planned path and the light tree show as on the map
     handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower left", ncol=7, fontsize=8, facecolor="0.25", edgecolor="0.25",
-               framealpha=1.0, labelcolor="white")
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower left",
+        ncol=7,
+        fontsize=8,
+        facecolor="0.25",
+        edgecolor="0.25",
+        framealpha=1.0,
+        labelcolor="white",
+    )
 
 
 def _draw_series(axes, run: dict[str, Any]) -> None:
     s = run["series"]
     ax_pos, ax_head, ax_cost = axes
     if not s:  # a planning run only: say so, and show the protocol's costs instead
-        ax_pos.text(0.5, 0.5, "no simulation in this recording (a planning run)", ha="center", va="center",
-                    transform=ax_pos.transAxes)
+        ax_pos.text(
+            0.5,
+            0.5,
+            "no simulation in this recording (a planning run)",
+            ha="center",
+            va="center",
+            transform=ax_pos.transAxes,
+        )
         ax_pos.set_axis_off()
         ax_head.set_visible(False)
         proto = run["protocol"]

@@ -16,7 +16,7 @@ BUDGET_USES`), never a guess from its name:
 The test suite checks both shortcuts against separate runs where they are claimed. Every task is one
 (scenario, planner, seed) run or trial -- one per budget for "schedules" -- and is timed at normal
 priority in its own worker process (BLAS and numba threads pinned to 1). The lower bound
-(:func:`planner.reference.lower_bound_estimate`) is computed once per scenario, before any task, cached in
+(:func:`planner.bounds.lower_bound_estimate`) is computed once per scenario, before any task, cached in
 the output folder, and counted in no planner's budget; so are warm-ups that are not part of planning (the
 cost map and distance caches of the scenario, the OMPL peers' forkserver).
 
@@ -26,7 +26,7 @@ with ``--resume``), and, made from them, ``summary.json``, ``table.md`` and ``pl
 scenario and an overview). Every row records the load average at its start.
 
 Route statistics: each row holds the route signature (which side of each obstacle,
-:func:`planner.routes.route_signature`) of the plan it reports; the summary counts, per planner
+:func:`planner.model.routes.route_signature`) of the plan it reports; the summary counts, per planner
 and budget, how often a plan follows the best route known for its scenario (the route of the cheapest
 plan of the whole campaign) and how many distinct routes the seeds found.
 """
@@ -38,22 +38,49 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["BUDGETS", "DEFAULT_PLANNERS", "Task", "bench_anytime", "estimate_wall_s", "make_report", "plan_tasks",
-           "run_task", "summarize"]
+from planner.bounds import lower_bound_estimate
+from planner.model.routes import route_signature
+from planner.model.scenario import load_scenario
+from planner.planners import Budget, make_planner
+from planner.planners.base import budget_use
+from planner.protocol import run_generator, run_until
+from sim.app.bench.common import as_finished, process_pool
+
+__all__ = [
+    "BUDGETS",
+    "DEFAULT_PLANNERS",
+    "Task",
+    "bench_anytime",
+    "estimate_wall_s",
+    "make_report",
+    "plan_tasks",
+    "run_task",
+    "summarize",
+]
 
 BUDGETS = (0.5, 1.0, 2.0, 5.0, 10.0)
 SEEDS = 5
 # our anytime planners and refined planners against every OMPL peer (when installed)
-DEFAULT_PLANNERS = ("geodesic-refined", "ce-rrt-informed", "ce-rrt-refined", "lattice-astar-refined",
-                    "ompl-rrtstar", "ompl-informedrrtstar", "ompl-sorrtstar", "ompl-bitstar", "ompl-aorrtc",
-                    "ompl-fmt", "ompl-bfmt")
+DEFAULT_PLANNERS = (
+    "geodesic-refined",
+    "ce-rrt-informed",
+    "ce-rrt-refined",
+    "lattice-astar-refined",
+    "ompl-rrtstar",
+    "ompl-informedrrtstar",
+    "ompl-sorrtstar",
+    "ompl-bitstar",
+    "ompl-aorrtc",
+    "ompl-fmt",
+    "ompl-bfmt",
+)
 RESULTS = "results.jsonl"
 BOUNDS = "bounds.json"
 CONFIG = "config.json"  # every invocation's scenarios, planners, budgets, seeds and workers
@@ -77,12 +104,11 @@ class Task:
         return f"{self.scenario}|{self.planner}|{self.seed}|{','.join(f'{b:g}' for b in self.budgets)}"
 
 
-def plan_tasks(scenarios: Iterable[str], planners: Iterable[str], budgets: Iterable[float],
-               seeds: Iterable[int]) -> list[Task]:
+def plan_tasks(
+    scenarios: Iterable[str], planners: Iterable[str], budgets: Iterable[float], seeds: Iterable[int]
+) -> list[Task]:
     """The tasks of a campaign: per (scenario, planner, seed) one task, or one per budget when the planner's
     ``budget_use`` is "schedules". Raises ValueError naming an unknown planner."""
-    from planner.planners import make_planner
-    from planner.planners.base import budget_use
 
     budgets = tuple(sorted(float(b) for b in budgets))
     uses = {name: budget_use(make_planner(name)) for name in planners}
@@ -111,10 +137,7 @@ def _scenario(name: str):
     """The scenario, loaded once per worker process with its map and distance caches warm."""
     sc = _SCENARIOS.get(name)
     if sc is None:
-        from planner.scenario import load_scenario
-
-        sc = load_scenario(name)
-        sc.objective.evaluate(np.array(sc.start), np.zeros((1, 2)))  # build the map and distance caches
+        sc = load_scenario(name).prepare()
         _SCENARIOS[name] = sc
     return sc
 
@@ -135,7 +158,6 @@ class _Recorder:
 
 
 def _route(scenario, states) -> str | None:
-    from planner.routes import route_signature
 
     return None if states is None else str(route_signature(scenario, states))
 
@@ -143,8 +165,6 @@ def _route(scenario, states) -> str | None:
 def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
     """Run one task and return its rows, one per budget: J (cost x s), J / ``bound``, success, runs and
     successes by then, wall time (s), the route of the reported plan and the load average at the start."""
-    from planner.planners import Budget, make_planner
-    from planner.protocol import run_generator, run_until
 
     sc = _scenario(task.scenario)
     planner = make_planner(task.planner)
@@ -152,8 +172,15 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
     if warm_up is not None:
         warm_up(sc)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    base = {"scenario": task.scenario, "planner": task.planner, "seed": task.seed, "budget_use": task.budget_use,
-            "lower_bound": bound, "load_avg_1min": load, "task": task.key}
+    base = {
+        "scenario": task.scenario,
+        "planner": task.planner,
+        "seed": task.seed,
+        "budget_use": task.budget_use,
+        "lower_bound": bound,
+        "load_avg_1min": load,
+        "task": task.key,
+    }
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
@@ -163,7 +190,7 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
             curve = result.stats.get("anytime", [])
             controls = result.extras.get("anytime_controls")
             for b in task.budgets:
-                # a run with budget b takes only plans stamped below b (planner.anytime)
+                # a run with budget b takes only plans stamped below b (planner.methods.anytime)
                 upto = [i for i, (t, _) in enumerate(curve) if t < b]
                 cost = float(curve[upto[-1]][1]) if upto else None
                 states = None
@@ -171,9 +198,19 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
                     states = sc.car.rollout(np.array(sc.start), np.asarray(controls[upto[-1]]))[0]
                 elif upto and upto[-1] == len(curve) - 1 and result.success:
                     states = result.states
-                rows.append({**base, "budget_s": b, "cost": cost, "success": cost is not None, "runs": 1,
-                             "successes": int(cost is not None), "wall_time_s": wall, "route": _route(sc, states),
-                             "note": result.stats.get("error")})
+                rows.append(
+                    {
+                        **base,
+                        "budget_s": b,
+                        "cost": cost,
+                        "success": cost is not None,
+                        "runs": 1,
+                        "successes": int(cost is not None),
+                        "wall_time_s": wall,
+                        "route": _route(sc, states),
+                        "note": result.stats.get("error"),
+                    }
+                )
         else:
             rec = _Recorder(planner)
             res = run_until(rec, sc, task.seed, deadline_s=max(task.budgets))
@@ -182,27 +219,50 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
                 done = [r for r in res.runs if r.end_s <= b]
                 good = [r for r in done if r.success]
                 best = min(good, key=lambda r: r.cost) if good else None
-                rows.append({**base, "budget_s": b, "cost": None if best is None else float(best.cost),
-                             "success": best is not None, "runs": len(done), "successes": len(good),
-                             "wall_time_s": wall,
-                             "route": None if best is None else _route(sc, rec.states[best.index]), "note": None})
+                rows.append(
+                    {
+                        **base,
+                        "budget_s": b,
+                        "cost": None if best is None else float(best.cost),
+                        "success": best is not None,
+                        "runs": len(done),
+                        "successes": len(good),
+                        "wall_time_s": wall,
+                        "route": None if best is None else _route(sc, rec.states[best.index]),
+                        "note": None,
+                    }
+                )
     except Exception as exc:  # a planner failing must not stop the campaign
-        rows = [{**base, "budget_s": b, "cost": None, "success": False, "runs": 0, "successes": 0,
-                 "wall_time_s": time.perf_counter() - t0, "route": None, "note": f"{type(exc).__name__}: {exc}"}
-                for b in task.budgets]
+        rows = [
+            {
+                **base,
+                "budget_s": b,
+                "cost": None,
+                "success": False,
+                "runs": 0,
+                "successes": 0,
+                "wall_time_s": time.perf_counter() - t0,
+                "route": None,
+                "note": f"{type(exc).__name__}: {exc}",
+            }
+            for b in task.budgets
+        ]
     for row in rows:
         row["ratio"] = None if row["cost"] is None else row["cost"] / bound
     return rows
 
 
 def _bound(name: str) -> dict[str, Any]:
-    from planner.reference import lower_bound_estimate
 
     sc = _scenario(name)
     t0 = time.perf_counter()
     est = lower_bound_estimate(sc, check=False)[0]
-    return {"scenario": name, "lower_bound": float(est.chosen), "rule": est.rule,
-            "wall_time_s": time.perf_counter() - t0}
+    return {
+        "scenario": name,
+        "lower_bound": float(est.chosen),
+        "rule": est.rule,
+        "wall_time_s": time.perf_counter() - t0,
+    }
 
 
 def _init_worker() -> None:
@@ -223,9 +283,16 @@ def _read_jsonl(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def bench_anytime(out: str | Path, scenarios: list[str], planners: list[str], budgets: Iterable[float] = BUDGETS,
-                  seeds: Iterable[int] = range(SEEDS), workers: int = 1, resume: bool = False,
-                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def bench_anytime(
+    out: str | Path,
+    scenarios: list[str],
+    planners: list[str],
+    budgets: Iterable[float] = BUDGETS,
+    seeds: Iterable[int] = range(SEEDS),
+    workers: int = 1,
+    resume: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run the campaign into the folder ``out`` (see the module docstring) and write its report.
 
     Raises FileExistsError when ``out`` already holds results and ``resume`` is False, ValueError for an
@@ -239,11 +306,15 @@ def bench_anytime(out: str | Path, scenarios: list[str], planners: list[str], bu
     budgets = sorted(float(b) for b in budgets)
     tasks = plan_tasks(scenarios, planners, budgets, seeds)
     out.mkdir(parents=True, exist_ok=True)
-    config = {"scenarios": list(scenarios), "planners": list(planners), "budgets_s": budgets, "seeds": seeds,
-              "workers": workers}
+    config = {
+        "scenarios": list(scenarios),
+        "planners": list(planners),
+        "budgets_s": budgets,
+        "seeds": seeds,
+        "workers": workers,
+    }
     runs = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
-    (out / CONFIG).write_text(json.dumps([*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}],
-                                         indent=1))
+    (out / CONFIG).write_text(json.dumps([*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}], indent=1))
     done = {row["task"] for row in _read_jsonl(results)}
     todo = [t for t in tasks if t.key not in done]
     say = progress or (lambda _msg: None)
@@ -252,44 +323,50 @@ def bench_anytime(out: str | Path, scenarios: list[str], planners: list[str], bu
     bounds_path = out / BOUNDS
     bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
     missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
-    say(f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
+    say(
+        f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
         f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
-        + (f" after {len(missing)} lower bounds" if missing else ""))
+        + (f" after {len(missing)} lower bounds" if missing else "")
+    )
     t0 = time.perf_counter()
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
     errors: list[str] = []
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+    with process_pool(workers, initializer=_init_worker) as pool:
         for info in pool.map(_bound, missing):
             bounds[info["scenario"]] = info
             bounds_path.write_text(json.dumps(bounds, indent=1))
-            say(f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
-                f"{info['wall_time_s']:.1f} s)")
-        pending = {}
-        queue = list(todo)
+            say(
+                f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
+                f"{info['wall_time_s']:.1f} s)"
+            )
+
+        def submit(task: Task) -> Future:
+            return pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])
+
         with results.open("a") as fh:
-            while queue or pending:
-                while queue and len(pending) < workers:
-                    task = queue.pop(0)
-                    pending[pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])] = task
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    task = pending.pop(fut)
-                    try:
-                        rows = fut.result()
-                    except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
-                        errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
-                        continue
-                    for row in rows:
-                        fh.write(json.dumps(row) + "\n")
-                    fh.flush()
-                    best = [r["ratio"] for r in rows if r["ratio"] is not None]
-                    say(f"{task.key}: " + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
-                        + f" ({rows[0]['wall_time_s']:.1f} s)")
+            for task, fut in as_finished(submit, todo, workers):
+                try:
+                    rows = fut.result()
+                except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
+                    errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
+                    continue
+                for row in rows:
+                    fh.write(json.dumps(row) + "\n")
+                fh.flush()
+                best = [r["ratio"] for r in rows if r["ratio"] is not None]
+                say(
+                    f"{task.key}: "
+                    + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
+                    + f" ({rows[0]['wall_time_s']:.1f} s)"
+                )
     report = make_report(out)
-    return {"tasks": len(tasks), "ran": len(todo) - len(errors), "skipped": len(tasks) - len(todo),
-            "errors": errors, "wall_s": time.perf_counter() - t0, **report}
+    return {
+        "tasks": len(tasks),
+        "ran": len(todo) - len(errors),
+        "skipped": len(tasks) - len(todo),
+        "errors": errors,
+        "wall_s": time.perf_counter() - t0,
+        **report,
+    }
 
 
 # ------------------------------------------------------------------------------------------- report
@@ -311,19 +388,33 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         ratios = sorted(r["ratio"] for r in rs if r["ratio"] is not None)
         routes = [r["route"] for r in rs if r["route"] is not None]
         best = best_route.get(scenario, (None, None))[1]
-        out.append({"planner": planner, "scenario": scenario, "budget_s": budget, "seeds": len(rs),
-                    "successes": len(ratios), "median_ratio": float(np.median(ratios)) if ratios else None,
-                    "mean_ratio": float(np.mean(ratios)) if ratios else None,
-                    "worst_ratio": ratios[-1] if ratios else None, "best_ratio": ratios[0] if ratios else None,
-                    "best_route": best, "best_route_hits": sum(rt == best for rt in routes) if best else None,
-                    "distinct_routes": len(set(routes)),
-                    "load_avg_1min": [min(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None),
-                                      max(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None)]
-                    if any(r["load_avg_1min"] is not None for r in rs) else None})
+        out.append(
+            {
+                "planner": planner,
+                "scenario": scenario,
+                "budget_s": budget,
+                "seeds": len(rs),
+                "successes": len(ratios),
+                "median_ratio": float(np.median(ratios)) if ratios else None,
+                "mean_ratio": float(np.mean(ratios)) if ratios else None,
+                "worst_ratio": ratios[-1] if ratios else None,
+                "best_ratio": ratios[0] if ratios else None,
+                "best_route": best,
+                "best_route_hits": sum(rt == best for rt in routes) if best else None,
+                "distinct_routes": len(set(routes)),
+                "load_avg_1min": [
+                    min(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None),
+                    max(r["load_avg_1min"] for r in rs if r["load_avg_1min"] is not None),
+                ]
+                if any(r["load_avg_1min"] is not None for r in rs)
+                else None,
+            }
+        )
     overall: dict[str, dict[str, Any]] = {}
     for c in out:
-        d = overall.setdefault(c["planner"], {}).setdefault(f"{c['budget_s']:g}", {"scenarios": 0, "all_seeds": 0,
-                                                                                  "worst_median": None})
+        d = overall.setdefault(c["planner"], {}).setdefault(
+            f"{c['budget_s']:g}", {"scenarios": 0, "all_seeds": 0, "worst_median": None}
+        )
         d["scenarios"] += 1
         if c["successes"] == c["seeds"] and c["median_ratio"] is not None:
             d["all_seeds"] += 1
@@ -337,36 +428,56 @@ def _fmt(x: float | None) -> str:
     return f"{x:.4f}" if x < 1.1 else f"{x:.3f}"
 
 
-def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str, Any]],
-           config: list[dict[str, Any]]) -> str:
+def _table(
+    summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str, Any]], config: list[dict[str, Any]]
+) -> str:
     cells = summary["cells"]
     planners = list(dict.fromkeys(c["planner"] for c in cells))
     scenarios = list(dict.fromkeys(c["scenario"] for c in cells))
     budgets = sorted({c["budget_s"] for c in cells})
     get = {(c["planner"], c["scenario"], c["budget_s"]): c for c in cells}
     loads = [r["load_avg_1min"] for r in rows if r.get("load_avg_1min") is not None]
-    lines = ["# Anytime benchmark: J / fast-marching lower bound", "",
-             "Median J / lower bound over the seeds that found a plan, with successes / seeds; **bold**: the best "
-             "median of the row. Produced by `costaware bench anytime` (sim/app/bench/anytime.py), which also "
-             "writes `summary.json` (mean, worst, routes) and the plots.", ""]
+    lines = [
+        "# Anytime benchmark: J / fast-marching lower bound",
+        "",
+        "Median J / lower bound over the seeds that found a plan, with successes / seeds; **bold**: the best "
+        "median of the row. Produced by `costaware bench anytime` (sim/app/bench/anytime.py), which also "
+        "writes `summary.json` (mean, worst, routes) and the plots.",
+        "",
+    ]
     for cfg in config:
-        lines += [f"Campaign started {cfg.get('started', '?')}: {len(cfg['scenarios'])} scenarios x "
-                  f"{len(cfg['seeds'])} seeds x budgets {', '.join(f'{b:g}' for b in cfg['budgets_s'])} s, "
-                  f"{len(cfg['planners'])} planners, {cfg['workers']} worker(s).", ""]
+        lines += [
+            f"Campaign started {cfg.get('started', '?')}: {len(cfg['scenarios'])} scenarios x "
+            f"{len(cfg['seeds'])} seeds x budgets {', '.join(f'{b:g}' for b in cfg['budgets_s'])} s, "
+            f"{len(cfg['planners'])} planners, {cfg['workers']} worker(s).",
+            "",
+        ]
     if loads:
         lines += [f"Load average (1 min) at the start of the tasks: {min(loads):.2f}-{max(loads):.2f}.", ""]
-    lines += ["| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |",
-              "|---|" + "---|" * len(budgets)]
+    lines += ["| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
     for p in planners:
         d = summary["planners"][p]
-        lines.append(f"| {p} | " + " | ".join(
-            f"{_fmt(d[f'{b:g}']['worst_median'])} ({d[f'{b:g}']['all_seeds']}/{d[f'{b:g}']['scenarios']})"
-            for b in budgets) + " |")
-    lines += ["", "Above: per planner, the worst median over the scenarios where every seed succeeded (in "
-              "parentheses: on how many of the scenarios every seed succeeded).", ""]
+        lines.append(
+            f"| {p} | "
+            + " | ".join(
+                f"{_fmt(d[f'{b:g}']['worst_median'])} ({d[f'{b:g}']['all_seeds']}/{d[f'{b:g}']['scenarios']})"
+                for b in budgets
+            )
+            + " |"
+        )
+    lines += [
+        "",
+        "Above: per planner, the worst median over the scenarios where every seed succeeded (in "
+        "parentheses: on how many of the scenarios every seed succeeded).",
+        "",
+    ]
     for b in budgets:
-        lines += [f"## Budget {b:g} s", "", "| scenario | lower bound | " + " | ".join(planners) + " |",
-                  "|---|---|" + "---|" * len(planners)]
+        lines += [
+            f"## Budget {b:g} s",
+            "",
+            "| scenario | lower bound | " + " | ".join(planners) + " |",
+            "|---|---|" + "---|" * len(planners),
+        ]
         for s in scenarios:
             meds = [get.get((p, s, b), {}).get("median_ratio") for p in planners]
             top = min((m for m in meds if m is not None), default=None)
@@ -386,11 +497,16 @@ def _table(summary: dict[str, Any], bounds: dict[str, Any], rows: list[dict[str,
         lines.append("")
     routes = [c for c in cells if c["best_route"] not in (None, "()")]
     if routes:
-        lines += ["## Routes (scenarios with obstacles)", "",
-                  "Plans that follow the best route known for their scenario (that of the campaign's cheapest "
-                  "plan), of the plans found, summed over the scenarios with obstacles; `summary.json` has the "
-                  "counts per scenario and the number of distinct routes.", "",
-                  "| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
+        lines += [
+            "## Routes (scenarios with obstacles)",
+            "",
+            "Plans that follow the best route known for their scenario (that of the campaign's cheapest "
+            "plan), of the plans found, summed over the scenarios with obstacles; `summary.json` has the "
+            "counts per scenario and the number of distinct routes.",
+            "",
+            "| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |",
+            "|---|" + "---|" * len(budgets),
+        ]
         for p in planners:
             cols = []
             for b in budgets:
@@ -422,8 +538,9 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
 
     def draw(ax, scenario: str) -> None:
         for p in planners:
-            cs = sorted((c for c in cells if c["planner"] == p and c["scenario"] == scenario),
-                        key=lambda c: c["budget_s"])
+            cs = sorted(
+                (c for c in cells if c["planner"] == p and c["scenario"] == scenario), key=lambda c: c["budget_s"]
+            )
             xs = [c["budget_s"] for c in cs if c["median_ratio"] is not None]
             if not xs:
                 continue
@@ -468,10 +585,15 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             handles.setdefault(lab, h)
     labels = list(handles)
     if labels:
-        fig.legend([handles[lab] for lab in labels], labels, loc="lower center", ncol=min(5, len(labels)), fontsize=7,
-                   frameon=False)
-    fig.suptitle("J / lower bound against the budget (s, log scale): median over seeds, band min-max",
-                 fontsize=9)
+        fig.legend(
+            [handles[lab] for lab in labels],
+            labels,
+            loc="lower center",
+            ncol=min(5, len(labels)),
+            fontsize=7,
+            frameon=False,
+        )
+    fig.suptitle("J / lower bound against the budget (s, log scale): median over seeds, band min-max", fontsize=9)
     fig.tight_layout(rect=(0, 0.13 if rows_ == 1 else 0.07, 1, 1))
     path = folder / "overview.png"
     fig.savefig(path)
@@ -496,15 +618,3 @@ def make_report(out: str | Path) -> dict[str, Any]:
     except ImportError:
         plots = []
     return {"rows": len(rows), "table": str(out / "table.md"), "plots": plots}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m sim.app.bench.anytime`` is ``costaware bench anytime``."""
-    from sim.app.cli import main as cli
-
-    return cli(["bench", "anytime", *(argv if argv is not None else __import__("sys").argv[1:])])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
-

@@ -30,11 +30,20 @@ from sim.app.bench.sweep import RESULTS_NAME
 
 __all__ = ["export_ompl", "RUN_PROPERTIES"]
 
-RUN_PROPERTIES = [("time", "REAL"), ("solved", "BOOLEAN"), ("best cost", "REAL"), ("cost J", "REAL"),
-                  ("solution length", "REAL"), ("time to best", "REAL"), ("protocol runs", "INTEGER"),
-                  ("protocol successes", "INTEGER"), ("protocol cut off", "INTEGER"), ("seed", "INTEGER"),
-                  ("J sim", "REAL"),
-                  ("tracking rms error", "REAL")]
+RUN_PROPERTIES = [
+    ("time", "REAL"),
+    ("solved", "BOOLEAN"),
+    ("best cost", "REAL"),
+    ("cost J", "REAL"),
+    ("solution length", "REAL"),
+    ("time to best", "REAL"),
+    ("protocol runs", "INTEGER"),
+    ("protocol successes", "INTEGER"),
+    ("protocol cut off", "INTEGER"),
+    ("seed", "INTEGER"),
+    ("J sim", "REAL"),
+    ("tracking rms error", "REAL"),
+]
 PROGRESS_PROPERTIES = [("time", "REAL"), ("best cost", "REAL")]
 
 
@@ -55,12 +64,18 @@ def _experiments(conn: sqlite3.Connection) -> list[dict[str, Any]]:
         ek = (r["scenario"], r["budget"])
         if ek not in exps:
             limit = r["deadline_s"] if r["deadline_s"] is not None else 0.0
-            exps[ek] = {"name": f"{r['scenario']}_{r['budget']}", "timelimit": limit,
-                        "runcount": config["trials"], "hostname": machine.get("hostname", "unknown"),
-                        "date": meta.get("created", ""), "seed": config.get("base_seed", 0),
-                        "version": versions.get("costaware", "0.0.0"), "cpuinfo": machine.get("cpu", ""),
-                        "setup": (scen.get(r["scenario"], {}).get("toml") or f"scenario {r['scenario']}\n"),
-                        "planners": {}}
+            exps[ek] = {
+                "name": f"{r['scenario']}_{r['budget']}",
+                "timelimit": limit,
+                "runcount": config["trials"],
+                "hostname": machine.get("hostname", "unknown"),
+                "date": meta.get("created", ""),
+                "seed": config.get("base_seed", 0),
+                "version": versions.get("costaware", "0.0.0"),
+                "cpuinfo": machine.get("cpu", ""),
+                "setup": (scen.get(r["scenario"], {}).get("toml") or f"scenario {r['scenario']}\n"),
+                "planners": {},
+            }
         t = trials[(r["scenario"], r["planner"], r["trial"])]
         budget = r["deadline_s"]
         best_end = None
@@ -71,15 +86,39 @@ def _experiments(conn: sqlite3.Connection) -> list[dict[str, Any]]:
                     best = run["mean_cost"]
                     progress.append((run["end_s"], run["mean_cost"]))
                     best_end = run["end_s"]
-        used = budget if budget is not None else max((x["end_s"] for x in runs.get(
-            (r["scenario"], r["planner"], r["trial"]), [])), default=0.0)
+        used = (
+            budget
+            if budget is not None
+            else max((x["end_s"] for x in runs.get((r["scenario"], r["planner"], r["trial"]), [])), default=0.0)
+        )
         is_last = budget is None or budget == t["horizon_s"]
-        row = [used, int(r["best_cost"] is not None), r["best_mean_cost"], r["best_cost"], r["best_length"],
-               best_end, r["n_runs"], r["n_success"], r["n_unfinished"], t["seed"], t["J_sim"] if is_last else None,
-               t["sim_rms_error_m"] if is_last else None]
-        pl = exps[ek]["planners"].setdefault(f"costaware_{r['planner']}", {"settings": [
-            f"planner = {r['planner']}", f"trials = {config['trials']}",
-            f"budget = {r['budget']}", f"key = {config.get('key', 'mean_cost')}"], "runs": [], "progress": []})
+        row = [
+            used,
+            int(r["best_cost"] is not None),
+            r["best_mean_cost"],
+            r["best_cost"],
+            r["best_length"],
+            best_end,
+            r["n_runs"],
+            r["n_success"],
+            r["n_unfinished"],
+            t["seed"],
+            t["J_sim"] if is_last else None,
+            t["sim_rms_error_m"] if is_last else None,
+        ]
+        pl = exps[ek]["planners"].setdefault(
+            f"costaware_{r['planner']}",
+            {
+                "settings": [
+                    f"planner = {r['planner']}",
+                    f"trials = {config['trials']}",
+                    f"budget = {r['budget']}",
+                    f"key = {config.get('key', 'mean_cost')}",
+                ],
+                "runs": [],
+                "progress": [],
+            },
+        )
         pl["runs"].append(row)
         pl["progress"].append(progress)
     for (s, _b), e in exps.items():
@@ -87,9 +126,24 @@ def _experiments(conn: sqlite3.Connection) -> list[dict[str, Any]]:
         if ref:
             e["planners"]["costaware_lattice-astar"] = {
                 "settings": ["planner = lattice-astar", "reference = yes", f"lower bound J = {ref['lower_bound']}"],
-                "runs": [[(ref["ref_wall_s"] or 0.0), ref["ref_success"], ref["ref_mean_cost"], ref["ref_cost"],
-                          ref["ref_length"], ref["ref_wall_s"], 1, ref["ref_success"], 0, 0, ref["ref_J_sim"],
-                          ref["ref_sim_rms_error_m"]]], "progress": [[]]}
+                "runs": [
+                    [
+                        (ref["ref_wall_s"] or 0.0),
+                        ref["ref_success"],
+                        ref["ref_mean_cost"],
+                        ref["ref_cost"],
+                        ref["ref_length"],
+                        ref["ref_wall_s"],
+                        1,
+                        ref["ref_success"],
+                        0,
+                        0,
+                        ref["ref_J_sim"],
+                        ref["ref_sim_rms_error_m"],
+                    ]
+                ],
+                "progress": [[]],
+            }
     conn.row_factory = None
     return list(exps.values())
 
@@ -103,11 +157,25 @@ def _v(x: Any) -> str:
 
 
 def _write_log(e: dict[str, Any], path: Path) -> None:
-    L = [f"costaware version {e['version']}", f"Experiment {e['name']}", f"Running on {e['hostname']}",
-         f"Starting at {e['date']}", "<<<|", e["setup"].rstrip("\n"), "|>>>", "<<<|", e["cpuinfo"], "|>>>",
-         f"{e['seed']} is the random seed", f"{float(e['timelimit'])} seconds per run", "0 MB per run",
-         f"{e['runcount']} runs per planner", "0 seconds spent to collect the data", "0 enum types",
-         f"{len(e['planners'])} planners"]
+    L = [
+        f"costaware version {e['version']}",
+        f"Experiment {e['name']}",
+        f"Running on {e['hostname']}",
+        f"Starting at {e['date']}",
+        "<<<|",
+        e["setup"].rstrip("\n"),
+        "|>>>",
+        "<<<|",
+        e["cpuinfo"],
+        "|>>>",
+        f"{e['seed']} is the random seed",
+        f"{float(e['timelimit'])} seconds per run",
+        "0 MB per run",
+        f"{e['runcount']} runs per planner",
+        "0 seconds spent to collect the data",
+        "0 enum types",
+        f"{len(e['planners'])} planners",
+    ]
     for name, pl in e["planners"].items():
         L += [name, f"{len(pl['settings'])} common properties"] + pl["settings"]
         L += [f"{len(RUN_PROPERTIES)} properties for each run"] + [f"{n} {t}" for n, t in RUN_PROPERTIES]
@@ -145,10 +213,23 @@ def _write_db(exps: list[dict[str, Any]], path: Path) -> None:
     c.execute("ALTER TABLE progress ADD best_cost REAL")
     cols = ["experimentid", "plannerid"] + [_col(n) for n, _ in RUN_PROPERTIES]
     for e in exps:
-        c.execute("INSERT INTO experiments (name, totaltime, timelimit, memorylimit, runcount, version, hostname, "
-                  "cpuinfo, date, seed, setup) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                  (e["name"], 0.0, float(e["timelimit"]), 0.0, e["runcount"], f"costaware {e['version']}",
-                   e["hostname"], e["cpuinfo"], e["date"], str(e["seed"]), e["setup"]))
+        c.execute(
+            "INSERT INTO experiments (name, totaltime, timelimit, memorylimit, runcount, version, hostname, "
+            "cpuinfo, date, seed, setup) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+            (
+                e["name"],
+                0.0,
+                float(e["timelimit"]),
+                0.0,
+                e["runcount"],
+                f"costaware {e['version']}",
+                e["hostname"],
+                e["cpuinfo"],
+                e["date"],
+                str(e["seed"]),
+                e["setup"],
+            ),
+        )
         eid = c.lastrowid
         for name, pl in e["planners"].items():
             settings = "".join(s + "\n;" for s in pl["settings"])
@@ -159,8 +240,9 @@ def _write_db(exps: list[dict[str, Any]], path: Path) -> None:
             else:
                 pid = row[0]
             for vals, prog in zip(pl["runs"], pl["progress"], strict=True):
-                c.execute(f"INSERT INTO runs ({','.join(cols)}) VALUES ({','.join('?' * len(cols))})",
-                          [eid, pid] + list(vals))
+                c.execute(
+                    f"INSERT INTO runs ({','.join(cols)}) VALUES ({','.join('?' * len(cols))})", [eid, pid] + list(vals)
+                )
                 rid = c.lastrowid
                 for t, v in dict(prog).items():  # one row per distinct time
                     c.execute("INSERT INTO progress (runid, time, best_cost) VALUES (?,?,?)", (rid, t, v))

@@ -15,8 +15,19 @@ from typing import Any
 
 import numpy as np
 
-from planner.mapsource import build_costmap
-from planner.scenario import builtin_scenarios, load_scenario
+from planner.bounds import reference_report
+from planner.maps.costmap import CostMap
+from planner.maps.gp import se_kernel_1d
+from planner.maps.readers import read_measurements
+from planner.maps.source import build_costmap
+from planner.maps.spec import CostMapSpec
+from planner.model import kernel
+from planner.model.scenario import builtin_scenarios, load_scenario
+from planner.planners import make_planner
+from planner.planners.cepp import coarse_objective
+from sim.app.bench.planners_perf import planner_perf
+from sim.execution.simulate import simulate
+from sim.recording.record import write_recording
 
 __all__ = ["run_perf"]
 
@@ -46,11 +57,9 @@ def _best_of(fn, repeats: int, inner: int) -> float:
 
 def rollout_throughput(scenario_name: str, repeats: int) -> dict[str, Any]:
     """Trajectory steps (control periods) per second of rollout + cost + feasibility on one core, batch
-    50 x 50 (one CE iteration): the compiled kernel (planner.kernel) with per-period random controls and with
+    50 x 50 (one CE iteration): the compiled kernel (planner.model.kernel) with per-period random controls and with
     piecewise-constant controls (3 segments, as CE samples), at the objective's node spacing and at the CE's
     coarse one, and the numpy reference (Objective.evaluate)."""
-    from planner import kernel
-    from planner.planners.cepp import coarse_objective
 
     sc = load_scenario(scenario_name)
     obj = sc.objective
@@ -77,10 +86,13 @@ def costmap_throughput(scenario_name: str, repeats: int) -> dict[str, Any]:
     pts = np.random.default_rng(1).uniform(-45, 45, (100_000, 2))
     t = _best_time(lambda: cmap(pts), repeats)
     exact_t = _best_time(lambda: cmap.exact(pts[:2000]), max(1, repeats // 5))
-    return {"scenario": scenario_name, "bilinear_points_per_second": len(pts) / t,
-            "exact_points_per_second": 2000 / exact_t,
-            "interpolation_max_error": cmap.interpolation_error(np.random.default_rng(2)),
-            "grid_spacing_m": cmap.hx}
+    return {
+        "scenario": scenario_name,
+        "bilinear_points_per_second": len(pts) / t,
+        "exact_points_per_second": 2000 / exact_t,
+        "interpolation_max_error": cmap.interpolation_error(np.random.default_rng(2)),
+        "grid_spacing_m": cmap.hx,
+    }
 
 
 def map_build_times() -> list[dict[str, Any]]:
@@ -98,8 +110,9 @@ def map_build_times() -> list[dict[str, Any]]:
                 t0 = time.perf_counter()
                 build_costmap(sc.costmap_spec, sc.workspace.extent)
                 t_cached = time.perf_counter() - t0
-                rows.append({"scenario": name, "build_s": t_build, "cached_load_s": t_cached,
-                             "grid": list(cmap.grid.shape)})
+                rows.append(
+                    {"scenario": name, "build_s": t_build, "cached_load_s": t_cached, "grid": list(cmap.grid.shape)}
+                )
         finally:
             if old is None:
                 os.environ.pop("COSTAWARE_CACHE_DIR", None)
@@ -110,17 +123,20 @@ def map_build_times() -> list[dict[str, Any]]:
 
 def simulation_speed(scenario_name: str = "smooth-1") -> dict[str, Any]:
     """Real-time factor of the MuJoCo execution of a CE-RRT plan, closed and open loop."""
-    from planner.planners import make_planner
-    from sim.execution.run import simulate
 
     sc = load_scenario(scenario_name)
     plan = make_planner("ce-rrt").plan(sc, np.random.default_rng(0))
     out: dict[str, Any] = {"scenario": scenario_name, "plan_duration_s": plan.duration}
     for mode in ("closed", "open"):
         res = simulate(sc, plan.controls, mode=mode)
-        out[mode] = {"sim_time_s": res.sim_time_s, "wall_time_s": res.wall_time_s,
-                     "real_time_factor": res.real_time_factor, "max_position_error_m": res.max_position_error_m,
-                     "rms_position_error_m": res.rms_position_error_m, "reached_goal": res.reached_goal}
+        out[mode] = {
+            "sim_time_s": res.sim_time_s,
+            "wall_time_s": res.wall_time_s,
+            "real_time_factor": res.real_time_factor,
+            "max_position_error_m": res.max_position_error_m,
+            "rms_position_error_m": res.rms_position_error_m,
+            "reached_goal": res.reached_goal,
+        }
         if mode == "closed":
             out["recording"] = recording_cost(sc, plan, res)
     return out
@@ -129,27 +145,37 @@ def simulation_speed(scenario_name: str = "smooth-1") -> dict[str, Any]:
 def recording_cost(sc, plan, sim, repeats: int = 5) -> dict[str, Any]:
     """Time to write the run's recording (median of ``repeats``, after one warm-up write), against the
     simulation's wall time: the cost `costaware sim` adds to every run."""
-    from sim.recording.record import write_recording
 
     with tempfile.TemporaryDirectory() as tmp:
         write_recording(os.path.join(tmp, "warm.rrd"), sc, plan=plan, sim=sim)
         t = _best_time(lambda: write_recording(os.path.join(tmp, "run.rrd"), sc, plan=plan, sim=sim), repeats)
         size = os.path.getsize(os.path.join(tmp, "run.rrd"))
-    return {"write_s": t, "sim_wall_s": sim.wall_time_s, "fraction_of_sim_wall": t / sim.wall_time_s,
-            "size_bytes": size}
+    return {
+        "write_s": t,
+        "sim_wall_s": sim.wall_time_s,
+        "fraction_of_sim_wall": t / sim.wall_time_s,
+        "size_bytes": size,
+    }
 
 
 def reference_figures(names: list[str]) -> list[dict[str, Any]]:
     """Lower bound, lattice reference J, gap and wall times per scenario."""
-    from planner.reference import reference_report
 
     rows = []
     for name in names:
         rep = reference_report(load_scenario(name), diagnose_heading=False)
-        rows.append({"scenario": name, "lower_bound": rep["lower_bound"]["values"],
-                     "lower_bound_chosen": rep["lower_bound"]["chosen"], "rule": rep["lower_bound"]["rule"],
-                     "lower_bound_s": rep["lower_bound"]["wall_time_s"], "reference_J": rep["reference"]["cost"],
-                     "reference_s": rep["reference"]["wall_time_s"], "gap_percent": rep["gap_percent"]})
+        rows.append(
+            {
+                "scenario": name,
+                "lower_bound": rep["lower_bound"]["values"],
+                "lower_bound_chosen": rep["lower_bound"]["chosen"],
+                "rule": rep["lower_bound"]["rule"],
+                "lower_bound_s": rep["lower_bound"]["wall_time_s"],
+                "reference_J": rep["reference"]["cost"],
+                "reference_s": rep["reference"]["wall_time_s"],
+                "gap_percent": rep["gap_percent"],
+            }
+        )
     return rows
 
 
@@ -157,9 +183,6 @@ def reference_figures(names: list[str]) -> list[dict[str, Any]]:
 def _gp_survey_job(n: int, folder: str, queue) -> None:
     """Child process: one synthetic survey of n measurements, timed through the map source, peak RSS."""
     import resource
-
-    from planner.costmap import CostMap, se_kernel_1d
-    from planner.mapsource import CostMapSpec, read_measurements
 
     workspace = (-45.0, 45.0, -45.0, 45.0)
     rng = np.random.default_rng(n)
@@ -180,15 +203,22 @@ def _gp_survey_job(n: int, folder: str, queue) -> None:
     cmap = build_costmap(CostMapSpec(source="measurements", file=path, seed=0), workspace, use_cache=False)
     t_build = time.perf_counter() - t0
     model, h = cmap.model, cmap.model.hyper
-    queue.put({"measurements": n, "csv_mb": os.path.getsize(path) / 1e6, "csv_read_s": t_read,
-               "fit_and_map_s": t_build, "solver": type(model).__name__,
-               "hyperparameters": {"sigma_f2": h.sigma_f2, "length_scale2": h.length_scale2, "noise_var": h.noise_var},
-               "truth": {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 0.01},
-               "cg_iterations": getattr(model, "iterations", None),
-               "lattice": [len(model.ux), len(model.uy)] if hasattr(model, "ux") else None,
-               "grid": list(cmap.grid.shape),
-               "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
-               "load_average_1_5_15": list(os.getloadavg())})
+    queue.put(
+        {
+            "measurements": n,
+            "csv_mb": os.path.getsize(path) / 1e6,
+            "csv_read_s": t_read,
+            "fit_and_map_s": t_build,
+            "solver": type(model).__name__,
+            "hyperparameters": {"sigma_f2": h.sigma_f2, "length_scale2": h.length_scale2, "noise_var": h.noise_var},
+            "truth": {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 0.01},
+            "cg_iterations": getattr(model, "iterations", None),
+            "lattice": [len(model.ux), len(model.uy)] if hasattr(model, "ux") else None,
+            "grid": list(cmap.grid.shape),
+            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+            "load_average_1_5_15": list(os.getloadavg()),
+        }
+    )
 
 
 def gp_scaling(sizes: tuple[int, ...]) -> list[dict[str, Any]]:
@@ -212,22 +242,25 @@ def gp_scaling(sizes: tuple[int, ...]) -> list[dict[str, Any]]:
 
 
 def run_perf(quick: bool = False) -> dict[str, Any]:
-    from sim.app.bench.planners_perf import planner_perf
 
     repeats = 5 if quick else 50
     names = list(builtin_scenarios())
     t0 = time.perf_counter()
-    from planner import kernel
 
     kernel.warm_up()
     kernel_load_s = time.perf_counter() - t0
     return {
-        "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                    "processor": platform.machine(), "cpus": os.cpu_count(),
-                    "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "processor": platform.machine(),
+            "cpus": os.cpu_count(),
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        },
         "kernel": {"numba": kernel.numba.__version__, "import_and_warm_up_s": kernel_load_s},
-        "rollout_cost_feasibility": [rollout_throughput(n, repeats)
-                                     for n in ("paper-1", "paper-2-obstacles", "smooth-1")],
+        "rollout_cost_feasibility": [
+            rollout_throughput(n, repeats) for n in ("paper-1", "paper-2-obstacles", "smooth-1")
+        ],
         "costmap_query": costmap_throughput("paper-1", repeats),
         "costmap_build": map_build_times(),
         "planners": planner_perf(quick),

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from planner.model.scenario import load_scenario, scenario_sets
 from planner.planners import make_planner
 from planner.protocol import run_until
-from planner.scenario import load_scenario, scenario_sets
 
 __all__ = ["deadline_costs", "planner_perf", "planner_timing"]
 
@@ -48,16 +48,25 @@ def planner_timing(planners: tuple[str, ...], scenarios: list[str], seeds: list[
                 exts.append(r.stats.get("extensions", 0))
                 rolls.append(r.stats.get("rollouts", 0))
                 succ += bool(r.success)
-            rows.append({"scenario": name, "planner": planner, "seeds": len(seeds),
-                         "median_s": float(np.median(times)), "max_s": float(np.max(times)),
-                         "median_cpu_s": float(np.median(cpu)),
-                         "median_extensions": float(np.median(exts)),
-                         "rollouts_per_s": float(np.sum(rolls) / np.sum(times)), "successes": succ})
+            rows.append(
+                {
+                    "scenario": name,
+                    "planner": planner,
+                    "seeds": len(seeds),
+                    "median_s": float(np.median(times)),
+                    "max_s": float(np.max(times)),
+                    "median_cpu_s": float(np.median(cpu)),
+                    "median_extensions": float(np.median(exts)),
+                    "rollouts_per_s": float(np.sum(rolls) / np.sum(times)),
+                    "successes": succ,
+                }
+            )
     return rows
 
 
-def deadline_costs(scenarios: list[str], deadlines: list[float], seeds: list[int],
-                   planners: tuple[str, ...] = PLANNERS) -> list[dict[str, Any]]:
+def deadline_costs(
+    scenarios: list[str], deadlines: list[float], seeds: list[int], planners: tuple[str, ...] = PLANNERS
+) -> list[dict[str, Any]]:
     """Mean (over seeds) J and J/T of the best run (lowest J) per planner and scenario at each deadline (s),
     with run counts."""
     rows = []
@@ -76,11 +85,19 @@ def deadline_costs(scenarios: list[str], deadlines: list[float], seeds: list[int
                         best.append((done[i].mean_cost, done[i].cost))
                 runs = [sum(r.start_s < d for r in tr.runs) for tr in trials]
                 succ = [sum(r.success and r.end_s <= d for r in tr.runs) for tr in trials]
-                rows.append({"scenario": name, "planner": planner, "deadline_s": d,
-                             "trials": len(seeds), "trials_with_success": len(best),
-                             "mean_J_over_T": float(np.mean([b[0] for b in best])) if best else None,
-                             "mean_J": float(np.mean([b[1] for b in best])) if best else None,
-                             "runs": int(np.sum(runs)), "successes": int(np.sum(succ))})
+                rows.append(
+                    {
+                        "scenario": name,
+                        "planner": planner,
+                        "deadline_s": d,
+                        "trials": len(seeds),
+                        "trials_with_success": len(best),
+                        "mean_J_over_T": float(np.mean([b[0] for b in best])) if best else None,
+                        "mean_J": float(np.mean([b[1] for b in best])) if best else None,
+                        "runs": int(np.sum(runs)),
+                        "successes": int(np.sum(succ)),
+                    }
+                )
     return rows
 
 
@@ -91,7 +108,11 @@ def planner_perf(quick: bool) -> dict[str, Any]:
     paper = scenario_sets().get("paper", [])
     if quick:
         scen = [s for s in ("paper-2", "paper-2-obstacles") if s in paper]
-        return {"single_runs": planner_timing(PLANNERS, scen, [0, 1, 2]),
-                "deadline_costs": deadline_costs(scen, [2.0], [0])}
-    return {"single_runs": planner_timing(PLANNERS, paper, [0, 1, 2, 3, 4]),
-            "deadline_costs": deadline_costs(paper, [2.0, 5.0], [0])}
+        return {
+            "single_runs": planner_timing(PLANNERS, scen, [0, 1, 2]),
+            "deadline_costs": deadline_costs(scen, [2.0], [0]),
+        }
+    return {
+        "single_runs": planner_timing(PLANNERS, paper, [0, 1, 2, 3, 4]),
+        "deadline_costs": deadline_costs(paper, [2.0, 5.0], [0]),
+    }

@@ -1,5 +1,5 @@
 """Refinement benchmark: J and J / lower bound per planner, scenario and deadline, all scored by
-our own evaluator; refinement time per plan; how often restarts find the best route.
+our own evaluator, and how often restarts find the best route.
 
 How a planner is run follows its declared ``budget_use`` (:data:`planner.planners.base.BUDGET_USES`):
 "stops" -- one trial per (planner, scenario, seed) run to the longest budget, the best J at a shorter
@@ -23,17 +23,16 @@ from typing import Any
 
 import numpy as np
 
+from planner.bounds import lower_bound_estimate
+from planner.model.routes import route_signature
+from planner.model.scenario import load_scenario, scenario_sets
 from planner.planners import Budget, make_planner, planner_names
 from planner.planners.base import budget_use
 from planner.protocol import run_generator, run_until
-from planner.reference import lower_bound_estimate
-from planner.routes import route_signature
-from planner.scenario import load_scenario, scenario_sets
 
-__all__ = ["PLANNERS", "refinement_benchmark", "refinement_timing", "route_signature", "route_statistics"]
+__all__ = ["PLANNERS", "refinement_benchmark", "route_statistics"]
 
-PLANNERS = ("ce-rrt", "ce-rrt-refined", "lattice-astar", "lattice-astar-refined", "ompl-bitstar",
-            "ompl-rrtstar")
+PLANNERS = ("ce-rrt", "ce-rrt-refined", "lattice-astar", "lattice-astar-refined", "ompl-bitstar", "ompl-rrtstar")
 
 
 def _default_scenarios() -> list[str]:
@@ -41,9 +40,13 @@ def _default_scenarios() -> list[str]:
     return sets.get("smooth", []) + sets.get("paper", [])
 
 
-def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: list[str] | None = None,
-                         planners: tuple[str, ...] = PLANNERS, seeds: tuple[int, ...] = (0,),
-                         progress=None) -> list[dict[str, Any]]:
+def refinement_benchmark(
+    budgets: tuple[float, ...] = (2, 5, 20),
+    scenarios: list[str] | None = None,
+    planners: tuple[str, ...] = PLANNERS,
+    seeds: tuple[int, ...] = (0,),
+    progress=None,
+) -> list[dict[str, Any]]:
     """One row per (scenario, planner, seed, budget): best J (cost x s) by the budget (s), J / lower bound,
     runs and successes by then. Planners not registered are skipped; the lower bound
     (``lower_bound_estimate(...).chosen``) is computed once per scenario. ``progress``: called with each row.
@@ -52,8 +55,7 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
     planners = tuple(p for p in planners if p in names)
     rows: list[dict[str, Any]] = []
     for name in scenarios if scenarios is not None else _default_scenarios():
-        sc = load_scenario(name)
-        sc.objective.evaluate(np.array(sc.start), np.zeros((1, 2)))  # warm the map and distance caches
+        sc = load_scenario(name).prepare()  # the map and distance caches, outside every budget
         t0 = time.perf_counter()
         bound = float(lower_bound_estimate(sc, check=False)[0].chosen)
         bound_s = time.perf_counter() - t0
@@ -80,17 +82,25 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
                     trials, error = {}, f"{type(exc).__name__}: {exc}"
                 for b in budgets:
                     res = trials.get(b)
-                    row: dict[str, Any] = {"scenario": name, "planner": planner, "seed": int(seed),
-                                           "budget_s": float(b), "lower_bound": bound,
-                                           "lower_bound_time_s": bound_s}
+                    row: dict[str, Any] = {
+                        "scenario": name,
+                        "planner": planner,
+                        "seed": int(seed),
+                        "budget_s": float(b),
+                        "lower_bound": bound,
+                        "lower_bound_time_s": bound_s,
+                    }
                     if res is None:
                         row.update(cost=None, ratio=None, runs=0, successes=0, error=error)
                     else:
                         cost = res.best_at(float(b))
                         done = [r for r in res.runs if r.end_s <= b]
-                        row.update(cost=None if math.isnan(cost) else cost,
-                                   ratio=None if math.isnan(cost) else cost / bound,
-                                   runs=len(done), successes=sum(r.success for r in done))
+                        row.update(
+                            cost=None if math.isnan(cost) else cost,
+                            ratio=None if math.isnan(cost) else cost / bound,
+                            runs=len(done),
+                            successes=sum(r.success for r in done),
+                        )
                     rows.append(row)
                     if progress is not None:
                         progress(row)
@@ -100,8 +110,14 @@ def refinement_benchmark(budgets: tuple[float, ...] = (2, 5, 20), scenarios: lis
 def _anytime_row(sc, planner: str, seed: int, budget: float, bound: float, bound_s: float) -> dict[str, Any]:
     """An anytime peer (it plans until its budget): one run with Budget(budget), rescored by our evaluator;
     its wall time is reported (it may overrun the budget slightly)."""
-    row: dict[str, Any] = {"scenario": sc.name, "planner": planner, "seed": seed, "budget_s": budget,
-                           "lower_bound": bound, "lower_bound_time_s": bound_s}
+    row: dict[str, Any] = {
+        "scenario": sc.name,
+        "planner": planner,
+        "seed": seed,
+        "budget_s": budget,
+        "lower_bound": bound,
+        "lower_bound_time_s": bound_s,
+    }
     try:
         t0 = time.perf_counter()
         r = make_planner(planner).plan(sc, run_generator(seed, 0), Budget(budget))
@@ -109,37 +125,28 @@ def _anytime_row(sc, planner: str, seed: int, budget: float, bound: float, bound
         m = sc.objective.plan_metrics(np.array(sc.start), r.controls) if len(r.controls) else None
         ok = bool(m is not None and m.feasible and m.reached_goal)
         cost = float(m.cost) if ok else None
-        row.update(cost=cost, ratio=None if cost is None else cost / bound, runs=1, successes=int(ok),
-                   wall_time_s=wall, returned_plan=bool(len(r.controls)),
-                   note=r.stats.get("error") or ("infeasible after conversion"
-                                                 if r.stats.get("infeasible_after_conversion") else None))
+        row.update(
+            cost=cost,
+            ratio=None if cost is None else cost / bound,
+            runs=1,
+            successes=int(ok),
+            wall_time_s=wall,
+            returned_plan=bool(len(r.controls)),
+            note=r.stats.get("error")
+            or ("infeasible after conversion" if r.stats.get("infeasible_after_conversion") else None),
+        )
     except Exception as exc:  # a peer failing must not stop the table
         row.update(cost=None, ratio=None, runs=0, successes=0, error=f"{type(exc).__name__}: {exc}")
     return row
 
 
-def refinement_timing(scenarios: list[str], planner: str = "ce-rrt", seeds: tuple[int, ...] = (0, 1, 2)
-                      ) -> list[dict[str, Any]]:
-    """Wall time (s) of refining single plans of ``planner`` (no budget: iteration-limited), and the gain."""
-    from planner.refine import refine_controls
-
-    rows = []
-    for name in scenarios:
-        sc = load_scenario(name)
-        for seed in seeds:
-            r = make_planner(planner).plan(sc, np.random.default_rng(seed))
-            if not r.success:
-                continue
-            t0 = time.perf_counter()
-            out = refine_controls(sc, r.controls)
-            rows.append({"scenario": name, "planner": planner, "seed": seed, "periods": len(r.controls),
-                         "refine_time_s": time.perf_counter() - t0, "cost_before": out.initial_cost,
-                         "cost_after": out.cost, "improved": out.improved})
-    return rows
-
-
-def route_statistics(scenario_name: str, planner: str = "ce-rrt-refined", n_runs: int = 12,
-                     trial_seed: int = 0, budget_s: float | None = None) -> dict[str, Any]:
+def route_statistics(
+    scenario_name: str,
+    planner: str = "ce-rrt-refined",
+    n_runs: int = 12,
+    trial_seed: int = 0,
+    budget_s: float | None = None,
+) -> dict[str, Any]:
     """Run ``n_runs`` independent runs (the protocol's run generators), each with ``budget_s`` (s; None: no
     budget, as the planner's own stopping rule decides) and count distinct routes, how often the best
     run's route is found, and the costs per route. Any registered planner."""
@@ -158,11 +165,18 @@ def route_statistics(scenario_name: str, planner: str = "ce-rrt-refined", n_runs
         d = routes.setdefault(str(sig), {"count": 0, "best_cost": math.inf})
         d["count"] += 1
         d["best_cost"] = min(d["best_cost"], cost)
-    return {"scenario": scenario_name, "planner": planner, "budget_s": budget_s, "runs": n_runs,
-            "successes": len(runs),
-            "distinct_routes": len(routes), "best_route": str(best_sig),
-            "best_route_hits": sum(s == best_sig for s, _, _ in runs),
-            "mean_run_time_s": float(np.mean([t for _, _, t in runs])), "routes": routes}
+    return {
+        "scenario": scenario_name,
+        "planner": planner,
+        "budget_s": budget_s,
+        "runs": n_runs,
+        "successes": len(runs),
+        "distinct_routes": len(routes),
+        "best_route": str(best_sig),
+        "best_route_hits": sum(s == best_sig for s, _, _ in runs),
+        "mean_run_time_s": float(np.mean([t for _, _, t in runs])),
+        "routes": routes,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,18 +194,25 @@ def main(argv: list[str] | None = None) -> int:
     def show(row: dict[str, Any]) -> None:
         ratio = "   -   " if row["ratio"] is None else f"{row['ratio']:.4f}"
         cost = "   -   " if row["cost"] is None else f"{row['cost']:.3f}"
-        print(f"{row['scenario']:18s} {row['planner']:22s} {row['budget_s']:5.1f}s J={cost} "
-              f"ratio={ratio} runs={row['runs']} succ={row['successes']}"
-              + (f" ERROR {row['error']}" if row.get("error") else "")
-              + (f" ({row['note']})" if row.get("note") else ""), flush=True)
+        print(
+            f"{row['scenario']:18s} {row['planner']:22s} {row['budget_s']:5.1f}s J={cost} "
+            f"ratio={ratio} runs={row['runs']} succ={row['successes']}"
+            + (f" ERROR {row['error']}" if row.get("error") else "")
+            + (f" ({row['note']})" if row.get("note") else ""),
+            flush=True,
+        )
 
-    rows = refinement_benchmark(tuple(args.budgets), args.scenarios, tuple(args.planners), tuple(args.seeds),
-                                progress=show)
+    rows = refinement_benchmark(
+        tuple(args.budgets), args.scenarios, tuple(args.planners), tuple(args.seeds), progress=show
+    )
     out: dict[str, Any] = {"rows": rows}
     if args.routes:
-        out["routes"] = [route_statistics(s, planner, n_runs=args.routes, budget_s=args.route_budget)
-                         for s in (args.scenarios or ["paper-2-obstacles"]) if load_scenario(s).has_obstacles
-                         for planner in args.route_planners]
+        out["routes"] = [
+            route_statistics(s, planner, n_runs=args.routes, budget_s=args.route_budget)
+            for s in (args.scenarios or ["paper-2-obstacles"])
+            if load_scenario(s).has_obstacles
+            for planner in args.route_planners
+        ]
         print(json.dumps(out["routes"], indent=1), flush=True)
     if args.json:
         with open(args.json, "w") as fh:

@@ -8,10 +8,9 @@ stop, so a run that finished by t under the longest deadline D is bit for bit th
 trial would have made; a run still going at t would have been stopped there (an unfinished run, never a
 success). The best for deadline t is therefore the best successful run with ``end_s <= t``, and the
 counts for t are the runs that started before t (unfinished if they ended after t). This equals running
-the five deadlines separately up to timing noise (start times shift by the jitter of earlier runs), and
-costs D instead of the sum of the deadlines (1+2+5+10+20 = 38 s vs 20 s per trial: 1.9x here, 3.3x for the
-paper's 200..600 s). With ``runs=N`` (no deadline) the trial is deterministic: the same seeds give the
-same results on any machine, pool or Dask cluster.
+every deadline separately up to timing noise (start times shift by the jitter of earlier runs), at the
+cost of the longest deadline instead of their sum. With ``runs=N`` (no deadline) the trial is
+deterministic: the same seeds give the same results on any machine, pool or Dask cluster.
 
 The best plan of each trial (lowest J / T, the objective of the paper's tables) is executed in MuJoCo
 closed loop; J_sim and the tracking errors are stored beside J_plan. The reference (lower bound by fast
@@ -22,7 +21,7 @@ rollback journal (``journal_mode=DELETE``, ``synchronous=FULL``), not WAL: after
 is complete on its own, so ``results.sqlite`` alone is the result (copy it, mail it, open it read-only).
 Only while a commit is being written does ``results.sqlite-journal`` exist; if the machine or the process
 dies at that moment, keep the journal beside the file: SQLite rolls the unfinished commit back on the next
-open. (Files of older versions in WAL mode are converted, their ``-wal`` data included, when resumed.)
+open. A file in WAL mode is converted, its ``-wal`` data included, when it is resumed.
 
 - ``meta(key, value)``: ``config`` (JSON of :class:`SweepConfig`), ``versions``, ``machine``, ``created``.
 - ``scenarios``: one row per scenario with its reference: lower bound (chosen value, rule), lattice J,
@@ -45,7 +44,6 @@ import os
 import platform
 import socket
 import sqlite3
-import sys
 import time
 import zlib
 from collections.abc import Callable, Iterable
@@ -55,8 +53,29 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ResultsFileError", "SweepConfig", "bench_paper", "check_results", "derive_results", "open_results",
-           "run_task", "sweep_tasks", "trial_seed", "RESULTS_NAME"]
+from planner.bounds import reference_estimates, reference_report
+from planner.methods.budget import Budget
+from planner.model.scenario import load_scenario, scenario_sets
+from planner.planners import make_planner, planner_names
+from planner.planners.sizes import planner_estimates
+from planner.protocol import run_generator, run_until
+from sim.app.bench.common import Progress, as_finished, process_pool
+from sim.execution.simulate import simulate
+
+__all__ = [
+    "ResultsFileError",
+    "SweepConfig",
+    "bench_paper",
+    "check_results",
+    "derive_results",
+    "open_results",
+    "run_task",
+    "store_task",
+    "sweep_tasks",
+    "trial_seed",
+    "write_meta",
+    "RESULTS_NAME",
+]
 
 RESULTS_NAME = "results.sqlite"
 PAPER_PLANNERS = ("b-rrt", "ca-rrt", "cepp", "ce-rrt")
@@ -95,15 +114,21 @@ class SweepConfig:
 
     def identity(self) -> dict[str, Any]:
         """The fields a resumed sweep must share with the stored one (they define what a trial is)."""
-        return {"deadlines": list(self.deadlines) if self.deadlines else None, "runs": self.runs,
-                "base_seed": self.base_seed, "key": self.key, "simulate": self.simulate,
-                "planner_params": self.planner_params}
+        return {
+            "deadlines": list(self.deadlines) if self.deadlines else None,
+            "runs": self.runs,
+            "base_seed": self.base_seed,
+            "key": self.key,
+            "simulate": self.simulate,
+            "planner_params": self.planner_params,
+        }
 
 
 def trial_seed(base_seed: int, scenario: str, planner: str, trial: int) -> int:
     """The recorded seed of one trial: independent streams per (scenario, planner, trial)."""
-    ss = np.random.SeedSequence([int(base_seed), zlib.crc32(scenario.encode()), zlib.crc32(planner.encode()),
-                                 int(trial)])
+    ss = np.random.SeedSequence(
+        [int(base_seed), zlib.crc32(scenario.encode()), zlib.crc32(planner.encode()), int(trial)]
+    )
     return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
@@ -174,18 +199,19 @@ def check_results(path: str | Path) -> None:
         raise ResultsFileError(f"{path}: not a results file ({exc})") from None
     if missing or config is None:
         wal = path.with_name(path.name + "-wal")
-        hint = ("" if wal.exists() else "; a copy of a sweep killed under an older costaware needs its "
-                f"{wal.name} file too")
-        raise ResultsFileError(f"{path}: holds no sweep (no {missing[0] if missing else 'config'} "
-                               f"{'table' if missing else 'entry'}){hint}")
+        hint = (
+            "" if wal.exists() else f"; a copy of a sweep killed under an older costaware needs its {wal.name} file too"
+        )
+        raise ResultsFileError(
+            f"{path}: holds no sweep (no {missing[0] if missing else 'config'} {'table' if missing else 'entry'}){hint}"
+        )
 
 
 def _versions() -> dict[str, str]:
     from importlib import metadata
 
     out = {"python": platform.python_version()}
-    for pkg in ("costaware", "numpy", "scipy", "mujoco", "scikit-fmm", "ompl", "dask", "distributed",
-                "matplotlib"):
+    for pkg in ("costaware", "numpy", "scipy", "mujoco", "scikit-fmm", "ompl", "dask", "distributed", "matplotlib"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
@@ -206,8 +232,13 @@ def _machine() -> dict[str, Any]:
         load = list(os.getloadavg())
     except OSError:
         load = None
-    return {"hostname": socket.gethostname(), "platform": platform.platform(), "cpu": cpu,
-            "cpu_count": os.cpu_count(), "loadavg_at_start": load}
+    return {
+        "hostname": socket.gethostname(),
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+        "loadavg_at_start": load,
+    }
 
 
 # ---------------------------------------------------------------------------------------------- tasks
@@ -218,16 +249,28 @@ def sweep_tasks(config: SweepConfig, sources: dict[str, str] | None = None) -> l
     sources = sources or {}
     tasks: list[dict[str, Any]] = []
     if config.reference:
-        tasks += [{"kind": "reference", "scenario": s, "source": sources.get(s, s), "simulate": config.simulate}
-                  for s in config.scenarios]
+        tasks += [
+            {"kind": "reference", "scenario": s, "source": sources.get(s, s), "simulate": config.simulate}
+            for s in config.scenarios
+        ]
     for trial in range(config.trials):
         for s in config.scenarios:
             for p in config.planners:
-                tasks.append({"kind": "trial", "scenario": s, "source": sources.get(s, s), "planner": p,
-                              "trial": trial,
-                              "seed": trial_seed(config.base_seed, s, p, trial), "horizon_s": config.horizon_s,
-                              "runs": config.runs, "key": config.key, "simulate": config.simulate,
-                              "params": config.planner_params.get(p, {})})
+                tasks.append(
+                    {
+                        "kind": "trial",
+                        "scenario": s,
+                        "source": sources.get(s, s),
+                        "planner": p,
+                        "trial": trial,
+                        "seed": trial_seed(config.base_seed, s, p, trial),
+                        "horizon_s": config.horizon_s,
+                        "runs": config.runs,
+                        "key": config.key,
+                        "simulate": config.simulate,
+                        "params": config.planner_params.get(p, {}),
+                    }
+                )
     return tasks
 
 
@@ -236,7 +279,6 @@ _SCENARIOS: dict[str, Any] = {}
 
 def _scenario(name: str):
     """The scenario of a name or TOML path, loaded once per process (and then known by its name too)."""
-    from planner.scenario import load_scenario
 
     if name not in _SCENARIOS:
         sc = load_scenario(name)
@@ -246,13 +288,18 @@ def _scenario(name: str):
 
 
 def _sim_columns(scenario, controls: np.ndarray) -> dict[str, Any]:
-    from sim.execution.run import simulate
 
     sim = simulate(scenario, controls)
-    return {"J_sim": float(sim.cost), "sim_reached_goal": int(sim.reached_goal), "sim_collided": int(sim.collided),
-            "sim_max_error_m": float(sim.max_position_error_m), "sim_rms_error_m": float(sim.rms_position_error_m),
-            "sim_max_cross_track_m": float(sim.max_cross_track_error_m),
-            "sim_max_heading_error_rad": float(sim.max_heading_error_rad), "sim_wall_s": float(sim.wall_time_s)}
+    return {
+        "J_sim": float(sim.cost),
+        "sim_reached_goal": int(sim.reached_goal),
+        "sim_collided": int(sim.collided),
+        "sim_max_error_m": float(sim.max_position_error_m),
+        "sim_rms_error_m": float(sim.rms_position_error_m),
+        "sim_max_cross_track_m": float(sim.max_cross_track_error_m),
+        "sim_max_heading_error_rad": float(sim.max_heading_error_rad),
+        "sim_wall_s": float(sim.wall_time_s),
+    }
 
 
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
@@ -262,31 +309,49 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     sc = _scenario(task.get("source", task["scenario"]))
     if task["kind"] == "reference":
         return _run_reference(task, sc, t0)
-    from planner.planners.base import Budget, make_planner
-    from planner.protocol import run_generator, run_until
 
     planner = make_planner(task["planner"], **task.get("params", {}))
-    row: dict[str, Any] = {"kind": "trial", "scenario": sc.name, "planner": task["planner"],
-                           "trial": task["trial"], "seed": task["seed"], "horizon_s": task["horizon_s"],
-                           "runs_limit": task["runs"], "has_obstacles": int(sc.has_obstacles), "error": None,
-                           "host": socket.gethostname()}
+    row: dict[str, Any] = {
+        "kind": "trial",
+        "scenario": sc.name,
+        "planner": task["planner"],
+        "trial": task["trial"],
+        "seed": task["seed"],
+        "horizon_s": task["horizon_s"],
+        "runs_limit": task["runs"],
+        "has_obstacles": int(sc.has_obstacles),
+        "error": None,
+        "host": socket.gethostname(),
+    }
     try:
-        proto = run_until(planner, sc, task["seed"], deadline_s=task["horizon_s"], runs=task["runs"],
-                          key=task["key"])
+        proto = run_until(planner, sc, task["seed"], deadline_s=task["horizon_s"], runs=task["runs"], key=task["key"])
     except Exception as exc:  # a planner crash is a recorded failed trial, not a stopped sweep
-        row.update(n_runs=0, n_success=0, n_unfinished=0, error=f"{type(exc).__name__}: {exc}", runs=[],
-                   wall_s=time.perf_counter() - t0)
+        row.update(
+            n_runs=0,
+            n_success=0,
+            n_unfinished=0,
+            error=f"{type(exc).__name__}: {exc}",
+            runs=[],
+            wall_s=time.perf_counter() - t0,
+        )
         return row
     tot = proto.totals
-    row.update(n_runs=tot["runs"], n_success=tot["successes"], n_unfinished=tot["unfinished"],
-               best_index=proto.best_index)
-    row["runs"] = [(r.index, r.start_s, r.end_s, int(r.success), r.cost, r.mean_cost, int(r.unfinished))
-                   for r in proto.runs]
+    row.update(
+        n_runs=tot["runs"], n_success=tot["successes"], n_unfinished=tot["unfinished"], best_index=proto.best_index
+    )
+    row["runs"] = [
+        (r.index, r.start_s, r.end_s, int(r.success), r.cost, r.mean_cost, int(r.unfinished)) for r in proto.runs
+    ]
     best = proto.best
     if best is not None:
-        row.update(best_cost=best.cost, best_mean_cost=best.mean_cost, best_length=best.length,
-                   best_duration=best.duration, best_controls=json.dumps([float(u) for u in best.controls]),
-                   J_plan=best.cost)
+        row.update(
+            best_cost=best.cost,
+            best_mean_cost=best.mean_cost,
+            best_length=best.length,
+            best_duration=best.duration,
+            best_controls=json.dumps([float(u) for u in best.controls]),
+            J_plan=best.cost,
+        )
         if task["simulate"]:
             try:
                 row.update(_sim_columns(sc, best.controls))
@@ -304,23 +369,39 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_reference(task: dict[str, Any], sc, t0: float) -> dict[str, Any]:
-    from planner.reference import reference_report
 
     rep = reference_report(sc, quiet=False, diagnose_heading=False)
     ref, lb = rep["reference"], rep["lower_bound"]
-    row = {"kind": "reference", "scenario": sc.name, "has_obstacles": int(sc.has_obstacles),
-           "lower_bound": lb["chosen"], "lower_bound_rule": lb["rule"], "ref_planner": ref["planner"],
-           "ref_success": int(bool(ref["success"])), "ref_cost": ref["cost"], "ref_mean_cost": ref["mean_cost"],
-           "ref_length": ref["length_m"], "ref_duration": ref["duration_s"], "ref_gap_percent": rep["gap_percent"],
-           "ref_wall_s": ref["wall_time_s"], "bound_wall_s": lb["wall_time_s"],
-           "ref_controls": json.dumps(ref.get("controls", [])), "toml": sc.to_toml(),
-           "report": json.dumps({k: v for k, v in rep.items() if k != "reference"}
-                                | {"reference": {k: v for k, v in ref.items() if k != "controls"}})}
+    row = {
+        "kind": "reference",
+        "scenario": sc.name,
+        "has_obstacles": int(sc.has_obstacles),
+        "lower_bound": lb["chosen"],
+        "lower_bound_rule": lb["rule"],
+        "ref_planner": ref["planner"],
+        "ref_success": int(bool(ref["success"])),
+        "ref_cost": ref["cost"],
+        "ref_mean_cost": ref["mean_cost"],
+        "ref_length": ref["length_m"],
+        "ref_duration": ref["duration_s"],
+        "ref_gap_percent": rep["gap_percent"],
+        "ref_wall_s": ref["wall_time_s"],
+        "bound_wall_s": lb["wall_time_s"],
+        "ref_controls": json.dumps(ref.get("controls", [])),
+        "toml": sc.to_toml(),
+        "report": json.dumps(
+            {k: v for k, v in rep.items() if k != "reference"}
+            | {"reference": {k: v for k, v in ref.items() if k != "controls"}}
+        ),
+    }
     if task.get("simulate") and ref["success"]:
         try:
             sim = _sim_columns(sc, np.array(ref["controls"]))
-            row.update(ref_J_sim=sim["J_sim"], ref_sim_reached_goal=sim["sim_reached_goal"],
-                       ref_sim_rms_error_m=sim["sim_rms_error_m"])
+            row.update(
+                ref_J_sim=sim["J_sim"],
+                ref_sim_reached_goal=sim["sim_reached_goal"],
+                ref_sim_rms_error_m=sim["sim_rms_error_m"],
+            )
         except Exception:
             pass
     return row
@@ -337,40 +418,97 @@ def derive_results(runs: Iterable[tuple], deadlines: Iterable[float] | None, spe
     """
     runs = list(runs)
     out = []
-    for t in (list(deadlines) if deadlines is not None else [None]):
+    for t in list(deadlines) if deadlines is not None else [None]:
         started = [r for r in runs if t is None or r[1] < t]
         ok = [r for r in started if r[3] and not r[6] and (t is None or r[2] <= t)]
         unfinished = [r for r in started if r[6] or (t is not None and r[2] > t)]
-        row: dict[str, Any] = {"budget": f"{t:g}s" if t is not None else "all", "deadline_s": t,
-                               "n_runs": len(started), "n_success": len(ok), "n_unfinished": len(unfinished),
-                               "best_index": None, "best_cost": None, "best_mean_cost": None, "best_length": None}
+        row: dict[str, Any] = {
+            "budget": f"{t:g}s" if t is not None else "all",
+            "deadline_s": t,
+            "n_runs": len(started),
+            "n_success": len(ok),
+            "n_unfinished": len(unfinished),
+            "best_index": None,
+            "best_cost": None,
+            "best_mean_cost": None,
+            "best_length": None,
+        }
         if ok:
             b = min(ok, key=lambda r: (r[5], r[0]))
-            row.update(best_index=b[0], best_cost=b[4], best_mean_cost=b[5],
-                       best_length=speed * b[4] / b[5] if b[5] else None)
+            row.update(
+                best_index=b[0], best_cost=b[4], best_mean_cost=b[5], best_length=speed * b[4] / b[5] if b[5] else None
+            )
         out.append(row)
     return out
 
 
-_TRIAL_COLS = ("scenario", "planner", "trial", "seed", "horizon_s", "runs_limit", "has_obstacles", "n_runs",
-               "n_success", "n_unfinished", "best_index", "best_cost", "best_mean_cost", "best_length",
-               "best_duration", "best_controls", "J_plan", "J_sim", "sim_reached_goal", "sim_collided",
-               "sim_max_error_m", "sim_rms_error_m", "sim_max_cross_track_m", "sim_max_heading_error_rad",
-               "sim_wall_s", "failure_index", "failure_controls", "error", "wall_s", "host", "finished_at")
-_SCEN_COLS = ("scenario", "has_obstacles", "lower_bound", "lower_bound_rule", "ref_planner", "ref_success",
-              "ref_cost", "ref_mean_cost", "ref_length", "ref_duration", "ref_gap_percent", "ref_wall_s",
-              "bound_wall_s", "ref_controls", "ref_J_sim", "ref_sim_reached_goal", "ref_sim_rms_error_m", "toml",
-              "report", "finished_at")
+_TRIAL_COLS = (
+    "scenario",
+    "planner",
+    "trial",
+    "seed",
+    "horizon_s",
+    "runs_limit",
+    "has_obstacles",
+    "n_runs",
+    "n_success",
+    "n_unfinished",
+    "best_index",
+    "best_cost",
+    "best_mean_cost",
+    "best_length",
+    "best_duration",
+    "best_controls",
+    "J_plan",
+    "J_sim",
+    "sim_reached_goal",
+    "sim_collided",
+    "sim_max_error_m",
+    "sim_rms_error_m",
+    "sim_max_cross_track_m",
+    "sim_max_heading_error_rad",
+    "sim_wall_s",
+    "failure_index",
+    "failure_controls",
+    "error",
+    "wall_s",
+    "host",
+    "finished_at",
+)
+_SCEN_COLS = (
+    "scenario",
+    "has_obstacles",
+    "lower_bound",
+    "lower_bound_rule",
+    "ref_planner",
+    "ref_success",
+    "ref_cost",
+    "ref_mean_cost",
+    "ref_length",
+    "ref_duration",
+    "ref_gap_percent",
+    "ref_wall_s",
+    "bound_wall_s",
+    "ref_controls",
+    "ref_J_sim",
+    "ref_sim_reached_goal",
+    "ref_sim_rms_error_m",
+    "toml",
+    "report",
+    "finished_at",
+)
 
 
-def _store(conn: sqlite3.Connection, row: dict[str, Any], config: SweepConfig) -> None:
+def store_task(conn: sqlite3.Connection, row: dict[str, Any], config: SweepConfig) -> None:
     """Write one finished task in a single transaction (all of a trial or none of it)."""
     row = dict(row)
     row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
     with conn:
         if row["kind"] == "reference":
-            conn.execute(f"INSERT OR REPLACE INTO scenarios ({','.join(_SCEN_COLS)}) VALUES "
-                         f"({','.join('?' * len(_SCEN_COLS))})", [row.get(c) for c in _SCEN_COLS])
+            conn.execute(
+                f"INSERT OR REPLACE INTO scenarios ({','.join(_SCEN_COLS)}) VALUES ({','.join('?' * len(_SCEN_COLS))})",
+                [row.get(c) for c in _SCEN_COLS],
+            )
             return
         key = (row["scenario"], row["planner"], row["trial"])
         conn.execute("DELETE FROM runs WHERE scenario=? AND planner=? AND trial=?", key)
@@ -378,12 +516,26 @@ def _store(conn: sqlite3.Connection, row: dict[str, Any], config: SweepConfig) -
         conn.executemany("INSERT INTO runs VALUES (?,?,?,?,?,?,?,?,?,?)", [key + tuple(r) for r in row["runs"]])
         speed = _scenario(row["scenario"]).car.speed
         for d in derive_results(row["runs"], config.deadlines, speed):
-            conn.execute("INSERT INTO results VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                         key + (d["budget"], d["deadline_s"], row["has_obstacles"], d["n_runs"], d["n_success"],
-                                d["n_unfinished"], d["best_index"], d["best_cost"], d["best_mean_cost"],
-                                d["best_length"]))
-        conn.execute(f"INSERT OR REPLACE INTO trials ({','.join(_TRIAL_COLS)}) VALUES "
-                     f"({','.join('?' * len(_TRIAL_COLS))})", [row.get(c) for c in _TRIAL_COLS])
+            conn.execute(
+                "INSERT INTO results VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                key
+                + (
+                    d["budget"],
+                    d["deadline_s"],
+                    row["has_obstacles"],
+                    d["n_runs"],
+                    d["n_success"],
+                    d["n_unfinished"],
+                    d["best_index"],
+                    d["best_cost"],
+                    d["best_mean_cost"],
+                    d["best_length"],
+                ),
+            )
+        conn.execute(
+            f"INSERT OR REPLACE INTO trials ({','.join(_TRIAL_COLS)}) VALUES ({','.join('?' * len(_TRIAL_COLS))})",
+            [row.get(c) for c in _TRIAL_COLS],
+        )
 
 
 def _done(conn: sqlite3.Connection) -> tuple[set[tuple], set[str]]:
@@ -392,18 +544,22 @@ def _done(conn: sqlite3.Connection) -> tuple[set[tuple], set[str]]:
     return trials, refs
 
 
-def _write_meta(conn: sqlite3.Connection, config: SweepConfig, resume: bool) -> None:
+def write_meta(conn: sqlite3.Connection, config: SweepConfig, resume: bool) -> None:
     stored = dict(conn.execute("SELECT key, value FROM meta").fetchall())
     cfg = asdict(config)
     if "config" in stored:
         old = json.loads(stored["config"])
         old_id = SweepConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in old.items()}).identity()
         if not resume:
-            raise FileExistsError("bench paper: the results file already holds a sweep; pass --resume to continue "
-                                  "it or choose another --out")
+            raise FileExistsError(
+                "bench paper: the results file already holds a sweep; pass --resume to continue "
+                "it or choose another --out"
+            )
         if old_id != config.identity():
-            raise ValueError(f"bench paper --resume: the stored sweep differs in what a trial is "
-                             f"(stored {old_id}, given {config.identity()})")
+            raise ValueError(
+                f"bench paper --resume: the stored sweep differs in what a trial is "
+                f"(stored {old_id}, given {config.identity()})"
+            )
         # a resumed sweep may add scenarios, planners or trials: the stored config becomes the union
         cfg["scenarios"] = list(dict.fromkeys(list(old["scenarios"]) + list(config.scenarios)))
         cfg["planners"] = list(dict.fromkeys(list(old["planners"]) + list(config.planners)))
@@ -414,15 +570,15 @@ def _write_meta(conn: sqlite3.Connection, config: SweepConfig, resume: bool) -> 
         conn.execute("INSERT OR REPLACE INTO meta VALUES ('machine', ?)", (json.dumps(_machine()),))
         if "created" not in stored:
             conn.execute("INSERT INTO meta VALUES ('created', ?)", (time.strftime("%Y-%m-%dT%H:%M:%S"),))
-        conn.execute("INSERT OR REPLACE INTO meta VALUES ('resumed', ?)",
-                     (str(int(stored.get("resumed", "-1")) + 1) if "config" in stored else "0",))
+        conn.execute(
+            "INSERT OR REPLACE INTO meta VALUES ('resumed', ?)",
+            (str(int(stored.get("resumed", "-1")) + 1) if "config" in stored else "0",),
+        )
 
 
 def _check_sizes(config: SweepConfig, scenarios: Iterable[str]) -> None:
     """Refuse, before any task runs, a scenario too large for a planner or for the reference
-    (:mod:`planner.limits`); raises :class:`~planner.scenario.ScenarioError`."""
-    from planner.limits import planner_estimates, reference_estimates
-    from planner.planners.base import make_planner
+    (:mod:`planner.util.sizes`); raises :class:`~planner.model.scenario.ScenarioError`."""
 
     for s in scenarios:  # as given (names or TOML paths)
         sc = _scenario(s)
@@ -444,34 +600,6 @@ def _check_openable(path: Path) -> None:
         raise ResultsFileError(f"{path}: not a results file ({exc}); choose another --out") from None
 
 
-# ------------------------------------------------------------------------------------------- progress
-class Progress:
-    """A one-line progress bar on stderr with the task count and an ETA; silent unless stderr is a tty."""
-
-    def __init__(self, total: int, enabled: bool = True) -> None:
-        self.total, self.done = total, 0
-        self.enabled = enabled and sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-
-    def step(self, label: str) -> None:
-        self.done += 1
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        eta = el / self.done * (self.total - self.done)
-        bar = "#" * int(30 * self.done / max(self.total, 1))
-        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} trials  {_hms(el)}  eta {_hms(eta)}  "
-                         f"{label[:40]:<40}")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
-def _hms(s: float) -> str:
-    s = int(round(s))
-    return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
 # ----------------------------------------------------------------------------------------------- entry
 def _label(row: dict[str, Any]) -> str:
     if row["kind"] == "reference":
@@ -480,31 +608,15 @@ def _label(row: dict[str, Any]) -> str:
 
 
 def _execute_local(tasks: list[dict[str, Any]], workers: int, on_result: Callable[[dict], None]) -> None:
+    """Run the tasks in this process (one worker) or on ``workers`` spawned processes, handing each row to
+    ``on_result`` as it comes; a task's exception stops the sweep."""
     if workers <= 1:
         for t in tasks:
             on_result(run_task(t))
         return
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-    try:
-        # keep only `workers` tasks in flight: an interrupt loses at most those
-        pending = set()
-        it = iter(tasks)
-        for t in it:
-            pending.add(pool.submit(run_task, t))
-            if len(pending) >= workers:
-                break
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                on_result(f.result())
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending.add(pool.submit(run_task, nxt))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    with process_pool(workers) as pool:
+        for _task, fut in as_finished(lambda t: pool.submit(run_task, t), tasks, workers):
+            on_result(fut.result())
 
 
 def _execute_dask(tasks: list[dict[str, Any]], scheduler: Any, on_result: Callable[[dict], None]) -> None:
@@ -524,19 +636,30 @@ def _execute_dask(tasks: list[dict[str, Any]], scheduler: Any, on_result: Callab
             client.close()
 
 
-def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scenario_set: str | None = "paper",
-                planners: Iterable[str] = PAPER_PLANNERS, deadlines: Iterable[float] | None = PAPER_DEADLINES,
-                runs: int | None = None, trials: int = 10, workers: int | None = None, scheduler: Any = None,
-                resume: bool = False, base_seed: int = 0, simulate: bool = True, reference: bool = True,
-                progress: bool = True, max_tasks: int | None = None) -> dict[str, Any]:
+def bench_paper(
+    out: str | Path,
+    *,
+    scenarios: Iterable[str] | None = None,
+    scenario_set: str | None = "paper",
+    planners: Iterable[str] = PAPER_PLANNERS,
+    deadlines: Iterable[float] | None = PAPER_DEADLINES,
+    runs: int | None = None,
+    trials: int = 10,
+    workers: int | None = None,
+    scheduler: Any = None,
+    resume: bool = False,
+    base_seed: int = 0,
+    simulate: bool = True,
+    reference: bool = True,
+    progress: bool = True,
+    max_tasks: int | None = None,
+) -> dict[str, Any]:
     """Run (or resume) the paper sweep into ``out/results.sqlite`` and return a summary dict.
 
     ``scenarios`` (names or TOML paths) overrides ``scenario_set``; ``runs`` replaces ``deadlines``;
     ``workers`` local processes (default: CPU count), or ``scheduler`` a Dask address ``tcp://HOST:PORT`` (or a
     ``distributed.Client``). ``max_tasks`` stops after that many tasks (for tests of ``resume``).
     """
-    from planner.planners.base import planner_names
-    from planner.scenario import scenario_sets
 
     if scenarios is None:
         sets = scenario_sets()
@@ -555,9 +678,16 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
         deadlines = None
     if base_seed < 0:
         raise ValueError(f"bench paper: the base seed must be an integer >= 0, got {base_seed}")
-    config = SweepConfig(scenarios=tuple(_scenario(s).name for s in scenarios), planners=planners,
-                         deadlines=tuple(float(d) for d in deadlines) if deadlines is not None else None,
-                         runs=runs, trials=trials, base_seed=base_seed, simulate=simulate, reference=reference)
+    config = SweepConfig(
+        scenarios=tuple(_scenario(s).name for s in scenarios),
+        planners=planners,
+        deadlines=tuple(float(d) for d in deadlines) if deadlines is not None else None,
+        runs=runs,
+        trials=trials,
+        base_seed=base_seed,
+        simulate=simulate,
+        reference=reference,
+    )
     _check_sizes(config, scenarios)
     out = Path(out)
     try:
@@ -572,12 +702,16 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
     conn = open_results(path)
     t0 = time.perf_counter()
     try:
-        _write_meta(conn, config, resume)
+        write_meta(conn, config, resume)
         done_trials, done_refs = _done(conn)
         sources = {_scenario(s).name: str(Path(s).resolve()) if Path(s).is_file() else s for s in scenarios}
         all_tasks = sweep_tasks(config, sources)
-        todo = [t for t in all_tasks if (t["kind"] == "reference" and t["scenario"] not in done_refs)
-                or (t["kind"] == "trial" and (t["scenario"], t["planner"], t["trial"]) not in done_trials)]
+        todo = [
+            t
+            for t in all_tasks
+            if (t["kind"] == "reference" and t["scenario"] not in done_refs)
+            or (t["kind"] == "trial" and (t["scenario"], t["planner"], t["trial"]) not in done_trials)
+        ]
         skipped = len(all_tasks) - len(todo)
         if max_tasks is not None:
             todo = todo[:max_tasks]
@@ -585,7 +719,7 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
         errors: list[str] = []
 
         def on_result(row: dict[str, Any]) -> None:
-            _store(conn, row, config)
+            store_task(conn, row, config)
             if row.get("error"):
                 errors.append(f"{_label(row)}: {row['error']}")
             bar.step(_label(row))
@@ -598,7 +732,11 @@ def bench_paper(out: str | Path, *, scenarios: Iterable[str] | None = None, scen
             conn.execute("INSERT OR REPLACE INTO meta VALUES ('wall_s_last', ?)", (str(time.perf_counter() - t0),))
     finally:
         conn.close()
-    return {"results": str(path), "tasks": len(all_tasks), "ran": len(todo), "skipped": skipped,
-            "errors": errors, "wall_s": time.perf_counter() - t0}
-
-
+    return {
+        "results": str(path),
+        "tasks": len(all_tasks),
+        "ran": len(todo),
+        "skipped": skipped,
+        "errors": errors,
+        "wall_s": time.perf_counter() - t0,
+    }

@@ -1,0 +1,237 @@
+"""The on-disk cache of built cost maps, keyed by the spec, the workspace and the data files' bytes.
+
+The directory is ``$COSTAWARE_CACHE_DIR`` or ``~/.cache/costaware``. A map whose entry would exceed
+``$COSTAWARE_CACHE_MAX_ENTRY_MB`` (default 256) is not cached; after each write the least recently used
+entries are removed until the cache holds at most ``$COSTAWARE_CACHE_MAX_MB`` (default 2048; a load counts
+as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.maps.costmap import CostMap
+from planner.maps.gp import GaussianProcess, Hyperparameters, LatticeGaussianProcess, RiskAdjustedModel
+from planner.maps.scalable_gp import SKIGaussianProcess
+from planner.maps.spec import CostMapSpec
+from planner.util.files import atomic_output
+
+__all__ = [
+    "CacheConfigError",
+    "cache_dir",
+    "cache_entries",
+    "cache_key",
+    "cache_policy",
+    "clear_cache",
+    "load_entry",
+    "save_entry",
+]
+
+CACHE_FORMAT = 2  # bump when the map-building code changes what it produces
+CACHE_MAX_ENTRY_MB = 256.0  # default per-entry cap: a larger map is rebuilt each time instead of cached
+CACHE_MAX_MB = 2048.0  # default total cap, kept by removing the least recently used entries
+_ENTRY_GLOB = "costmap-*.npz"
+
+
+class CacheConfigError(ValueError):
+    """A cache setting in the environment is unusable; the message is one line naming the variable."""
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("COSTAWARE_CACHE_DIR", Path.home() / ".cache" / "costaware"))
+
+
+def cache_policy() -> tuple[float, float]:
+    """(largest entry, total size) in bytes, from ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` and ``$COSTAWARE_CACHE_MAX_MB``
+    (MB = 1e6 bytes; 0 turns caching off). Raises :class:`CacheConfigError` for a value that is not a number >= 0."""
+    out = []
+    for var, default in (
+        ("COSTAWARE_CACHE_MAX_ENTRY_MB", CACHE_MAX_ENTRY_MB),
+        ("COSTAWARE_CACHE_MAX_MB", CACHE_MAX_MB),
+    ):
+        text = os.environ.get(var)
+        try:
+            value = default if text is None or not text.strip() else float(text)
+        except ValueError:
+            value = float("nan")
+        if not value >= 0 or value == float("inf"):
+            raise CacheConfigError(f"{var}: expected a size in MB (a number >= 0), got {text!r}")
+        out.append(value * 1e6)
+    return out[0], out[1]
+
+
+def cache_entries() -> list[dict[str, Any]]:
+    """The cached maps, most recently used first: path, size (bytes), last use (mtime, s since the epoch) and
+    the map's description (source, resolution, workspace) when the entry records it."""
+    folder = cache_dir()
+    rows = []
+    for path in folder.glob(_ENTRY_GLOB) if folder.is_dir() else []:
+        try:
+            st = path.stat()
+        except OSError:
+            continue
+        rows.append(
+            {"path": str(path), "size_bytes": st.st_size, "last_used": st.st_mtime, "describes": _describe_entry(path)}
+        )
+    rows.sort(key=lambda r: r["last_used"], reverse=True)
+    return rows
+
+
+def _describe_entry(path: Path) -> str | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["describes"]) if "describes" in z.files else None
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def clear_cache() -> tuple[int, int]:
+    """Remove every cached map (and leftover temporary files); returns (files removed, bytes freed)."""
+    folder = cache_dir()
+    n = freed = 0
+    for path in [*folder.glob(_ENTRY_GLOB), *folder.glob("*.tmp.npz")] if folder.is_dir() else []:
+        try:
+            size = path.stat().st_size
+            path.unlink()
+        except OSError:
+            continue
+        n, freed = n + 1, freed + size
+    return n, freed
+
+
+def _evict(max_total: float, keep: Path | None = None) -> None:
+    """Remove least recently used entries until the cache holds at most ``max_total`` bytes."""
+    rows = cache_entries()
+    total = sum(r["size_bytes"] for r in rows)
+    for r in reversed(rows):  # oldest first
+        if total <= max_total:
+            break
+        if keep is not None and r["path"] == str(keep):
+            continue
+        try:
+            Path(r["path"]).unlink()
+        except OSError:
+            continue
+        total -= r["size_bytes"]
+
+
+def cache_key(spec: CostMapSpec, workspace: tuple[float, ...]) -> str:
+    h = hashlib.sha256()
+    h.update(
+        json.dumps(
+            {"format": CACHE_FORMAT, "spec": asdict(spec), "workspace": workspace}, sort_keys=True, default=str
+        ).encode()
+    )
+    if spec.file:
+        h.update(Path(spec.file).read_bytes())
+    return h.hexdigest()[:32]
+
+
+def _hyper_array(hyper: Hyperparameters) -> np.ndarray:
+    return np.array([hyper.sigma_f2, hyper.length_scale2, hyper.noise_var])
+
+
+def _model_arrays(model, prefix: str) -> dict[str, np.ndarray]:
+    """The arrays that rebuild ``model`` without recomputation, keys prefixed (nested models nest)."""
+    if isinstance(model, RiskAdjustedModel):
+        return {
+            prefix + "kind": np.array("risk"),
+            prefix + "kappa": np.array(model.kappa),
+            **_model_arrays(model.base, prefix + "base_"),
+        }
+    if isinstance(model, LatticeGaussianProcess):
+        out = {
+            "kind": np.array("lattice"),
+            "xs": model.xs,
+            "ys": model.ys,
+            "values": model.values,
+            "hyper": _hyper_array(model.hyper),
+            "prior_mean": np.array(model.prior_mean),
+        }
+    elif isinstance(model, GaussianProcess):
+        out = {
+            "kind": np.array("sites"),
+            "sites": model.sites,
+            "values": model.values,
+            "hyper": _hyper_array(model.hyper),
+            "prior_mean": np.array(model.prior_mean),
+        }
+    elif isinstance(model, SKIGaussianProcess):
+        out = {
+            "kind": np.array("ski"),
+            "sites": model.sites,
+            "values": model.values,
+            "hyper": _hyper_array(model.hyper),
+            "prior_mean": np.array(model.prior_mean),
+            "ux": model.ux,
+            "uy": model.uy,
+            "lattice_mean": model.lattice_mean,
+        }
+    elif isinstance(model, CostMap):
+        out = {"kind": np.array("raster"), "raw_grid": model.grid, "raw_extent": np.array(model.extent)}
+    else:
+        out = {"kind": np.array("none")}
+    return {prefix + k: v for k, v in out.items()}
+
+
+def _model_from(z, prefix: str):
+    kind = str(z[prefix + "kind"])
+    if kind == "risk":
+        return RiskAdjustedModel(_model_from(z, prefix + "base_"), float(z[prefix + "kappa"]))
+    if kind == "raster":
+        return CostMap(z[prefix + "raw_grid"], tuple(z[prefix + "raw_extent"]))
+    if kind == "none":
+        return None
+    hyper = Hyperparameters(*map(float, z[prefix + "hyper"]))
+    mean = float(z[prefix + "prior_mean"])
+    if kind == "lattice":
+        return LatticeGaussianProcess(z[prefix + "xs"], z[prefix + "ys"], z[prefix + "values"], hyper, mean)
+    if kind == "sites":
+        return GaussianProcess(z[prefix + "sites"], z[prefix + "values"], hyper, mean)
+    if kind == "ski":
+        return SKIGaussianProcess.from_state(
+            z[prefix + "sites"],
+            z[prefix + "values"],
+            hyper,
+            mean,
+            z[prefix + "ux"],
+            z[prefix + "uy"],
+            z[prefix + "lattice_mean"],
+        )
+    raise ValueError(f"unknown cached model kind {kind!r}")
+
+
+def save_entry(cmap: CostMap, path: Path, policy: tuple[float, float], describes: str = "") -> None:
+    """Write a cache entry (atomically, with the user's umask) under ``policy`` (:func:`cache_policy`)."""
+    max_entry, max_total = policy
+    arrays = {
+        "grid": cmap.grid,
+        "extent": np.array(cmap.extent),
+        "affine": np.array([cmap.offset, cmap.scale]),
+        "describes": np.array(describes),
+    }
+    arrays |= _model_arrays(cmap.model, "model_")
+    size = sum(np.asarray(a).nbytes for a in arrays.values())
+    if size > min(max_entry, max_total):
+        return  # too large to keep: rebuilt by each command instead
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path, suffix=".tmp.npz") as out, open(out.tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        _evict(max_total, keep=path)
+    except OSError:
+        pass  # the cache is an optimisation; an unwritable cache directory only costs rebuild time
+
+
+def load_entry(path: Path) -> CostMap:
+    with np.load(path, allow_pickle=False) as z:
+        offset, scale = z["affine"]
+        model = _model_from(z, "model_")
+        return CostMap(z["grid"], tuple(z["extent"]), model, float(offset), float(scale))

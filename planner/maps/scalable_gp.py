@@ -1,0 +1,532 @@
+"""Gaussian-process regression for large surveys: 10^3 to 10^6 scattered measurements in seconds.
+
+The exact solver (:class:`~planner.maps.gp.GaussianProcess`) factorises the n x n kernel matrix: O(n^3)
+time, O(n^2) memory, and every step of the hyperparameter fit repeats it. Above :data:`SCALABLE_ABOVE`
+measurements the map source uses this module instead; the tests check each piece against the exact GP.
+Why each method, and the accuracy and timings measured: docs/design/scalable-gp.md.
+
+* **Posterior mean: structured kernel interpolation** (SKI, Wilson & Nickisch 2015, the "KISS-GP" of
+  GPyTorch). The measurements are interpolated onto a regular lattice U by Keys' cubic convolution (16
+  weights each: W is n x m and sparse), so K_XX ~ W K_UU W^T with K_UU the exact SE kernel on the
+  lattice, a Kronecker product whose eigenbasis :class:`~planner.maps.gp.LatticeGaussianProcess`
+  already uses. The posterior mean at the lattice is K_UU W^T (W K_UU W^T + s I)^-1 y, and pushing W^T
+  through the inverse turns it into an m-dimensional problem in S = W^T W (49 diagonals) and W^T y:
+  the n measurements are read once, and every later step costs O(m) whatever n. It is solved whitened,
+  (s I + K^1/2 S K^1/2) z = K^1/2 W^T y, mean = K^1/2 z, by conjugate gradients in the Kronecker
+  eigenbasis, preconditioned by the exact inverse for a uniform survey, diag(s + (n / m) Lambda); off
+  the lattice the mean is interpolated like the data (cubic convolution). Lattice spacing sigma_l / 6
+  (:data:`LATTICE_RATIO`), relative residual 1e-8. Cubic convolution errs to third order in the spacing,
+  where binning the measurements to cell centres would err to first order; the error grows as the noise
+  vanishes (the kernel's interpolation error is amplified by up to sigma_f^2 / sigma_w^2).
+* **Hyperparameters: the grouped Vecchia approximation of the likelihood** (Vecchia 1988; Guinness
+  2018): the measurements are cut into blocks of 64 neighbours, the blocks put in maximin order, and
+  each block is modelled jointly given the 384 measurements of its 6 nearest earlier blocks, so the log
+  likelihood is a sum of Gaussian terms of size 448, batched, deterministic and smooth, O(n) per
+  evaluation. sigma_f^2 is profiled out in closed form; scipy's L-BFGS-B works on (sigma_l^2, s / sigma_f^2)
+  from the best local minima of a coarse grid search. The likelihood is flat along sigma_f^2 ~ sigma_l^2,
+  so the approximation must be close; smaller blocks and one-point Vecchia were less accurate, and the SKI
+  likelihood needs a conjugate-gradient solve and a log-determinant estimate per evaluation. Above
+  :data:`FIT_POINTS` measurements the fit uses all the measurements of randomly chosen tiles (a sixteenth
+  of the survey's extent on a side), as long as that covers an eighth of the survey (beyond, the tiles are
+  thinned at random): a uniform thinning would lower the density, and for a real field, to which the SE
+  kernel is only an approximation, the maximum-likelihood length scale and noise depend on it.
+* **Posterior variance (risk-aware maps): the local exact posterior.** The variance at x is computed
+  exactly from the :data:`VARIANCE_NEIGHBOURS` measurements nearest to x. Conditioning on fewer data can
+  only increase a Gaussian's variance, so this is an upper bound of the exact posterior variance (the
+  cautious side for a risk-aware planner); it is exact where the survey is sparse, which is where the
+  variance matters, and too large where the survey is dense and the variance small.
+
+Only numpy and scipy (plus threadpoolctl, one pure-Python module, to hold their BLAS to one thread): GPyTorch and GPflow
+would bring PyTorch or TensorFlow (several hundred MB) for the same algorithms.
+
+This module knows points and values, nothing of robots or planners.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from scipy import optimize, sparse
+from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
+
+from planner.maps.gp import Hyperparameters, as_points, se_kernel_1d, sym_eig
+
+__all__ = [
+    "FIT_POINTS",
+    "LATTICE_RATIO",
+    "MAX_LATTICE",
+    "SCALABLE_ABOVE",
+    "VARIANCE_NEIGHBOURS",
+    "SKIGaussianProcess",
+    "fit_hyperparameters_vecchia",
+    "local_variance",
+    "vecchia_log_likelihood",
+]
+
+SCALABLE_ABOVE = 1000  # measurements; "auto" uses the exact GP up to this many, the scalable one above
+LATTICE_RATIO = 6.0  # SKI lattice spacing = sigma_l / LATTICE_RATIO
+MAX_LATTICE = 700  # SKI lattice nodes per side at most (a CG iteration costs ~8 MAX_LATTICE^3 flops)
+FIT_POINTS = 8000  # measurements used by the hyperparameter fit at most
+VECCHIA_BLOCK = 64  # Vecchia fit: points per block
+VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
+VARIANCE_NEIGHBOURS = 64
+_GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
+_CHUNK = 500_000  # measurements interpolated at a time (bounds the memory of W to ~100 MB)
+
+
+def _one_blas_thread(fn):
+    """Run ``fn`` with one BLAS thread. Its matrices are small (448 x 448 factors, ~250 x 250 products):
+    on a loaded machine more BLAS threads make it many times slower, and on an idle one they gain little
+    (docs/design/scalable-gp.md)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+# ------------------------------------------------------------------------------------ interpolation
+def _cubic_weights(t: np.ndarray) -> np.ndarray:
+    """Keys' cubic convolution weights (a = -1/2) of the nodes p-1, p, p+1, p+2 for offsets t in [0, 1).
+
+    The interpolant reproduces quadratics exactly and is accurate to third order in the spacing.
+    """
+    t = np.asarray(t, dtype=float)
+    t2, t3 = t * t, t * t * t
+    return np.stack(
+        [-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0, -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2],
+        axis=-1,
+    )
+
+
+def _interpolation_1d(coords: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic-convolution stencil of each coordinate on the regular axis u: first node index p - 1 (n,) and
+    the 4 weights (n, 4). Coordinates are clamped to [u[1], u[-3]], the range where the stencil fits."""
+    h = u[1] - u[0]
+    f = np.clip((np.asarray(coords, dtype=float) - u[0]) / h, 1.0, len(u) - 3.0)
+    p = np.minimum(np.floor(f).astype(np.int64), len(u) - 4)
+    return p - 1, _cubic_weights(f - p)
+
+
+def _interpolation_matrix_1d(coords: np.ndarray, u: np.ndarray) -> sparse.csr_matrix:
+    """(len(coords) x len(u)) sparse matrix of the cubic-convolution weights."""
+    first, w = _interpolation_1d(coords, u)
+    n = len(first)
+    cols = first[:, None] + np.arange(4)[None, :]
+    return sparse.csr_matrix((w.reshape(-1), cols.reshape(-1), np.arange(0, 4 * n + 1, 4)), shape=(n, len(u)))
+
+
+def _interpolation_matrix(points: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> sparse.csr_matrix:
+    """W (n x m): cubic-convolution weights of every point on the lattice uy x ux (flattened iy * mx + ix)."""
+    fx, wx = _interpolation_1d(points[:, 0], ux)
+    fy, wy = _interpolation_1d(points[:, 1], uy)
+    mx, my = len(ux), len(uy)
+    off = np.arange(4)
+    cols = (fy[:, None, None] + off[None, :, None]) * mx + (fx[:, None, None] + off[None, None, :])
+    vals = wy[:, :, None] * wx[:, None, :]
+    n = len(points)
+    index_dtype = np.int32 if mx * my < 2**31 else np.int64
+    return sparse.csr_matrix(
+        (vals.reshape(-1), cols.reshape(-1).astype(index_dtype), np.arange(0, 16 * n + 1, 16, dtype=np.int64)),
+        shape=(n, mx * my),
+    )
+
+
+def _lattice_axis(lo: float, hi: float, h: float) -> np.ndarray:
+    """Lattice nodes of spacing h covering [lo, hi] with two spare nodes each side (the cubic stencil)."""
+    start = lo - 2.0 * h
+    count = int(math.ceil((hi - start) / h)) + 3
+    return start + h * np.arange(count)
+
+
+class SKIGaussianProcess:
+    """GP posterior mean on scattered sites by structured kernel interpolation (see the module docstring).
+
+    Same interface as :class:`~planner.maps.costmap.GaussianProcess` (``mean``, ``mean_on_grid``,
+    ``variance``). The mean is the SKI posterior mean, W_* K_UU W^T (W K_UU W^T + s I)^-1 (y - prior):
+    the solved lattice mean ``lattice_mean`` (centred, (my, mx)) interpolated like the data, over the
+    lattice, which covers the sites and ``extent`` (xmin, xmax, ymin, ymax; points beyond are clamped to
+    it). The variance is the local exact posterior variance (:func:`local_variance`). ``iterations`` and
+    ``relative_residual`` report the conjugate-gradient solve. Raises ValueError if the length scale is
+    too short for :data:`MAX_LATTICE` nodes per side at a spacing of sigma_l / 4 (the coarsest the map
+    accuracy allows).
+    """
+
+    def __init__(
+        self,
+        sites: np.ndarray,
+        values: np.ndarray,
+        hyper: Hyperparameters,
+        prior_mean: float = 0.0,
+        extent: tuple[float, float, float, float] | None = None,
+        *,
+        ratio: float = LATTICE_RATIO,
+        tol: float = 1e-8,
+        max_iterations: int = 5000,
+    ) -> None:
+        self.sites = as_points(sites, "sites")
+        self.values = np.asarray(values, dtype=float).ravel()
+        if self.values.shape[0] != self.sites.shape[0]:
+            raise ValueError(f"values: expected {self.sites.shape[0]} values, got {self.values.shape[0]}")
+        self.hyper = hyper
+        self.prior_mean = float(prior_mean)
+        lo, hi = self.sites.min(axis=0), self.sites.max(axis=0)
+        if extent is not None:
+            lo = np.minimum(lo, [extent[0], extent[2]])
+            hi = np.maximum(hi, [extent[1], extent[3]])
+        ell = math.sqrt(hyper.length_scale2)
+        span = float(max(hi - lo))
+        h = ell / ratio
+        if span / h + 6 > MAX_LATTICE:
+            h = span / (MAX_LATTICE - 6)
+            if h > ell / 4:
+                raise ValueError(
+                    f"length_scale2: sigma_l = {ell:.3g} m is too short for the SKI lattice over "
+                    f"{span:.3g} m (at most {MAX_LATTICE} nodes per side at sigma_l / 4)"
+                )
+        self.ux = _lattice_axis(float(lo[0]), float(hi[0]), h)
+        self.uy = _lattice_axis(float(lo[1]), float(hi[1]), h)
+        self.lattice_mean, self.iterations, self.relative_residual = self._solve(tol, max_iterations)
+
+    @classmethod
+    def from_state(
+        cls,
+        sites: np.ndarray,
+        values: np.ndarray,
+        hyper: Hyperparameters,
+        prior_mean: float,
+        ux: np.ndarray,
+        uy: np.ndarray,
+        lattice_mean: np.ndarray,
+    ) -> SKIGaussianProcess:
+        """Rebuild a solved model (e.g. from the map cache) without solving again."""
+        self = cls.__new__(cls)
+        self.sites = as_points(sites, "sites")
+        self.values = np.asarray(values, dtype=float).ravel()
+        self.hyper, self.prior_mean = hyper, float(prior_mean)
+        self.ux, self.uy = np.asarray(ux, dtype=float), np.asarray(uy, dtype=float)
+        self.lattice_mean = np.asarray(lattice_mean, dtype=float).reshape(len(self.uy), len(self.ux))
+        self.iterations, self.relative_residual = 0, float("nan")
+        return self
+
+    @_one_blas_thread
+    def _solve(self, tol: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
+        hyp = self.hyper
+        mx, my = len(self.ux), len(self.uy)
+        s_mat = sparse.csr_matrix((mx * my, mx * my))
+        b = np.zeros(mx * my)
+        for a in range(0, len(self.values), _CHUNK):  # S = W^T W and W^T y, a chunk of rows of W at a time
+            w = _interpolation_matrix(self.sites[a : a + _CHUNK], self.ux, self.uy)
+            s_mat = s_mat + (w.T @ w).tocsr()
+            b += w.T @ (self.values[a : a + _CHUNK] - self.prior_mean)
+        b = b.reshape(my, mx)
+        lx, qx = sym_eig(se_kernel_1d(self.ux, self.ux, hyp.length_scale2))
+        ly, qy = sym_eig(se_kernel_1d(self.uy, self.uy, hyp.length_scale2))
+        root = np.sqrt(hyp.sigma_f2 * np.outer(ly, lx))  # Lambda^1/2, eigenvalues of K_UU^1/2, (my, mx)
+        noise = hyp.noise_var
+        # sum(S) = n (each point's weights sum to 1): n / m is the density of a uniform survey
+        precond = 1.0 / (noise + (len(self.values) / (mx * my)) * root**2)
+
+        def apply(z: np.ndarray) -> np.ndarray:  # (s I + Lambda^1/2 Q^T S Q Lambda^1/2) z, rotated basis
+            v = qy @ (root * z) @ qx.T
+            sv = (s_mat @ v.reshape(-1)).reshape(my, mx)
+            return noise * z + root * (qy.T @ sv @ qx)
+
+        rhs = root * (qy.T @ b @ qx)
+        z = np.zeros_like(rhs)
+        r = rhs.copy()
+        y = precond * r
+        p = y.copy()
+        ry = float(np.vdot(r, y))
+        norm_rhs = float(np.linalg.norm(rhs)) or 1.0
+        it = 0
+        res = float(np.linalg.norm(r)) / norm_rhs
+        while res > tol and it < max_iterations:
+            ap = apply(p)
+            step = ry / float(np.vdot(p, ap))
+            z += step * p
+            r -= step * ap
+            y = precond * r
+            ry_new = float(np.vdot(r, y))
+            p = y + (ry_new / ry) * p
+            ry = ry_new
+            it += 1
+            res = float(np.linalg.norm(r)) / norm_rhs
+        # K_UU^1/2 z = K_UU W^T alpha: the centred SKI mean at the lattice nodes
+        return qy @ (root * z) @ qx.T, it, res
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        p = as_points(points)
+        fx, wx = _interpolation_1d(p[:, 0], self.ux)
+        fy, wy = _interpolation_1d(p[:, 1], self.uy)
+        off = np.arange(4)
+        vals = self.lattice_mean[(fy[:, None, None] + off[None, :, None]), (fx[:, None, None] + off[None, None, :])]
+        return self.prior_mean + np.einsum("nj,nji,ni->n", wy, vals, wx)
+
+    def mean_on_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Posterior mean on the node grid ys x xs, shape (len(ys), len(xs)), by separability."""
+        wy = _interpolation_matrix_1d(ys, self.uy)
+        wx = _interpolation_matrix_1d(xs, self.ux)
+        return self.prior_mean + (wy @ (wx @ self.lattice_mean.T).T)
+
+    def variance(self, points: np.ndarray) -> np.ndarray:
+        """Local exact posterior variance (an upper bound of the exact one, see :func:`local_variance`)."""
+        return local_variance(self.sites, self.hyper, points)
+
+
+# ------------------------------------------------------------------------------------ local variance
+@_one_blas_thread
+def local_variance(
+    sites: np.ndarray,
+    hyper: Hyperparameters,
+    points: np.ndarray,
+    neighbours: int = VARIANCE_NEIGHBOURS,
+    chunk: int = 2048,
+) -> np.ndarray:
+    """Posterior variance at ``points`` (N, 2) given only the ``neighbours`` sites nearest to each point.
+
+    Exact when a point has at most ``neighbours`` sites in its reach, an upper bound otherwise (conditioning
+    on fewer observations never lowers a Gaussian's variance). Shape (N,), cost units^2.
+    """
+    sites = as_points(sites, "sites")
+    p = as_points(points)
+    k = min(int(neighbours), len(sites))
+    _, idx = cKDTree(sites).query(p, k=k)
+    idx = np.asarray(idx).reshape(len(p), k)
+    sf2, l2, noise = hyper.sigma_f2, hyper.length_scale2, hyper.noise_var
+    out = np.empty(len(p))
+    eye = np.eye(k)
+    for a in range(0, len(p), chunk):
+        nb = sites[idx[a : a + chunk]]  # (c, k, 2)
+        d2 = np.sum((nb[:, :, None, :] - nb[:, None, :, :]) ** 2, axis=-1)
+        gram = sf2 * np.exp(-d2 / (2 * l2)) + noise * eye
+        ks = sf2 * np.exp(-np.sum((nb - p[a : a + chunk, None, :]) ** 2, axis=-1) / (2 * l2))  # (c, k)
+        sol = np.linalg.solve(gram, ks[..., None])[..., 0]
+        out[a : a + chunk] = sf2 - np.einsum("ck,ck->c", ks, sol)
+    return np.clip(out, 0.0, None)
+
+
+# ------------------------------------------------------------------------------------ Vecchia fit
+def _morton_key(points: np.ndarray, bits: int = 16) -> np.ndarray:
+    """Z-order (Morton) key of each point: sorting by it puts points that are close in space together."""
+    lo = points.min(axis=0)
+    span = max(float(np.max(np.ptp(points, axis=0))), 1e-12)
+    q = np.minimum(((points - lo) / span * (2**bits - 1)).astype(np.uint64), np.uint64(2**bits - 1))
+
+    def spread(v: np.ndarray) -> np.ndarray:  # insert a zero bit between the 16 low bits of v
+        v = (v | (v << np.uint64(8))) & np.uint64(0x00FF00FF)
+        v = (v | (v << np.uint64(4))) & np.uint64(0x0F0F0F0F)
+        v = (v | (v << np.uint64(2))) & np.uint64(0x33333333)
+        return (v | (v << np.uint64(1))) & np.uint64(0x55555555)
+
+    return spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1))
+
+
+def _maxmin_order(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Maximin ordering: a random first point, then always the point farthest from all chosen ones.
+
+    Early points then cover the survey coarsely and late ones fill it in, so the earlier neighbours of
+    each see both the large-scale and the fine-scale correlation (Guinness 2018: a far more accurate
+    Vecchia approximation than a random order). O(n^2) time, O(n) memory (n = blocks here).
+    """
+    n = len(points)
+    order = np.empty(n, dtype=np.int64)
+    order[0] = int(rng.integers(n))
+    dist = np.sum((points - points[order[0]]) ** 2, axis=1)
+    for k in range(1, n):
+        order[k] = i = int(np.argmax(dist))
+        np.minimum(dist, np.sum((points - points[i]) ** 2, axis=1), out=dist)
+    return order
+
+
+class _BlockVecchia:
+    """Grouped Vecchia approximation (Guinness 2018) of the likelihood of centred values.
+
+    The points are cut into blocks of ``block`` consecutive points in Morton order (compact in space), the
+    blocks put in maximin order of their centroids, and each block is modelled jointly, conditioned on all
+    points of its ``conditioning`` nearest earlier blocks: log p(y) ~ sum_b log p(y_b | y_N(b)). One
+    Cholesky factor of size (conditioning + 1) x block per block, batched; padding entries are decoupled.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        centred: np.ndarray,
+        rng: np.random.Generator,
+        block: int = VECCHIA_BLOCK,
+        conditioning: int = VECCHIA_CONDITIONING,
+    ) -> None:
+        n = len(points)
+        count = -(-n // block)
+        members = np.full((count, block), -1, dtype=np.int64)
+        members.reshape(-1)[:n] = np.argsort(_morton_key(points), kind="stable")
+        valid_m = members >= 0
+        centroids = (
+            np.where(valid_m[..., None], points[np.maximum(members, 0)], 0.0).sum(axis=1) / valid_m.sum(axis=1)[:, None]
+        )
+        order = _maxmin_order(centroids, rng)
+        members, centroids = members[order], centroids[order]
+        earlier = np.full((count, conditioning), -1, dtype=np.int64)
+        for b in range(1, count):  # nearest earlier blocks by centroid (count is at most a few thousand)
+            d = np.sum((centroids[:b] - centroids[b]) ** 2, axis=1)
+            k = min(conditioning, b)
+            earlier[b, :k] = np.argpartition(d, k - 1)[:k] if b > k else np.arange(b)
+        cond = np.where(earlier[:, :, None] >= 0, members[np.maximum(earlier, 0)], -1)
+        idx = np.concatenate([cond.reshape(count, -1), members], axis=1)  # own block last
+        valid = idx >= 0
+        safe = np.where(valid, idx, 0)
+        pts = points[safe]
+        d2 = np.sum((pts[:, :, None, :] - pts[:, None, :, :]) ** 2, axis=-1)
+        d2[~(valid[:, :, None] & valid[:, None, :])] = np.inf  # padding: uncorrelated entries
+        size = idx.shape[1]
+        self.diag = np.arange(size)
+        d2[:, self.diag, self.diag] = 0.0
+        self.d2 = d2
+        self.y = np.where(valid, centred[safe], 0.0)
+        self.own = valid[:, size - block :]  # the rows whose conditional densities are summed
+        self.first_own = size - block
+
+    def terms(self, length_scale2: float, ratio: float, blocks: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """log of the conditional standard deviations (unit sigma_f^2) and standardised residuals of the
+        blocks' own points, flattened over the first ``blocks`` blocks (all by default)."""
+        sl = slice(None, blocks)
+        c = np.exp(self.d2[sl] * (-0.5 / length_scale2))
+        c[:, self.diag, self.diag] += ratio
+        low = np.linalg.cholesky(c)
+        y = self.y[sl]
+        e = np.empty_like(y)
+        for k in range(y.shape[1]):  # forward substitution, batched over blocks
+            e[:, k] = (y[:, k] - np.einsum("nj,nj->n", low[:, k, :k], e[:, :k])) / low[:, k, k]
+        own = self.own[sl]
+        rows = self.diag[self.first_own :]
+        return np.log(low[:, rows, rows])[own], e[:, self.first_own :][own]
+
+    def profile(self, log_theta: np.ndarray, blocks: int | None = None) -> tuple[float, float]:
+        """(-log likelihood at the maximising sigma_f^2, that sigma_f^2), for (log sigma_l^2, log s/sigma_f^2)."""
+        try:
+            log_sd, e = self.terms(math.exp(log_theta[0]), math.exp(log_theta[1]), blocks)
+        except np.linalg.LinAlgError:
+            return math.inf, math.nan
+        sf2 = float(np.mean(e * e))  # e is standardised by the unit-variance factor already
+        if not (sf2 > 0 and np.all(np.isfinite(log_sd))):
+            return math.inf, math.nan
+        n = len(e)
+        return float(np.sum(log_sd)) + 0.5 * n * (math.log(sf2) + 1.0 + math.log(2 * math.pi)), sf2
+
+
+def _tile_subset(
+    points: np.ndarray, count: int, rng: np.random.Generator, tiles: int = 16, min_share: float = 1 / 8
+) -> np.ndarray:
+    """About ``count`` point indices that keep the survey's local density where possible.
+
+    The bounding box is cut into ``tiles`` x ``tiles`` tiles; tiles are taken in random order until they
+    hold ``count`` points and at least ``min_share`` of the occupied tiles; if they then hold more than
+    ``count`` points, a uniform random thinning keeps ``count``. So up to count / min_share measurements
+    the fit sees the survey's full density on randomly placed tiles; beyond, a thinned density on at
+    least an eighth of the area (fewer tiles would leave sigma_f^2 to a handful of patches).
+    """
+    lo = points.min(axis=0)
+    side = max(float(np.max(np.ptp(points, axis=0))) / tiles, 1e-12)
+    cell = np.minimum(np.floor((points - lo) / side).astype(np.int64), tiles - 1)
+    key = cell[:, 0] * tiles + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    uniq, start, sizes = np.unique(key[order], return_index=True, return_counts=True)
+    need_tiles = math.ceil(min_share * len(uniq))
+    chosen: list[np.ndarray] = []
+    total = 0
+    for k, t in enumerate(rng.permutation(len(uniq)), start=1):
+        chosen.append(order[start[t] : start[t] + sizes[t]])
+        total += sizes[t]
+        if total >= count and k >= need_tiles:
+            break
+    picked = np.concatenate(chosen)
+    if len(picked) > count:
+        picked = rng.choice(picked, count, replace=False)
+    return np.sort(picked)
+
+
+def vecchia_log_likelihood(
+    sites: np.ndarray, values: np.ndarray, hyper: Hyperparameters, prior_mean: float, rng: np.random.Generator
+) -> float:
+    """Grouped Vecchia approximation of the log marginal likelihood (block order seeded by ``rng``)."""
+    pts = as_points(sites, "sites")
+    vec = _BlockVecchia(pts, np.asarray(values, float).ravel() - prior_mean, rng)
+    log_sd, e = vec.terms(hyper.length_scale2, hyper.noise_var / hyper.sigma_f2)
+    n = len(e)
+    return float(
+        -np.sum(log_sd)
+        - 0.5 * n * math.log(hyper.sigma_f2)
+        - 0.5 * np.sum(e * e) / hyper.sigma_f2
+        - 0.5 * n * math.log(2 * math.pi)
+    )
+
+
+@_one_blas_thread
+def fit_hyperparameters_vecchia(
+    sites: np.ndarray,
+    values: np.ndarray,
+    rng: np.random.Generator,
+    restarts: int = 5,
+    bounds: dict[str, tuple[float, float]] | None = None,
+    max_points: int = FIT_POINTS,
+) -> Hyperparameters:
+    """Maximise the grouped Vecchia likelihood over (sigma_f^2, sigma_l^2, sigma_w^2): the scalable fit.
+
+    Default bounds are those of :func:`~planner.maps.costmap.fit_hyperparameters` (relative to the data), with
+    sigma_l raised to at least LATTICE_RATIO spacings of a MAX_LATTICE lattice over the survey (the SKI
+    solver's limit). sigma_f^2 is profiled out; a grid search over (sigma_l^2, sigma_w^2 / sigma_f^2)
+    (10 x 6 points, on the first blocks, about 1 000 measurements) seeds L-BFGS-B on all blocks from its
+    best local minima, at most ``1 + restarts`` of them. Above ``max_points`` measurements the fit uses all
+    the measurements of randomly chosen tiles (see the module docstring). ``rng`` draws the tiles and the
+    first block of the maximin order.
+    """
+    pts = as_points(sites, "sites")
+    vals = np.asarray(values, dtype=float).ravel()
+    if len(vals) != len(pts):
+        raise ValueError(f"values: expected {len(pts)} values, got {len(vals)}")
+    var_y = float(np.var(vals)) or 1.0
+    prior_mean = float(np.mean(vals))
+    extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1])))
+    subset = _tile_subset(pts, max_points, rng) if len(pts) > max_points else np.arange(len(pts))
+    dist, _ = cKDTree(pts[subset]).query(pts[subset], k=2)
+    positive = dist[:, 1][dist[:, 1] > 0]
+    spacing = max(float(positive.min()) if positive.size else 1e-6, 1e-6)
+    floor_l = LATTICE_RATIO * extent / (MAX_LATTICE - 6)
+    b = {
+        "sigma_f2": (1e-3 * var_y, 1e2 * var_y),
+        "length_scale2": (max(spacing / 2, floor_l) ** 2, max(extent, spacing) ** 2),
+        "noise_var": (1e-8 * var_y, var_y),
+    }
+    if bounds:
+        b.update(bounds)
+    vec = _BlockVecchia(pts[subset], vals[subset] - prior_mean, rng)
+    lo_l, hi_l = np.log(b["length_scale2"])
+    lo_r = math.log(b["noise_var"][0] / b["sigma_f2"][1])
+    hi_r = math.log(b["noise_var"][1] / b["sigma_f2"][0])
+    grid_l = np.linspace(lo_l, hi_l, 10)
+    grid_r = np.clip(np.log(np.logspace(-6, 0, 6)), lo_r, hi_r)
+    blocks = max(1, _GRID_POINTS // VECCHIA_BLOCK)
+    table = np.array([[vec.profile(np.array([a, c]), blocks)[0] for c in grid_r] for a in grid_l])
+    starts = []
+    for i, j in sorted(np.ndindex(table.shape), key=lambda ij: table[ij]):
+        if not np.isfinite(table[i, j]) or len(starts) > restarts:
+            break
+        if table[i, j] <= table[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2].min():  # a local minimum
+            starts.append(np.array([grid_l[i], grid_r[j]]))
+    best: optimize.OptimizeResult | None = None
+    for x0 in starts:
+        res = optimize.minimize(
+            lambda th: vec.profile(th)[0], x0, method="L-BFGS-B", bounds=[(lo_l, hi_l), (lo_r, hi_r)]
+        )
+        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+            best = res
+    if best is None:
+        raise ValueError("hyperparameter fit failed: the Vecchia likelihood is not finite anywhere")
+    sf2 = float(np.clip(vec.profile(best.x)[1], *b["sigma_f2"]))
+    noise = float(np.clip(math.exp(best.x[1]) * sf2, *b["noise_var"]))
+    return Hyperparameters(sf2, float(math.exp(best.x[0])), noise)

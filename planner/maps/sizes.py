@@ -1,0 +1,127 @@
+"""Size estimates of building a cost map: its node grid, the GP it is solved from (lattice axes, scattered
+sites, measurement rows, raster nodes), read from the numbers and the data files' headers alone."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.util.sizes import SizeEstimate, axis_nodes, side_text
+
+__all__ = ["costmap_estimates", "data_shape"]
+
+
+def costmap_estimates(
+    spec: Any, workspace: tuple[float, float, float, float], data_shape: tuple[int, ...] | None = None
+) -> list[SizeEstimate]:
+    """Sizes of building the cost map of ``spec`` (a :class:`~planner.maps.source.CostMapSpec`) over the
+    workspace: its node grid, then the GP it is solved from. ``data_shape`` is the measurement row count ``(n,)`` or the
+    raster's shape ``(ny, nx)`` when known (see :func:`data_shape`)."""
+    xmin, xmax, ymin, ymax = workspace
+    nodes = axis_nodes(xmin, xmax, spec.resolution) * axis_nodes(ymin, ymax, spec.resolution)
+    out = [
+        SizeEstimate(
+            "grid_nodes",
+            "costmap.resolution",
+            f"{spec.resolution:g} m over the {side_text(workspace)} workspace gives a cost-map node grid of "
+            "{n} nodes",
+            nodes,
+            8.0 * nodes,
+        )
+    ]
+    if spec.source == "gp-prior" and spec.sites == "lattice":
+        axis = max(axis_nodes(xmin, xmax, spec.site_spacing), axis_nodes(ymin, ymax, spec.site_spacing))
+        out.append(
+            SizeEstimate(
+                "gp_lattice_axis",
+                "costmap.site_spacing",
+                f"{spec.site_spacing:g} m over the {side_text(workspace)} workspace gives GP lattice "
+                "axes of {n} sites",
+                axis,
+                8.0 * axis * axis,
+            )
+        )
+    elif spec.source == "gp-prior":
+        out.append(
+            SizeEstimate(
+                "gp_sites",
+                "costmap.n_sites",
+                "the exact GP prior draw on {n} sites needs a dense kernel",
+                spec.n_sites,
+                8.0 * spec.n_sites**2,
+            )
+        )
+    elif spec.source == "measurements" and data_shape is not None:
+        out.append(
+            SizeEstimate(
+                "measurements",
+                "costmap.file",
+                f"{Path(spec.file).name} holds {{n}} measurement rows",
+                data_shape[0],
+                24.0 * data_shape[0],
+            )
+        )
+    elif spec.source == "raster" and data_shape is not None:
+        ny, nx = (data_shape + (1, 1))[:2]
+        out.append(
+            SizeEstimate(
+                "grid_nodes",
+                "costmap.file",
+                f"{Path(spec.file).name} is a raster of {{n}} nodes",
+                nx * ny,
+                8.0 * nx * ny,
+            )
+        )
+        if spec.interpolation == "gp":
+            out.append(
+                SizeEstimate(
+                    "gp_lattice_axis",
+                    "costmap.file",
+                    f'{Path(spec.file).name} (interpolation "gp") gives GP lattice axes of {{n}} sites',
+                    max(nx, ny),
+                    8.0 * max(nx, ny) ** 2,
+                )
+            )
+    return out
+
+
+def data_shape(spec: Any) -> tuple[int, ...] | None:
+    """The size of a map's data file without reading its values: ``(rows,)`` of measurements (a CSV's line
+    count, an upper bound; a ``.npy``'s or ``.npz``'s header), ``(ny, nx)`` of a ``.npy`` raster (its
+    header); None if unknown or unreadable (the reader then reports the problem)."""
+    if not spec.file:
+        return None
+    try:
+        suffix = Path(spec.file).suffix.lower()
+        if spec.source == "measurements" and suffix == ".npy":
+            return (_npy_shape(spec.file)[0],)
+        if spec.source == "measurements" and suffix == ".npz":
+            with zipfile.ZipFile(spec.file) as zf, zf.open("x.npy") as fh:
+                return (_npy_header_shape(fh)[0],)
+        if spec.source == "measurements":
+            rows, last = 0, b"\n"
+            with open(spec.file, "rb") as fh:
+                while block := fh.read(1 << 24):
+                    rows += block.count(b"\n")
+                    last = block[-1:]
+            return (rows + (last != b"\n"),)  # a last line without its newline counts too
+        if spec.source == "raster":
+            return _npy_shape(spec.file)
+    except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile):  # the reader reports it
+        return None
+    return None
+
+
+def _npy_shape(path: str) -> tuple[int, ...]:
+    with open(path, "rb") as fh:
+        return _npy_header_shape(fh)
+
+
+def _npy_header_shape(fh) -> tuple[int, ...]:
+    """The shape in a ``.npy`` header, read from the open binary file ``fh`` (the header only, never the data)."""
+    version = np.lib.format.read_magic(fh)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    return tuple(int(s) for s in read(fh)[0])

@@ -1,0 +1,59 @@
+"""Size estimates the problem itself implies: the world's signed-distance grid, the cost nodes of a plan
+across the workspace, the obstacle count; with the cost map's own (:mod:`planner.maps.sizes`), what a
+scenario checks on load and before its map is built."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from planner.maps.sizes import costmap_estimates
+from planner.model.objective import EVAL_RESOLUTION_M
+from planner.model.world import DISTANCE_GRID_M
+from planner.util.sizes import SizeEstimate, axis_nodes, count_text, side_text
+
+__all__ = ["map_estimates", "obstacle_estimates", "rollout_estimates"]
+
+
+def map_estimates(
+    spec: Any, workspace: tuple[float, float, float, float], data_shape: tuple[int, ...] | None = None
+) -> list[SizeEstimate]:
+    """The cost map's sizes (:func:`planner.maps.sizes.costmap_estimates`) with the world's
+    ``DISTANCE_GRID_M`` signed-distance grid after its node grid."""
+    xmin, xmax, ymin, ymax = workspace
+    nodes = axis_nodes(xmin, xmax, DISTANCE_GRID_M) * axis_nodes(ymin, ymax, DISTANCE_GRID_M)
+    grid = SizeEstimate(
+        "grid_nodes",
+        "workspace",
+        f"the {side_text(workspace)} workspace needs a {DISTANCE_GRID_M:g} m signed-distance grid of {{n}} nodes",
+        nodes,
+        8.0 * nodes,
+    )
+    out = costmap_estimates(spec, workspace, data_shape)
+    return [out[0], grid, *out[1:]]
+
+
+def rollout_estimates(speed: float, ts: float, workspace: tuple[float, float, float, float]) -> list[SizeEstimate]:
+    """Cost-evaluation nodes of a plan across the workspace diagonal: control periods (diagonal / (v t_s)) x
+    Simpson nodes per period (v t_s / 0.05 m, at least 2), what every planner's rollouts and the
+    simulator's reference scale with."""
+    diag = math.hypot(workspace[1] - workspace[0], workspace[3] - workspace[2])
+    step = speed * ts
+    periods = math.ceil(diag / step)
+    per_period = max(2, math.ceil(step / EVAL_RESOLUTION_M - 1e-9))
+    nodes = periods * (per_period + 1)
+    return [
+        SizeEstimate(
+            "rollout_nodes",
+            "robot.ts",
+            f"t_s = {ts:g} s at {speed:g} m/s gives {count_text(periods)} control periods of {count_text(per_period)} "
+            f"cost nodes across the {diag:.4g} m workspace diagonal: {{n}} nodes per plan",
+            nodes,
+            24.0 * nodes,
+        )
+    ]
+
+
+def obstacle_estimates(n_obstacles: int) -> list[SizeEstimate]:
+    """The obstacle count: the signed-distance grid and every exact distance query loop over the obstacles."""
+    return [SizeEstimate("obstacles", "obstacles", "the scenario has {n} obstacles", n_obstacles)]

@@ -1,0 +1,299 @@
+"""OMPL peers (the ``peers`` extra, ompl==2.0.1): the asymptotically optimal geometric planners the wheel
+exposes, on our problem, scored by our objective. The setup, the wheel's limits and the bugs worked around,
+with their numbers: docs/design/ompl-peers.md.
+
+Registered: ``ompl-rrtstar`` (RRT*), ``ompl-informedrrtstar`` (Informed RRT*), ``ompl-sorrtstar`` (SORRT*),
+``ompl-bitstar`` (BIT*), ``ompl-aorrtc`` (AORRTC), ``ompl-fmt`` (FMT*) and ``ompl-bfmt`` (BFMT*), each with
+OMPL's default settings except where stated here; only when ``ompl`` can be found, so this module imports
+cleanly without it (ompl itself is imported only in the child and the forkserver).
+
+Problem: geometric planning on OMPL's ``DubinsStateSpace`` with turning radius v / u_max; validity =
+``World.is_free_xy`` (an edge checked every ``check_resolution_m``, in one vectorised call); the goal is the
+goal disk shrunk to ``goal_shrink`` of its radius, any heading; the objective's ``motionCost`` integrates
+our running cost (alpha + C_map) dt along the Dubins edge. The wheel cannot take a Python cost-to-go, so
+the planners' heuristics come through ``motionCostHeuristic(a, b)``, the fast-marching bound
+(:mod:`planner.methods.fields`, no turning limit, zones masked):
+
+    h(a, b) = max(c_min |a - b| / v,  k |T_goal(a) - T_goal(b)|,  k |T_start(a) - T_start(b)|)
+
+T_goal the cost-to-go field from the goal disk, T_start the cost-to-come field from the start, c_min the
+least running cost, k = 1 - ``heuristic_margin``. Each term is admissible between arbitrary states (the
+cost-weighted geodesic distance is a metric); the margin absorbs the fields' discretisation error and the
+edge integration. ``heuristic="goal"`` drops T_start, ``"euclidean"`` both fields. The fields are computed
+in the child, inside the budget, like lattice A*'s.
+
+Processes and timing: each run is a child process with a watchdog (the budget plus ``margin_s``), so a
+hang or a crash is a failed run, not a stopped sweep. Children fork from a forkserver that has imported
+ompl and our modules (:meth:`OmplPeer.warm_up` starts it ahead of a timed run) and receive the scenario
+pickled with its caches warm. The child (:mod:`planner.planners.ompl.worker`) solves until
+``budget - reserve_s`` and converts and scores every improved solution as it is found; the answer is the
+best by our J, and ``stats["anytime"]`` its best-so-far curve (``[t_s, J]`` pairs, t_s the time the
+solution was read since ``plan`` was called, plus ``reserve_s``; it does not depend on the total budget,
+so ``budget_use = "anytime"``). Without a budget a run is timed by a work clock and is reproducible.
+
+Conversion (:mod:`planner.planners.ompl.convert`): the path is interpolated along its Dubins segments, the
+heading resampled at the arc spacing v t_s, giving turn rates u_k = delta theta / t_s (clipped to the
+bound), rolled out with our model, cut at the first state inside the goal disk and kept to its feasible
+prefix; the plan is re-scored by :func:`~planner.model.result.result_from_controls`.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import multiprocessing as mp
+import pickle
+import time
+from dataclasses import dataclass
+from multiprocessing import forkserver
+from typing import Any, ClassVar
+
+import numpy as np
+
+from planner.methods.budget import Budget
+from planner.model.result import PlanResult, result_from_controls
+from planner.planners.base import NON_NEGATIVE, Range, register
+from planner.planners.ompl.convert import PLANNERS
+from planner.planners.ompl.worker import child_main
+
+__all__ = ["OMPL_AVAILABLE", "OMPL_PLANNERS", "OmplParams", "OmplPeer"]
+
+
+def _ompl_installed() -> bool:
+    try:
+        return importlib.util.find_spec("ompl") is not None
+    except (ImportError, ValueError):  # a broken or blocked install counts as absent
+        return False
+
+
+OMPL_AVAILABLE = _ompl_installed()
+OMPL_PLANNERS = tuple(PLANNERS)
+HEURISTICS = ("fmm", "goal", "euclidean")
+MIN_SOLVE_S = 0.05  # s: a budget with less than this left after reserve_s is not worth a process
+# imported once by the forkserver, so that a child starts with them loaded
+_PRELOAD = [
+    "numpy",
+    "planner.model.scenario",
+    "planner.methods.fields",
+    "planner.planners.ompl.peer",
+    "planner.planners.ompl.worker",
+    "ompl.base",
+    "ompl.geometric",
+    "ompl.util",
+]
+
+
+@dataclass(frozen=True)
+class OmplParams:
+    """time_s: the wall-time cap of the solve when no budget is given (s; then the first solution ends the
+    run); margin_s: watchdog grace after the budget (s); reserve_s: time kept back from the budget for the
+    answer to reach the parent (s); goal_shrink: the child's goal disk radius as a fraction of the
+    scenario's (its path then enters the real disk, where it is cut); check_resolution_m: spacing (m) of
+    the states at which an edge is checked; cost_step_m: spacing (m) of the edge-cost trapezoid (at 1 m
+    within 0.07 % of the exact integral in the median, 0.6 % at worst, on 300 random edges of paper-2);
+    heuristic: "fmm" (goal and start fields), "goal" (goal field only) or "euclidean" (c_min x distance / v);
+    heuristic_resolution_m: the fields' node spacing (m); heuristic_margin: the fields are scaled by
+    1 - margin (admissibility despite their discretisation error);
+    fmt_samples: FMT*/BFMT*: samples of the first run, doubled each run until the budget;
+    goal_samples: goal states the goal region hands out (BIT* and FMT* make each a vertex);
+    work_slice: without a budget, slice length in callbacks (the work clock: state and edge checks, edge
+    costs, heuristics);
+    work_limit: without a budget, stop after this many callbacks instead of at the first solution
+    (0: first solution) -- a reproducible anytime run."""
+
+    time_s: float = 5.0
+    margin_s: float = 2.0
+    reserve_s: float = 0.1
+    goal_shrink: float = 0.9
+    check_resolution_m: float = 0.25
+    cost_step_m: float = 1.0
+    heuristic: str = "fmm"
+    heuristic_resolution_m: float = 0.2
+    heuristic_margin: float = 0.02
+    fmt_samples: int = 100
+    goal_samples: int = 16
+    work_slice: int = 2000
+    work_limit: int = 0
+    RANGES: ClassVar[dict] = {
+        "heuristic": HEURISTICS,
+        "work_limit": NON_NEGATIVE,
+        "heuristic_margin": Range(0.0, 1.0, hi_open=True),
+    }
+
+    def __post_init__(self) -> None:
+        for key in ("time_s", "check_resolution_m", "cost_step_m", "heuristic_resolution_m"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"{key}: expected > 0, got {getattr(self, key)}")
+        for key in ("margin_s", "reserve_s"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"{key}: expected >= 0 s, got {getattr(self, key)}")
+        if not 0 < self.goal_shrink <= 1:
+            raise ValueError(f"goal_shrink: expected in (0, 1], got {self.goal_shrink}")
+        if self.heuristic not in HEURISTICS:
+            raise ValueError(f"heuristic: expected one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
+        if not 0 <= self.heuristic_margin < 1:
+            raise ValueError(f"heuristic_margin: expected in [0, 1), got {self.heuristic_margin}")
+        if self.goal_samples < 1:
+            raise ValueError(f"goal_samples: expected >= 1, got {self.goal_samples}")
+        if self.fmt_samples < 10:
+            raise ValueError(f"fmt_samples: expected >= 10, got {self.fmt_samples}")
+        if self.work_slice < 1:
+            raise ValueError(f"work_slice: expected >= 1 callback, got {self.work_slice}")
+        if self.work_limit < 0:
+            raise ValueError(f"work_limit: expected >= 0 callbacks, got {self.work_limit}")
+
+
+_PAYLOAD: list = [None, None]  # (scenario, payload) of the last scenario sent, pickled once
+
+
+def _payload(scenario) -> tuple[str, Any]:
+    """The scenario as the child receives it: pickled with its caches warm, else as TOML text."""
+    if _PAYLOAD[0] is scenario:
+        return _PAYLOAD[1]
+    scenario.prepare()
+    try:
+        data = ("pickle", pickle.dumps(scenario, protocol=pickle.HIGHEST_PROTOCOL))
+    except Exception:  # a scenario holding something unpicklable: the child rebuilds it (slower)
+        data = ("toml", scenario.to_toml())
+    _PAYLOAD[:] = [scenario, data]
+    return data
+
+
+def _context():
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)  # effective when the forkserver starts (once per process)
+        return ctx
+    return mp.get_context("spawn")
+
+
+class OmplPeer:
+    """One OMPL planner in a watched child process (see the module docstring)."""
+
+    name = "ompl-peer"  # each registered subclass gets its own name
+    # Without a budget a run is timed by the work clock (callbacks), so it is reproducible per seed;
+    # under a budget it is wall-clock driven, like every planner stopped by its budget.
+    bit_for_bit: ClassVar[bool] = True
+    budget_use: ClassVar[str] = "anytime"
+    _child_target = staticmethod(child_main)  # the child's entry point (tests substitute a misbehaving one)
+    params: OmplParams
+
+    def __init__(self, params: OmplParams | None = None) -> None:
+        self.params = params or OmplParams()
+
+    @staticmethod
+    def warm_up(scenario=None) -> None:
+        """Start the forkserver (importing ompl there) and prepare ``scenario``'s payload, so that a timed
+        run pays neither. Not needed for correctness."""
+        ctx = _context()
+        if ctx.get_start_method() == "forkserver":
+            forkserver.ensure_running()
+        if scenario is not None:
+            _payload(scenario)
+
+    def _fail(self, scenario, stats: dict) -> PlanResult:
+        return result_from_controls(self.name, self.params, scenario, np.zeros(0), stats=stats)
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        if not OMPL_AVAILABLE:
+            raise RuntimeError(
+                f"{self.name}: the ompl package is not installed (pip install 'costaware[peers]', ompl==2.0.1)"
+            )
+        p = self.params
+        t0, t0_wall = time.perf_counter(), time.time()
+        timed = budget is not None and budget.seconds is not None
+        total = max(0.0, budget.seconds - budget.elapsed()) if timed else p.time_s
+        deadline_wall = t0_wall + total - p.reserve_s if timed else None
+        seed = int(rng.integers(0, 2**31 - 1))
+        if timed and total - p.reserve_s < MIN_SOLVE_S:  # e.g. the protocol's last sliver of a deadline
+            return self._fail(
+                scenario,
+                {
+                    "seed": seed,
+                    "unfinished": True,
+                    "anytime": [],
+                    "improvements": 0,
+                    "error": f"budget {total:.3f} s too short to start a run",
+                    "wall_time_s": time.perf_counter() - t0,
+                },
+            )
+        payload = _payload(scenario)
+        ctx = _context()
+        recv, send = ctx.Pipe(duplex=False)
+        proc = ctx.Process(
+            target=self._child_target, args=(send, payload, self.name, deadline_wall, seed, p), daemon=True
+        )
+        proc.start()
+        send.close()
+        # without a budget the child's cap is time_s of solving after its setup (fields, OMPL)
+        wait_until = t0 + (total + p.margin_s if timed else total + p.margin_s + 5.0)
+        improvements: list[dict[str, Any]] = []
+        final, crashed = None, False
+        try:
+            while final is None:
+                left = wait_until - time.perf_counter()
+                if left <= 0 or not recv.poll(left):
+                    break  # the watchdog's time is up
+                msg = recv.recv()
+                if msg.get("type") == "improvement":
+                    improvements.append(msg)
+                else:
+                    final = msg
+        except (EOFError, OSError):
+            crashed = True  # the child died without a final answer (OMPL crashed)
+        finally:
+            if proc.is_alive():
+                proc.join(0.5)
+            hung = proc.is_alive()
+            if hung:
+                proc.kill()
+            proc.join(2.0)
+            recv.close()
+        stats: dict[str, Any] = {"seed": seed, "exitcode": proc.exitcode, "child_pid": proc.pid, "unfinished": False}
+        if final is None:
+            stats["error"] = (
+                "watchdog: killed after budget + margin (hang)"
+                if hung and not crashed
+                else f"child process died (exit code {proc.exitcode})"
+            )
+            if deadline_wall is not None:  # what it found within its time still counts
+                improvements = [imp for imp in improvements if imp["t_wall"] <= deadline_wall]
+        else:
+            final.pop("type", None)
+            stats.update(final)
+        shift = p.reserve_s if timed else 0.0
+        curve, curve_controls, best, best_j = [], [], None, math.inf
+        for i, imp in enumerate(improvements):
+            if imp["success"] and imp["cost"] < best_j:
+                best, best_j = i, imp["cost"]
+                curve.append([imp["t_wall"] - t0_wall + shift, best_j])
+                curve_controls.append(np.asarray(imp["controls"]))
+        stats["anytime"] = curve
+        stats["improvements"] = len(improvements)
+        stats["infeasible_after_conversion"] = sum(imp["clipped"] for imp in improvements)
+        # every solution read: [t_s, work (callbacks), J, success] (tests compare runs on the work clock)
+        stats["improvement_log"] = [
+            [imp["t_wall"] - t0_wall + shift, int(imp["work"]), imp["cost"], imp["success"]] for imp in improvements
+        ]
+        stats["wall_time_s"] = time.perf_counter() - t0
+        if best is None:
+            return self._fail(scenario, stats)
+        stats["ompl_cost"] = improvements[best]["ompl_cost"]
+        return result_from_controls(
+            self.name,
+            p,
+            scenario,
+            np.asarray(improvements[best]["controls"]),
+            stats=stats,
+            extras={"anytime_controls": curve_controls},
+        )
+
+
+# AORRTC (OMPL 2.0.1) segfaults or loops without checking its termination condition in a share of runs,
+# on some seeds and not others: its runs are not reliably reproducible
+_NOT_REPRODUCIBLE = ("ompl-aorrtc",)
+
+if OMPL_AVAILABLE:
+    for _name in OMPL_PLANNERS:
+        _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
+        register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs))

@@ -1,0 +1,88 @@
+"""Long numerical calls that Ctrl-C can stop within a fraction of a second.
+
+Python acts on SIGINT only between bytecodes of the main thread, and several of our long calls sit in one C
+function for many seconds while holding the GIL (``skfmm.travel_time``, LAPACK's eigensolvers and Cholesky
+factorisations through scipy: a watchdog thread does not run for their whole duration). Such a call is
+run by :func:`call_interruptibly` in a forked child process: the parent waits in a read of a pipe, which a
+signal interrupts, so a KeyboardInterrupt reaches it at once; it then kills the child and re-raises. The
+child only computes and sends its result back (pickled); it writes no files, so an interrupt leaves nothing
+half-written.
+
+Used only where the work is large (the callers decide by size), on the main thread of a POSIX system; else
+the function is simply called.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+__all__ = ["call_interruptibly"]
+
+T = TypeVar("T")
+
+
+def _can_fork() -> bool:
+    return hasattr(os, "fork") and threading.current_thread() is threading.main_thread()
+
+
+def call_interruptibly(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)``, computed in a forked child so that Ctrl-C acts at once.
+
+    The result (and any exception ``fn`` raises) must be picklable; exceptions keep their type, arguments
+    and attributes. The result streams through a pipe (no second copy in the child). Falls back to a plain
+    call where fork is unavailable or off the main thread (where Ctrl-C is not delivered anyway).
+    """
+    if not _can_fork():
+        return fn(*args, **kwargs)
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: compute, send, exit without running the parent's cleanup handlers
+        status = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)  # a terminal's Ctrl-C ends the child at once
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.close(r)
+            with os.fdopen(w, "wb", buffering=1 << 20) as out:
+                try:
+                    message: tuple = ("ok", fn(*args, **kwargs))
+                except BaseException as exc:  # noqa: BLE001 - every failure goes back to the parent
+                    message = ("raise", type(exc), exc.args, dict(getattr(exc, "__dict__", {})))
+                pickle.dump(message, out, protocol=pickle.HIGHEST_PROTOCOL)
+            status = 0
+        finally:
+            os._exit(status)
+    os.close(w)
+    try:
+        with os.fdopen(r, "rb", buffering=1 << 20) as inp:
+            try:
+                # blocked in read(): a SIGINT interrupts the system call and raises KeyboardInterrupt here
+                message = pickle.load(inp)
+            except (EOFError, pickle.UnpicklingError):
+                message = None
+    except BaseException:  # Ctrl-C (or anything else): stop the child before passing it on
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(pid, 0)
+        raise
+    _, status = os.waitpid(pid, 0)
+    if message is None:
+        if os.WIFSIGNALED(status):
+            sig = os.WTERMSIG(status)
+            if sig == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise MemoryError(f"the computation's process was killed by signal {sig} (out of memory?)")
+        raise RuntimeError(f"the computation's process exited with status {os.WEXITSTATUS(status)} and no result")
+    if message[0] == "ok":
+        return message[1]
+    _, cls, exc_args, attrs = message
+    exc = cls.__new__(cls, *exc_args)
+    exc.args = exc_args
+    exc.__dict__.update(attrs)
+    raise exc

@@ -1,0 +1,92 @@
+"""The entry point: build the parser from every command group, run the chosen handler, and turn each way a
+command can fail into one line on stderr and an exit code: 2 for a bad input, 1 for no plan or no memory,
+130 for Ctrl-C and 143 for SIGTERM (both after the same cleanup)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+
+from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate
+from sim.app.cli.args import Parser
+from sim.app.cli.errors import EXIT_USAGE, NoPlanError, UsageError
+
+__all__ = ["build_parser", "main"]
+
+GROUPS = (scenario, plan, simulate, cache, logs, reference, bench)  # in the order ``--help`` lists them
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, ``kill``), handled like Ctrl-C so that nothing is left half-written."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = Parser(
+        prog="costaware", description="Cost-aware motion planning (Suh & Oh), MuJoCo execution, Rerun recordings."
+    )
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for group in GROUPS:
+        group.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``costaware`` with ``argv`` (default: the process's arguments); returns the exit code."""
+    from planner.maps.cache import CacheConfigError
+    from planner.model.scenario import ScenarioError
+
+    console = argv is None  # run as the costaware command, not called from Python
+    if console and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    if console:  # rerun's Rust logger would add its own lines for failures reported here in one (RUST_LOG=warn)
+        os.environ.setdefault("RUST_LOG", "off")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv[:2] == ["sim", "model"]:
+            args = simulate.model_parser().parse_args(argv[2:])
+        else:
+            args = build_parser().parse_args(argv)
+        return args.func(args)
+    except (UsageError, ScenarioError, CacheConfigError) as exc:
+        print(f"costaware: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except NoPlanError as exc:
+        print(f"costaware: {exc}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:
+        print(
+            f"costaware: out of memory{': ' + str(exc) if str(exc) else ''} (see the [limits] table of the README)",
+            file=sys.stderr,
+        )
+        return 1
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc, console)
+    except SystemError as exc:
+        # A signal that arrives while a compiled (numba) function runs surfaces as a SystemError ("returned a
+        # result with an exception set") whose cause is the KeyboardInterrupt / Terminated the handler raised.
+        cause: BaseException | None = exc
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        return _interrupted(cause, console)
+
+
+def _interrupted(exc: KeyboardInterrupt, console: bool) -> int:
+    """Ctrl-C (exit 130) or SIGTERM (143), after the cleanup the unwinding did: one line on stderr."""
+    terminated = isinstance(exc, Terminated)
+    print(f"costaware: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+    code = 128 + (signal.SIGTERM if terminated else signal.SIGINT)
+    if console:  # everything is cleaned up by now; skip the interpreter's slow teardown of big modules
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
