@@ -282,7 +282,7 @@ def test_ctrl_c_stops_a_long_map_build(tmp_path):
     _, err = proc.communicate(timeout=120)
     acted = time.monotonic() - t0
     assert proc.returncode == 130 and err == "costaware: interrupted\n"
-    assert acted < 10, acted  # measured 0.1-0.4 s here; before the fix, the rest of the build (tens of s)
+    assert acted < 10, acted  # Ctrl-C acts within a fraction of a second, not after the whole build (tens of s)
     assert not cache.exists() or not any(cache.iterdir())
 
 
