@@ -64,7 +64,6 @@ class RefinedPlanner:
     name: ClassVar[str]
     budget_use: ClassVar[str] = "schedules"  # refinement takes the rest of the budget (planner.planners.base)
     inner_cls: ClassVar[type]
-    inner_params_cls: ClassVar[type]
     params_cls: ClassVar[type]  # set by register
 
     def __init__(self, params=None) -> None:
@@ -77,8 +76,8 @@ class RefinedPlanner:
 
     def inner_params(self):
         """The inner planner's parameters (the fields it knows)."""
-        values = {f.name: getattr(self.params, f.name) for f in dataclasses.fields(self.inner_params_cls)}
-        return self.inner_params_cls(**values)
+        inner = self.inner_cls.params_cls
+        return inner(**{f.name: getattr(self.params, f.name) for f in dataclasses.fields(inner)})
 
     def refine_params(self) -> RefineParams:
         """The refinement's parameters."""
@@ -113,7 +112,6 @@ class RefinedCERRT(RefinedPlanner):
     """The paper's CE-RRT, its first plan refined (see the module docstring)."""
 
     inner_cls = CERRT
-    inner_params_cls = CERRTParams
 
 
 @register("lattice-astar-refined", RefinedLatticeParams)
@@ -121,7 +119,6 @@ class RefinedLattice(RefinedPlanner):
     """Lattice A*, its plan refined (see the module docstring)."""
 
     inner_cls = LatticeAStar
-    inner_params_cls = LatticeParams
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
         """The coarse lattice (this planner's inner parameters), refined; then, if ``fine_pass`` and time

@@ -52,24 +52,26 @@ def as_finished(submit: Callable[[T], Future[R]], jobs: Iterable[T], limit: int)
 
 
 class Progress:
-    """A one-line progress bar on stderr with the task count and an ETA; silent unless stderr is a tty."""
+    """A one-line progress bar on stderr with the count of ``unit`` done and an ETA; silent unless stderr is a
+    tty. :meth:`step` counts one more done; :meth:`show` shows a count the caller keeps."""
 
-    def __init__(self, total: int, enabled: bool = True) -> None:
-        self.total, self.done = total, 0
+    def __init__(self, total: int, enabled: bool = True, unit: str = "trials") -> None:
+        self.total, self.done, self.unit = total, 0, unit
         self.enabled = enabled and sys.stderr.isatty()
         self.t0 = time.perf_counter()
 
     def step(self, label: str) -> None:
         self.done += 1
+        self.show(self.done, label)
+
+    def show(self, done: int, label: str) -> None:
         if not self.enabled:
             return
         el = time.perf_counter() - self.t0
-        eta = el / self.done * (self.total - self.done)
-        bar = "#" * int(30 * self.done / max(self.total, 1))
-        sys.stderr.write(
-            f"\r[{bar:<30}] {self.done}/{self.total} trials  {_hms(el)}  eta {_hms(eta)}  {label[:40]:<40}"
-        )
-        if self.done >= self.total:
+        eta = _hms(el / done * (self.total - done)) if done else "-:--:--"
+        bar = "#" * int(30 * done / max(self.total, 1))
+        sys.stderr.write(f"\r[{bar:<30}] {done}/{self.total} {self.unit}  {_hms(el)}  eta {eta}  {label[:40]:<40}")
+        if done >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
 

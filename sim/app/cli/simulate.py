@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sim.app.bench.common import Progress
 from sim.app.cli.args import Parser, assignments, jsonable, load_scenario
 from sim.app.cli.errors import NoPlanError, UsageError
 from sim.app.cli.files import atomic_write, check_folder, check_output, record
@@ -230,9 +231,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
         names = [args.scenario or DEFAULT_SCENARIO]
     _sim_outputs(args)
     rows = []
-    progress = _Progress(len(names), enabled=args.all and not args.json)
+    progress = Progress(len(names), enabled=args.all and not args.json, unit="scenarios")
     for i, name in enumerate(names):
-        progress.update(i, name)
+        progress.show(i, name)
         try:
             rows.append(_sim_one(args, name))
         except NoPlanError as exc:
@@ -240,7 +241,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
                 print(f"costaware: {exc}", file=sys.stderr)
                 return 1
             rows.append({"scenario": name, "error": str(exc)})
-    progress.update(len(names), "done")
+    progress.show(len(names), "done")
     if args.json:
         print(json.dumps(rows if args.all else rows[0]))
     elif args.all:
@@ -258,25 +259,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
             print(f"recording  {r['recording']}")
     ok = all("error" not in r and r["reached_goal"] and not r["collided"] for r in rows)
     return 0 if ok else 1
-
-
-class _Progress:
-    """A one-line progress bar on stderr (a terminal only); silent otherwise."""
-
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total = total
-        self.enabled = enabled and sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-
-    def update(self, done: int, label: str) -> None:
-        if not self.enabled:
-            return
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / done * (self.total - done) if done else float("nan")
-        bar = "#" * int(30 * done / max(self.total, 1))
-        end = "\n" if done >= self.total else ""
-        sys.stderr.write(f"\r[{bar:<30}] {done}/{self.total}  {elapsed:6.1f} s  eta {eta:6.1f} s  {label:<24}{end}")
-        sys.stderr.flush()
 
 
 def cmd_sim_model(args: argparse.Namespace) -> int:
