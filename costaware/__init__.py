@@ -28,7 +28,10 @@ _API = {
     "simulate": "sim",
     "record": "sim",
     "Perturbation": "sim",
+    "Sensing": "sim",
     "SimResult": "sim",
+    "validate": "sim",
+    "ValidationResult": "sim",
 }
 
 __all__ = sorted(_API)

@@ -31,6 +31,11 @@ The node grids: 0.05 m for the slope raster and the dense survey's map (its fitt
 0.5-0.6 m, still leave up to 0.015 between the raster's bilinear surface and its resampling), 0.1 m for
 the smooth maps of the sparse survey.
 
+The elevation: the DEM's own elevations on the same window and nodes, ``elevation.npy`` (float32, metres of
+real terrain, grid[iy, ix] with iy = 0 south), referenced by every scenario's ``[terrain]`` table with
+``scale = 1/150`` (the vertical scale of x and y, so the slopes the simulated robot climbs are the real ones);
+the planner never reads it, the MuJoCo arena drives the robot on it (sim.execution.arena).
+
 Scenarios, all with the same start and goal across the window:
 
 - ``terrain-slope``: the true slope raster used as-is (bilinear): the reference map;
@@ -56,7 +61,8 @@ TRACKS = np.array([-30.0, 0.0, 30.0])  # m, the sparse survey's tracks
 
 
 def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]:
-    """The slope raster of the window (grid[iy, ix], iy = 0 south), its workspace extent and provenance."""
+    """The slope raster of the window (grid[iy, ix], iy = 0 south), its workspace extent and provenance (with
+    ``info["elevation"]``, the window's elevations in m on the same nodes)."""
     from matplotlib import cbook
 
     dem = cbook.get_sample_data("jacksboro_fault_dem.npz")
@@ -77,6 +83,7 @@ def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]
         "elev": (float(z.min()), float(z.max())),
         "shape": z.shape,
         "slope_range": (float(win.min()), float(win.max())),
+        "elevation": z[r0 : r0 + nr, c0 : c0 + nc],
     }
     return win, extent, info
 
@@ -148,6 +155,7 @@ def write_toml(name: str, description: str, extent, costmap: dict) -> None:
     for k, v in costmap.items():
         lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {v!r}")
     lines += ["", "[planner]", "deadline_s = 10.0", ""]
+    lines += ["[terrain]", 'file = "elevation.npy"', f"scale = {1.0 / SCALE_M!r}", ""]
     (OUT / f"{name}.toml").write_text("\n".join(lines))
 
 
@@ -155,6 +163,7 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     raster, extent, info = slope_window()
     np.save(OUT / "slope.npy", raster.astype(np.float32))
+    np.save(OUT / "elevation.npy", info["elevation"].astype(np.float32))
     np.savez(OUT / "survey-50k.npz", **survey(raster, extent, 50_000, seed=1600))
     np.savez(OUT / "survey-500.npz", **track_survey(raster, extent, 500, seed=1601))
     where = (

@@ -17,7 +17,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_API = {"simulate": "sim.api", "record": "sim.api", "Perturbation": "sim.api", "SimResult": "sim.api"}
+_API = {
+    "simulate": "sim.api",
+    "record": "sim.api",
+    "Perturbation": "sim.api",
+    "Sensing": "sim.api",
+    "SimResult": "sim.api",
+    "validate": "sim.api",
+    "ValidationResult": "sim.api",
+}
 
 __all__ = sorted(_API)
 

@@ -1,10 +1,11 @@
 """The simulation half of the Python API: execute a plan on the MuJoCo robot and record it to Rerun.
 
 from planner import load_scenario, plan
-from sim import record, simulate
+from sim import Sensing, record, simulate
 scenario = load_scenario("field.toml")
 result = plan(scenario, "ce-rrt", runs=3, seed=0)
 run = simulate(scenario, result)                  # closed loop; mode="open" for feed-forward only
+run = simulate(scenario, result, sensing=Sensing(mode="ideal"))  # the controller reads the true pose
 run.max_position_error_m, run.rms_position_error_m, run.cost / run.plan_cost - 1
 record("logs/field.rrd", scenario, plan=result, sim=run)
 """
@@ -18,10 +19,13 @@ from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
 from sim.execution.execute import Perturbation, SimResult
+from sim.execution.sensing import Sensing
 from sim.execution.simulate import sim_summary, simulate
 from sim.recording.record import write_recording
+from sim.validation.montecarlo import ValidationResult
+from sim.validation.validate import validate
 
-__all__ = ["Perturbation", "SimResult", "record", "simulate"]
+__all__ = ["Perturbation", "Sensing", "SimResult", "ValidationResult", "record", "simulate", "validate"]
 
 
 def record(

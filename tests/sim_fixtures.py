@@ -10,6 +10,7 @@ import pytest
 
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from sim.execution.execute import SimResult, execute, plan_cost, reference_rollout
+from sim.execution.sensing import Sensing
 
 SPEED_MPS = 2.0
 TS_S = 0.1
@@ -113,7 +114,8 @@ def plan_case(name: str) -> tuple[tuple[float, float, float], np.ndarray, tuple[
 
 @functools.cache
 def nominal_run(name: str, mode: str) -> SimResult:
-    """Unperturbed execution of a named plan in ``synthetic_world()`` (cached)."""
+    """Unperturbed execution of a named plan in ``synthetic_world()`` (cached), the controller reading the true
+    pose (these runs test the controller's math, not the estimator)."""
     start, controls, goal, _ = plan_case(name)
     return execute(
         synthetic_world(),
@@ -125,6 +127,7 @@ def nominal_run(name: str, mode: str) -> SimResult:
         goal=goal,
         goal_radius=GOAL_RADIUS_M,
         mode=mode,
+        sensing=Sensing(mode="ideal"),
     )
 
 

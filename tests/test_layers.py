@@ -2,7 +2,7 @@
 
     planner.util -> planner.maps -> planner.model -> planner.methods -> planner.planners
     -> planner's top modules (api, protocol, bounds, planfile, export)
-    -> sim.execution -> sim.recording -> sim.app -> costaware
+    -> sim.execution -> sim.recording -> sim.validation -> sim (api) -> sim.app -> costaware
 
 Only sim.recording imports rerun, and no module imports another that imports it back (no import circle,
 within a floor either). Checked on the source (every import statement, at any depth), so a lazy import
@@ -29,9 +29,10 @@ FLOORS = {
     "planner": 5,
     "sim.execution": 6,
     "sim.recording": 7,
-    "sim": 8,  # sim.api and sim/__init__: the façade over execution and recording
-    "sim.app": 9,
-    "costaware": 10,
+    "sim.validation": 8,  # Monte Carlo validation, falsification: over execution and recording
+    "sim": 9,  # sim.api and sim/__init__: the façade over execution, recording and validation
+    "sim.app": 10,
+    "costaware": 11,
 }
 
 

@@ -31,6 +31,9 @@ def test_main_job_summary(main_job):
     _, s = main_job
     assert s["scenario"] == DEFAULT_SCENARIO and s["mode"] == "closed"
     assert s["reached_goal"] and not s["collided"]
+    # default sensing (EKF, 20 ms latency), measured over 20 sensing seeds: max error <= 0.0371 m, RMS <= 0.0103 m,
+    # |J_rel_diff| <= 2.4e-4 (ideal sensing: 0.0022 / 0.0013 m, 1.1e-4)
+    assert s["sensing"] == "ekf" and s["max_estimation_error_m"] > 0
     assert s["max_position_error_m"] <= 0.05 and s["rms_position_error_m"] <= 0.02
     assert abs(s["J_rel_diff"]) <= 0.02
 

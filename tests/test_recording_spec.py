@@ -31,7 +31,9 @@ def documented() -> dict[str, dict]:
     """{entity path: {"pattern", "archetypes", "timelines"}} from the page's entity tables (rows whose first
     cell is a path in backticks; ``<name>`` in a path stands for one path element)."""
     rows = {}
-    for line in SPEC.read_text().splitlines():
+    # a single run's recording; the ensemble recording's own entities (their section, last on the page) are
+    # checked by tests/test_validate.py on an ensemble recording
+    for line in SPEC.read_text().split("\n## The ensemble recording")[0].splitlines():
         m = re.match(r"\|\s*`(/[^`]*)`\s*\|([^|]*)\|([^|]*)\|", line)
         if m:
             path, archetypes, timelines = m.groups()

@@ -2,7 +2,7 @@
 
 For every `paper` scenario with obstacles and the default `smooth` scenario, a CE-RRT plan (fixed seed,
 one run: reproducible) and the lattice reference plan must reach the goal without collision, with
-max position error <= 0.05 m, RMS <= 0.02 m and |J_sim - J_plan| / J_plan <= 2 %. Open-loop error is
+max position error <= 0.06 m, RMS <= 0.02 m and |J_sim - J_plan| / J_plan <= 2 %. Open-loop error is
 computed and printed (run with -s to see it); its bound is generous and stated below.
 Select the quick half with `-m "not slow"` (the lattice cases are marked slow).
 """
@@ -20,7 +20,10 @@ from planner.protocol import run_until
 from sim.execution.simulate import simulate
 
 SCENARIOS = [n for n in scenario_sets()["paper"] if n.endswith("-obstacles")] + [DEFAULT_SCENARIO]
-MAX_ERR_M, RMS_ERR_M, REL_J = 0.05, 0.02, 0.02
+# With the default sensing (EKF, 20 ms latency; the tracking error against the true pose), measured over 10 sensing
+# seeds of each ce-rrt plan on paper-1..5-obstacles and smooth-1: max error <= 0.0454 m (smooth-1), RMS <= 0.0112 m,
+# dJ <= 1.5e-3; the max bound is 0.06 m (1.32x the worst seed; it was 0.05 m with the true pose, measured 1-2 cm).
+MAX_ERR_M, RMS_ERR_M, REL_J = 0.06, 0.02, 0.02
 # Open loop the robot drifts (turn rate lags every change of command); over a 60-90 s plan on these
 # maps it was measured at 1-6 m. The bound only guards against a broken feed-forward path.
 OPEN_LOOP_MAX_ERR_M = 25.0

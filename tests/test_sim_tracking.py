@@ -40,6 +40,7 @@ from sim.execution.control import (
     wheel_speeds_from_twist,
 )
 from sim.execution.execute import Perturbation, SimResult, execute, reference_rollout
+from sim.execution.sensing import Sensing
 
 # Closed-loop acceptance bounds (brief): position error max / RMS (m), relative cost error.
 MAX_ERR_M = 0.05
@@ -141,6 +142,37 @@ def test_kanayama_scalar_matches_vectorised() -> None:
         assert vs == pytest.approx(v[j]) and ws == pytest.approx(w[j])
 
 
+def test_saturated_commands_scale_the_correction_and_keep_the_feed_forward() -> None:
+    """Beyond the wheel speed limit the command is feed-forward + k (Kanayama - feed-forward), k in [0, 1]
+    the largest that brings both wheels within the limit (one at it); within the limit it is the law."""
+    from types import SimpleNamespace
+
+    from sim.execution.arena import nominal_robot_params
+    from sim.execution.control import DEFAULT_GAINS
+    from sim.execution.execute import _wheel_command
+
+    nominal = nominal_robot_params()
+    lim, r, b = nominal.wheel_speed_limit_rad_s, nominal.wheel_radius_m, nominal.track_width_m
+    rng = np.random.default_rng(11)
+    scaled = 0
+    for _ in range(500):
+        v_r, w_r = 2.0, rng.uniform(-1.56, 1.56)
+        ff = wheel_speeds_from_twist(v_r, w_r, r, b)
+        ref = SimpleNamespace(pose_rows=[[0.0, 0.0, 0.0]], v=[v_r], omega=[w_r], ff=[ff])
+        x, y, th = rng.normal(0.0, 0.3), rng.normal(0.0, 0.3), rng.normal(0.0, 0.5)
+        raw = wheel_speeds_from_twist(*kanayama_control_scalar(0.0, 0.0, 0.0, v_r, w_r, x, y, th), r, b)
+        c = _wheel_command(True, ref, 0, x, y, th, DEFAULT_GAINS, nominal)
+        if max(abs(raw[0]), abs(raw[1])) <= lim:
+            assert c == raw
+            continue
+        scaled += 1
+        k = (c[0] - ff[0]) / (raw[0] - ff[0])
+        assert 0.0 <= k <= 1.0
+        assert c[1] - ff[1] == pytest.approx(k * (raw[1] - ff[1]), abs=1e-9)
+        assert max(abs(c[0]), abs(c[1])) == pytest.approx(lim, abs=1e-9)
+    assert scaled > 50  # the draws exercise the limit
+
+
 def test_reference_rollout_is_exact_arc() -> None:
     """Rollout vs. a fine RK4 integration of the Dubins ODE."""
     rng = np.random.default_rng(0)
@@ -220,6 +252,7 @@ def _run_perturbed(p: Perturbation, name: str = "random") -> tuple[SimResult, fl
         goal=goal,
         goal_radius=GOAL_RADIUS_M,
         perturbation=p,
+        sensing=Sensing(mode="ideal"),  # the controller's response to the perturbation, not the estimator's
     )
     rel = abs(r.cost - j_plan) / j_plan
     print(f"\n{p}\n  {r.summary()} rel_cost={rel:.2e}")

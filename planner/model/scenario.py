@@ -32,6 +32,7 @@ from planner.maps.spec import CostMapSpec, MapSourceError
 from planner.model.dubins import DubinsCar
 from planner.model.objective import Objective
 from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estimates
+from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terrain_estimates
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from planner.util import sizes as size_limits
 
@@ -86,6 +87,7 @@ class Scenario:
     source: str = "<memory>"
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     limits: dict[str, float] = field(default_factory=dict)  # the [limits] table given (planner.util.sizes)
+    terrain: TerrainSpec | None = None  # the [terrain] table: elevation for the simulated robot (planner.model.terrain)
 
     @cached_property
     def costmap(self) -> CostMap:
@@ -162,6 +164,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "risk_kappa": (_NUM, 0.0),
     },
     "planner": {"name": (str, None), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
+    "terrain": {"file": (str, None), "array": (str, None), "scale": (_NUM, 1.0), "extent": (list, None)},
     "limits": {key: (_NUM, None) for key in size_limits.DEFAULT_LIMITS},
 }
 OBSTACLE_SCHEMA = {
@@ -189,6 +192,7 @@ POSITIVE = {
     "costmap.n_sites",
     "planner.deadline_s",
     "planner.runs",
+    "terrain.scale",
     *(f"limits.{k}" for k in size_limits.DEFAULT_LIMITS),
 }
 NON_NEGATIVE = {
@@ -304,6 +308,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     obj = tables["objective"]
     raw = _canonical(data, tables, spec, obstacles)
     limits = {k: v for k, v in tables["limits"].items() if v is not None}
+    terrain = _parse_terrain(src, tables["terrain"], base_dir, workspace.extent, limits) if "terrain" in data else None
+    if terrain is not None:
+        raw["terrain"] = {"file": terrain.file, **({"array": terrain.array} if terrain.array else {})}
+        raw["terrain"] |= {"scale": terrain.scale, "extent": list(terrain.extent)}
     sc = Scenario(
         name=top["name"],
         description=top["description"],
@@ -321,6 +329,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         source=src,
         raw=raw,
         limits=limits,
+        terrain=terrain,
     )
     # sizes the scenario alone implies (the data files' sizes are checked when the map is built)
     sc.check_sizes(
@@ -329,6 +338,49 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         + obstacle_estimates(len(obstacles))
     )
     return sc
+
+
+def _parse_terrain(
+    src: str, tt: dict[str, Any], base_dir: Path | None, ws_extent: tuple[float, float, float, float], limits
+) -> TerrainSpec:
+    """The [terrain] table: the elevation raster checked (file, shape, values, extent covering the workspace)."""
+    if tt["file"] is None:
+        raise ScenarioError(src, "terrain.file", "missing required key (a .npy raster or a .npz)")
+    path = Path(tt["file"])
+    if not path.is_absolute():
+        path = (base_dir or Path.cwd()) / path
+    problem = file_problem(path)
+    if problem:
+        raise ScenarioError(src, "terrain.file", f"{path}: {problem}")
+    extent = tt["extent"]
+    if extent is None:
+        extent = ws_extent
+    else:
+        if len(extent) != 4 or not all(
+            isinstance(e, _NUM) and not isinstance(e, bool) and math.isfinite(e) for e in extent
+        ):
+            raise ScenarioError(src, "terrain.extent", "expected 4 finite numbers [xmin, xmax, ymin, ymax]")
+        if not (extent[1] > extent[0] and extent[3] > extent[2]):
+            raise ScenarioError(src, "terrain.extent", f"expected xmin < xmax and ymin < ymax, got {extent}")
+        extent = tuple(float(e) for e in extent)
+        tol = 1e-9 * max(1.0, *(abs(e) for e in ws_extent))
+        if not (
+            extent[0] <= ws_extent[0] + tol
+            and extent[1] >= ws_extent[1] - tol
+            and extent[2] <= ws_extent[2] + tol
+            and extent[3] >= ws_extent[3] - tol
+        ):
+            raise ScenarioError(src, "terrain.extent", f"{list(extent)} does not cover the workspace {list(ws_extent)}")
+    spec = TerrainSpec(file=str(path.resolve()), extent=tuple(extent), scale=tt["scale"], array=tt["array"])
+    try:
+        size_limits.check(terrain_estimates(spec), limits, src)
+    except size_limits.SizeLimitError as exc:
+        raise ScenarioError.from_message(str(exc), src, exc.key) from None
+    try:
+        load_terrain(spec)
+    except TerrainError as exc:
+        raise ScenarioError(src, exc.key, str(exc)) from None
+    return spec
 
 
 def _parse_obstacles(src: str, items: Any) -> list[CircleObstacle | RectObstacle]:

@@ -21,7 +21,10 @@ reference pose, position / heading / cross-track errors, commanded and measured
 wheel speeds and an actuator-saturation flag.
 
 Modes:
-  ``"closed"``: Kanayama tracking law (sim.execution.control) on the measured chassis pose,
+  ``"closed"``: Kanayama tracking law (sim.execution.control) on the sensed chassis pose (``sensing``:
+      by default an EKF estimate, commands delayed by its latency; ``Sensing(mode="ideal")``: the true pose),
+      with latency compensation: the pose is predicted through the queued commands to the tick the command
+      takes effect and compared with that tick's reference (``_predict_through_latency``),
       converted to wheel speed commands with the NOMINAL wheel radius / track width.
   ``"open"``: wheel speed commands from the plan's (speed, u_k) only.
 
@@ -34,6 +37,23 @@ Collision: any contact between a robot geom and an obstacle / wall geom, checked
 after every control tick (i.e. on the contacts of the last physics step of each
 tick), ends the run as a failure; time, chassis position and geom names are reported.
 
+Energy: ``energy_j`` = integral over time of max(0, tau_w omega_w) summed over both wheels, tau_w the wheel
+actuator's force (N m) and omega_w its joint speed (rad/s) read from MuJoCo after every physics step (2 ms,
+rectangle rule): the mechanical work the motors deliver, braking not recovered.
+
+Stall: a slope the motors cannot climb ends the run as a failure, not a silent drift. The run stops as
+``stalled`` when, over the last ``STALL_TIME_S`` (1.0 s) of control ticks, the chassis advanced along the path
+(its true xy displacement of each tick projected on the reference's heading, summed) less than
+``STALL_PROGRESS_FRACTION`` (0.5) of what the reference advanced, while BOTH wheel motors pushed it forward
+hard: the weaker wheel's forward torque (tick-end actuator force, min of the two wheels), averaged over the
+window, at least ``STALL_TORQUE_FRACTION`` (0.3) of the torque limit. Both at once, on any ground. Up a slope
+too steep for the plan's speed both motors sit near their limit (measured, 1 s windows of the plane ramps of
+tests/test_terrain_sim.py that stall: 0.46-0.56); a run that lags, oscillates or spins after a bad start
+drives its wheels in turn or against each other (examples/short.toml's 200 noisy, offset validate trials:
+slow windows <= -0.13, any window <= 0.11) and is not a stall, whatever its error: it fails by missing the
+goal instead. ``stall_time_s`` is when the window began (the run ends ``STALL_TIME_S`` later),
+``reached_goal`` is False.
+
 Clearance: ``min_clearance_m`` = min over ticks of world.signed_distance(chassis
 centre) - robot footprint radius (so it is a lower bound on the true geometric
 clearance of the robot's collision geoms to obstacles); ``min_wall_clearance_m`` is
@@ -44,6 +64,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -68,9 +89,15 @@ from sim.execution.control import (
     wheel_speeds_from_twist,
     wrap_angle,
 )
+from sim.execution.sensing import PoseEstimator, Sensing
+from sim.execution.sensing import warm_up as warm_up_sensing
 
 RunningCost = Callable[[np.ndarray], np.ndarray]
 
+
+STALL_TIME_S = 1.0  # s: the stall rule's window (module docstring)
+STALL_PROGRESS_FRACTION = 0.5  # along-path advance over the window below this fraction of the reference's ...
+STALL_TORQUE_FRACTION = 0.3  # ... while the weaker wheel's mean forward torque is at least this fraction of the limit
 
 MIN_FRICTION_SCALE = 0.01  # the wheels slip but MuJoCo stays stable; far lower is unstable (docs/design/execution.md)
 
@@ -173,16 +200,29 @@ class SimResult:
     min_clearance_m: float = math.inf
     min_wall_clearance_m: float = math.inf
     saturation_fraction: float = 0.0
+    energy_j: float = 0.0  # mechanical energy the wheel motors delivered (J, module docstring)
+    stalled: bool = False  # the run stopped on a stall (module docstring)
+    stall_time_s: float | None = None  # when the stall window began (s)
     plan_cost: float | None = None  # J of the executed plan (cost units), when the caller knows it
+    sensing: str = "ideal"  # Sensing.mode of the run
+    est_pose: np.ndarray | None = field(default=None, repr=False)  # (N, 3) the pose the controller read
+    est_cov: np.ndarray | None = field(default=None, repr=False)  # (N, 3, 3) EKF pose covariance (None: ideal)
+    estimation_error_m: np.ndarray | None = field(default=None, repr=False)  # (N,) |est xy - true xy|
+    max_estimation_error_m: float = 0.0
+    rms_estimation_error_m: float = 0.0
+    fixes_used: int = 0
+    fixes_lost: int = 0
 
     def summary(self) -> str:
         """One-line human-readable summary."""
         col = f" COLLISION t={self.collision.time_s:.2f}s with {self.collision.geom_name}" if self.collision else ""
+        col += f" STALL t={self.stall_time_s:.2f}s" if self.stalled else ""
         return (
             f"{self.mode}: goal={self.reached_goal} err max/rms/final="
             f"{self.max_position_error_m:.4f}/{self.rms_position_error_m:.4f}/"
             f"{self.final_position_error_m:.4f} m heading max={self.max_heading_error_rad:.4f} rad "
-            f"clear={self.min_clearance_m:.3f} m J={self.cost:.3f} sim={self.sim_time_s:.2f}s "
+            f"est err max/rms={self.max_estimation_error_m:.4f}/{self.rms_estimation_error_m:.4f} m ({self.sensing}) "
+            f"clear={self.min_clearance_m:.3f} m J={self.cost:.3f} E={self.energy_j:.2f}J sim={self.sim_time_s:.2f}s "
             f"wall={self.wall_time_s:.3f}s RTF={self.real_time_factor:.0f}x "
             f"sat={self.saturation_fraction:.3f}{col}"
         )
@@ -300,15 +340,17 @@ class _Robot:
     obstacle_mask: np.ndarray  # (ngeom,) True for obstacle and wall geoms
     substeps: int  # physics steps per control tick
     tick_s: float  # control period (s)
+    energy_j: float = 0.0  # wheel motors' positive mechanical work so far (J)
 
 
-def _set_up_robot(world: Any, pert: Perturbation, control_rate_hz: float) -> _Robot:
+def _set_up_robot(world: Any, pert: Perturbation, control_rate_hz: float, terrain: Any = None) -> _Robot:
     """Assemble and compile the arena with the (perturbed) robot; find the handles the loop needs."""
     spec = arena_spec(
         world,
         floor_friction_scale=pert.floor_friction_scale,
         wheel_radius_scale=1.0 + pert.wheel_radius_mismatch,
         payload_kg=pert.payload_kg,
+        terrain=terrain,
     )
     model = spec.compile()
     dt = float(model.opt.timestep)
@@ -365,14 +407,29 @@ class _Reference:
         )
 
 
-def _place_at_start(robot: _Robot, start: Sequence[float], speed: float, u0: float, pert: Perturbation) -> None:
-    """Put the chassis on the (offset) start pose, already moving with the plan's v and u_0, wheels rolling."""
+def _place_at_start(
+    robot: _Robot, start: Sequence[float], speed: float, u0: float, pert: Perturbation, terrain: Any = None
+) -> None:
+    """Put the chassis on the (offset) start pose, already moving with the plan's v and u_0, wheels rolling;
+    on a terrain, tilted to the ground's normal and at the wheel radius above the ground along it."""
     data, qa, va = robot.data, robot.qpos_adr, robot.qvel_adr
     x0 = float(start[0]) + pert.offset_x_m
     y0 = float(start[1]) + pert.offset_y_m
     th0 = float(start[2]) + pert.offset_theta_rad
-    data.qpos[qa : qa + 7] = [x0, y0, robot.nominal.wheel_radius_m, math.cos(th0 / 2), 0.0, 0.0, math.sin(th0 / 2)]
-    data.qvel[va : va + 6] = [speed * math.cos(th0), speed * math.sin(th0), 0.0, 0.0, 0.0, u0]
+    if terrain is None:
+        data.qpos[qa : qa + 7] = [x0, y0, robot.nominal.wheel_radius_m, math.cos(th0 / 2), 0.0, 0.0, math.sin(th0 / 2)]
+        data.qvel[va : va + 6] = [speed * math.cos(th0), speed * math.sin(th0), 0.0, 0.0, 0.0, u0]
+    else:
+        gx, gy = terrain.gradient(x0, y0)
+        normal = np.array([-gx, -gy, 1.0]) / math.sqrt(gx * gx + gy * gy + 1.0)
+        ahead = np.array([math.cos(th0), math.sin(th0), 0.0])
+        ahead -= (ahead @ normal) * normal
+        ahead /= np.linalg.norm(ahead)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.column_stack([ahead, np.cross(normal, ahead), normal]).ravel())
+        centre = np.array([x0, y0, terrain.height(x0, y0)]) + robot.true_params.wheel_radius_m * normal
+        data.qpos[qa : qa + 7] = [*centre.tolist(), *quat.tolist()]
+        data.qvel[va : va + 6] = [*(speed * ahead).tolist(), 0.0, 0.0, u0]
     wheels = wheel_speeds_from_twist(speed, u0, robot.true_params.wheel_radius_m, robot.true_params.track_width_m)
     for dof, act, w in zip(robot.wheel_dofs, robot.actuators, wheels, strict=True):
         data.qvel[dof] = w
@@ -407,27 +464,92 @@ def _first_collision(robot: _Robot, time_s: float, x: float, y: float) -> Collis
     )
 
 
+def _stall_sums(robot: _Robot, ref: _Reference, i: int, x: float, y: float, prev: np.ndarray, sums: list) -> None:
+    """Append tick i's running sums of the stall rule (module docstring) to ``sums`` = [along, ref, drive]: the
+    chassis' advance along the reference heading (m), the reference's advance (m), the weaker wheel's forward
+    torque as a fraction of the limit."""
+    along, ref_adv, drive = sums
+    rth = ref.pose_rows[i][2]
+    along.append(along[-1] + (x - float(prev[0])) * math.cos(rth) + (y - float(prev[1])) * math.sin(rth))
+    ref_adv.append(ref_adv[-1] + ref.v[i - 1] * robot.tick_s)
+    force, (a_l, a_r) = robot.data.actuator_force, robot.actuators
+    drive.append(drive[-1] + min(force[a_l], force[a_r]) / robot.true_params.torque_limit_nm)
+
+
+def _stalled(sums: list, i: int, window: int) -> bool:
+    """Whether the window of ticks (i - window, i] is a stall: little progress while both wheels push hard."""
+    along, ref_adv, drive = sums
+    j = i - window
+    slow = along[i] - along[j] < STALL_PROGRESS_FRACTION * (ref_adv[i] - ref_adv[j])
+    return slow and drive[i] - drive[j] >= STALL_TORQUE_FRACTION * window
+
+
 def _wheel_command(
     closed: bool, ref: _Reference, i: int, x: float, y: float, th: float, gains: KanayamaGains, nominal: RobotParams
 ) -> tuple[float, float]:
-    """Wheel speed commands (rad/s) for tick i: the Kanayama law on the measured pose, or the feed-forward."""
+    """Wheel speed commands (rad/s) for tick i: the Kanayama law on the measured pose, or the feed-forward.
+
+    A closed-loop command beyond the wheel speed limit keeps the feed-forward (the plan's own wheel speeds,
+    within the limit for a drivable plan) and scales the feedback correction by the largest factor in
+    [0, 1] that brings both wheels to the limit. Why: clipping each wheel alone (what the actuator does)
+    turns the correction into a different one, and from a large error the clipped loop winds up into a
+    growing heading oscillation and loses the path; scaling the whole command keeps its curvature but slows
+    the robot, which then lags (measured: docs/design/saturation.md)."""
     if not closed:
         return ref.ff[i]
     rx, ry, rth = ref.pose_rows[i]
     v_c, w_c = kanayama_control_scalar(rx, ry, rth, ref.v[i], ref.omega[i], x, y, th, gains)
     half = 0.5 * nominal.track_width_m * w_c
-    return (v_c - half) / nominal.wheel_radius_m, (v_c + half) / nominal.wheel_radius_m
+    c_l, c_r = (v_c - half) / nominal.wheel_radius_m, (v_c + half) / nominal.wheel_radius_m
+    lim = nominal.wheel_speed_limit_rad_s
+    if abs(c_l) <= lim and abs(c_r) <= lim:
+        return c_l, c_r
+    f_l, f_r = ref.ff[i]
+    k = 1.0
+    for c, f in ((c_l, f_l), (c_r, f_r)):
+        if abs(c) > lim and c != f:  # f + k (c - f) reaches the limit on c's side
+            k = min(k, max(0.0, (math.copysign(lim, c) - f) / (c - f)))
+    return f_l + k * (c_l - f_l), f_r + k * (c_r - f_r)
+
+
+def _predict_through_latency(
+    x: float, y: float, th: float, queued: Sequence[tuple[float, float]], nominal: RobotParams, tick_s: float
+) -> tuple[float, float, float]:
+    """The pose (x m, y m, theta rad) at the tick the command computed now takes effect: the sensed pose
+    propagated with the nominal unicycle model through the wheel commands still queued in the latency FIFO
+    (oldest first, each held one control tick, clipped to the wheel speed limit as the actuator clips them).
+
+    Why: with a latency of L ticks the command computed from the pose of tick i acts from tick i + L, when
+    the robot has moved on by the queued commands; a tracking law fed the old pose reacts L ticks late, which
+    with the stiff Kanayama gains and wheel saturation throws a large initial error into a growing limit cycle.
+    Predicting over the known queue (a Smith predictor) removes the delay from the loop up to the model error
+    (actuator lag, slip, noise); the caller compares this pose with the reference of tick i + L."""
+    r, b, lim = nominal.wheel_radius_m, nominal.track_width_m, nominal.wheel_speed_limit_rad_s
+    for c_l, c_r in queued:
+        c_l, c_r = min(max(c_l, -lim), lim), min(max(c_r, -lim), lim)
+        ds = 0.5 * r * (c_l + c_r) * tick_s
+        dth = r * (c_r - c_l) / b * tick_s
+        x += ds * math.cos(th + 0.5 * dth)  # midpoint rule: error O(dth^2 ds), < 1e-5 m per tick here
+        y += ds * math.sin(th + 0.5 * dth)
+        th += dth
+    return x, y, th
 
 
 def _step_with(robot: _Robot, c_l: float, c_r: float) -> bool:
-    """Apply the wheel commands for one control tick; True if the actuators saturated (speed or torque)."""
+    """Apply the wheel commands for one control tick; True if the actuators saturated (a command at or beyond
+    the speed limit, or the torque limit)."""
     ctrl, force = robot.data.ctrl, robot.data.actuator_force
     a_l, a_r = robot.actuators
     ctrl[a_l], ctrl[a_r] = c_l, c_r
-    mujoco.mj_step(robot.model, robot.data, robot.substeps)
+    model, data, dt = robot.model, robot.data, float(robot.model.opt.timestep)
+    d_l, d_r = robot.wheel_dofs
+    qvel = data.qvel
+    for _ in range(robot.substeps):  # one step at a time (the same states as mj_step(..., nstep)): the energy
+        mujoco.mj_step(model, data)
+        robot.energy_j += dt * (max(0.0, force[a_l] * qvel[d_l]) + max(0.0, force[a_r] * qvel[d_r]))
     lim = robot.true_params.wheel_speed_limit_rad_s
     force_lim = 0.999 * robot.true_params.torque_limit_nm
-    return abs(c_l) > lim or abs(c_r) > lim or abs(force[a_l]) >= force_lim or abs(force[a_r]) >= force_lim
+    return abs(c_l) >= lim or abs(c_r) >= lim or abs(force[a_l]) >= force_lim or abs(force[a_r]) >= force_lim
 
 
 def execute(
@@ -445,6 +567,8 @@ def execute(
     settle_s: float = 2.0,
     perturbation: Perturbation | None = None,
     gains: KanayamaGains = DEFAULT_GAINS,
+    terrain: Any = None,
+    sensing: Sensing | None = None,
 ) -> SimResult:
     """Run a plan on the MuJoCo robot and accumulate its cost (see module docstring).
 
@@ -461,7 +585,13 @@ def execute(
         settle_s: simulated time allowed after the plan's end (s).
         perturbation: optional model / initial-state deviations.
         gains: Kanayama gains (closed loop only).
+        terrain: None (flat floor) or a planner.model.terrain.Terrain: the ground is its heightfield and the
+            robot starts on it (sim.execution.arena).
+        sensing: how the controller knows the pose (sim.execution.sensing); None -> Sensing() (an EKF on
+            encoders, gyro and RTK fixes, with latency); Sensing(mode="ideal") reads the true pose.
     """
+    if sensing is None or not sensing.ideal:
+        warm_up_sensing()  # compile or load the EKF's compiled functions before the clock starts (once)
     wall0 = time.perf_counter()
     if mode not in ("closed", "open"):
         raise ValueError(f"mode must be 'closed' or 'open', got {mode!r}")
@@ -469,14 +599,19 @@ def execute(
     u_plan = np.asarray(controls, dtype=float).ravel()
 
     # set up
-    robot = _set_up_robot(world, pert, control_rate_hz)
+    robot = _set_up_robot(world, pert, control_rate_hz, terrain)
     ref = _Reference.at_ticks(start, u_plan, ts, speed, robot, settle_s)
-    _place_at_start(robot, start, speed, float(u_plan[0]) if u_plan.size else 0.0, pert)
+    _place_at_start(robot, start, speed, float(u_plan[0]) if u_plan.size else 0.0, pert, terrain)
     n_ticks = ref.times.size - 1
     noise = None
     if pert.actuator_noise_rad_s > 0.0:
         rng = pert.rng if pert.rng is not None else np.random.default_rng(0)
         noise = (rng.standard_normal((n_ticks + 1, 2)) * pert.actuator_noise_rad_s).tolist()
+
+    sense = sensing if sensing is not None else Sensing()
+    estimator = None if sense.ideal else PoseEstimator(sense, robot.model, robot.data, robot.nominal, robot.tick_s)
+    est = None if estimator is None else np.zeros((n_ticks + 1, 3))
+    delayed = deque(ref.ff[: min(sense.latency_ticks(robot.tick_s), n_ticks + 1)]) if mode == "closed" else None
 
     pose = np.zeros((n_ticks + 1, 3))
     cmd = np.zeros((n_ticks + 1, 2))
@@ -486,11 +621,16 @@ def execute(
     closed = mode == "closed"
     reached = False
     collision: CollisionEvent | None = None
+    stall_time = None  # the stall window's start (s)
+    window = max(1, round(STALL_TIME_S / robot.tick_s))  # control ticks in the stall window
+    sums: list = [[0.0], [0.0], [0.0]]  # the stall rule's running sums (_stall_sums)
     last = n_ticks
     for i in range(n_ticks + 1):
         # measure
         x, y, th, meas[i, 0], meas[i, 1] = _measure(robot)
         pose[i] = x, y, th
+        if estimator is not None:  # the controller reads the estimate; the errors below stay on the truth
+            est[i] = ex, ey, eth = estimator.step(i, x, y, th)
         # stop: a collision in the last tick, the goal disk, or the end of the plan plus settling
         if i > 0:
             collision = _first_collision(robot, i * robot.tick_s, x, y)
@@ -500,10 +640,23 @@ def execute(
         if (x - gx) ** 2 + (y - gy) ** 2 <= gr2:
             reached, last = True, i
             break
+        if i > 0:
+            _stall_sums(robot, ref, i, x, y, pose[i - 1], sums)
+            if i >= window and _stalled(sums, i, window):
+                stall_time, last = (i - window) * robot.tick_s, i
+                break
         if i == n_ticks:
             break
         # step with control
-        c_l, c_r = _wheel_command(closed, ref, i, x, y, th, gains, robot.nominal)
+        cx, cy, cth = (x, y, th) if estimator is None else (ex, ey, eth)  # the pose the controller reads
+        j = i
+        if delayed:  # latency compensation: the pose and the reference at the tick this command takes effect
+            cx, cy, cth = _predict_through_latency(cx, cy, cth, delayed, robot.nominal, robot.tick_s)
+            j = min(i + len(delayed), n_ticks)
+        c_l, c_r = _wheel_command(closed, ref, j, cx, cy, cth, gains, robot.nominal)
+        if delayed:  # latency: apply the command computed latency_ticks ago (the feed-forward before that)
+            delayed.append((c_l, c_r))
+            c_l, c_r = delayed.popleft()
         if noise is not None:
             c_l += noise[i][0]
             c_r += noise[i][1]
@@ -511,7 +664,7 @@ def execute(
         sat[i] = _step_with(robot, c_l, c_r)
 
     n = last + 1
-    return _result(
+    run = _result(
         world,
         running_cost,
         mode,
@@ -528,7 +681,28 @@ def execute(
         u_plan.size * ts,
         control_rate_hz,
         wall0,
+        stall_time_s=stall_time,
     )
+    return _with_estimate(run, sense, estimator, None if est is None else est[:n])
+
+
+def _with_estimate(
+    run: SimResult, sense: Sensing, estimator: PoseEstimator | None, est: np.ndarray | None
+) -> SimResult:
+    """The run with the pose the controller read and its error against the truth (0 in ideal mode)."""
+    run.sensing = sense.mode
+    if estimator is None:
+        run.est_pose = run.pose.copy()
+        run.estimation_error_m = np.zeros(len(run.pose))
+        return run
+    run.est_pose = est
+    run.est_cov = np.asarray(estimator.cov[: len(est)])
+    err = np.hypot(est[:, 0] - run.pose[:, 0], est[:, 1] - run.pose[:, 1])
+    run.estimation_error_m = err
+    run.max_estimation_error_m = float(err.max())
+    run.rms_estimation_error_m = float(np.sqrt(np.mean(err**2)))
+    run.fixes_used, run.fixes_lost = estimator.fixes_used, estimator.fixes_lost
+    return run
 
 
 def _result(
@@ -548,6 +722,7 @@ def _result(
     plan_duration: float,
     control_rate_hz: float,
     wall0: float,
+    stall_time_s: float | None = None,
 ) -> SimResult:
     """Errors, J_sim and clearances from the per-tick log of the first len(pose) ticks."""
     n = len(pose)
@@ -592,4 +767,7 @@ def _result(
         min_clearance_m=float(sd.min() - footprint) if sd.size else math.inf,
         min_wall_clearance_m=float(wall_d.min() - footprint),
         saturation_fraction=float(sat[:-1].mean()) if n > 1 else 0.0,
+        energy_j=robot.energy_j,
+        stalled=stall_time_s is not None,
+        stall_time_s=stall_time_s,
     )

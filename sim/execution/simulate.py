@@ -13,8 +13,10 @@ import numpy as np
 
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
+from planner.model.terrain import load_terrain
 from planner.protocol import ProtocolResult
 from sim.execution.execute import Perturbation, SimResult, execute
+from sim.execution.sensing import Sensing
 
 __all__ = ["simulate", "sim_summary"]
 
@@ -27,12 +29,15 @@ def simulate(
     *,
     settle_s: float = 2.0,
     control_rate_hz: float = 100.0,
+    sensing: Sensing | None = None,
 ) -> SimResult:
     """Execute a plan from the scenario's start on the MuJoCo robot and return the run, tick by tick.
 
     plan: a :class:`~planner.planners.base.PlanResult`, a :class:`~planner.protocol.ProtocolResult` (its
         best run) or the controls themselves (rad/s at the scenario's t_s).
     mode: "closed" (Kanayama tracking, default) or "open" (feed-forward wheel speeds only).
+    sensing: what the controller knows of the pose; None -> ``Sensing()`` (EKF on encoders, gyro and RTK fixes,
+        20 ms latency); ``Sensing(mode="ideal")`` reads the true pose. The errors are always against the truth.
 
     Cost is accumulated with the scenario's own running cost (alpha + C_map + w_Phi Phi) along the simulated
     chassis position: ``result.cost`` is J_sim and ``result.plan_cost`` the plan's own J (when the plan
@@ -62,6 +67,8 @@ def simulate(
         control_rate_hz=control_rate_hz,
         settle_s=settle_s,
         perturbation=perturbation,
+        sensing=sensing,
+        terrain=load_terrain(scenario.terrain) if scenario.terrain is not None else None,
     )
     return dataclasses.replace(run, plan_cost=plan_cost) if plan_cost is not None else run
 
@@ -82,6 +89,9 @@ def sim_summary(
         "mode": sim.mode,
         "reached_goal": sim.reached_goal,
         "collided": sim.collided,
+        "stalled": sim.stalled,
+        "stall_time_s": sim.stall_time_s,
+        "energy_j": sim.energy_j,
         "J_plan": plan_cost,
         "J_sim": sim.cost,
         "J_rel_diff": rel,
@@ -90,6 +100,9 @@ def sim_summary(
         "final_position_error_m": sim.final_position_error_m,
         "max_heading_error_rad": sim.max_heading_error_rad,
         "max_cross_track_error_m": sim.max_cross_track_error_m,
+        "sensing": sim.sensing,
+        "max_estimation_error_m": sim.max_estimation_error_m,
+        "rms_estimation_error_m": sim.rms_estimation_error_m,
         "min_clearance_m": _finite(sim.min_clearance_m),
         "min_wall_clearance_m": _finite(sim.min_wall_clearance_m),
         "saturation_fraction": sim.saturation_fraction,
@@ -99,6 +112,9 @@ def sim_summary(
         "real_time_factor": sim.real_time_factor,
         "control_rate_hz": sim.control_rate_hz,
     }
+    if sim.stalled:
+        k = min(int(round(sim.stall_time_s * sim.control_rate_hz)), len(sim.pose) - 1)
+        out["stall_position_m"] = [float(sim.pose[k, 0]), float(sim.pose[k, 1])]
     if sim.collision is not None:
         c = sim.collision
         out["collision"] = {

@@ -86,8 +86,8 @@ def blueprint(
     # long titles get the full width.
     sim_plots = rrb.Vertical(
         _plot(
-            "Tracking error (m): position (orange), cross-track (blue)",
-            ["/sim/tracking/position_error_m", "/sim/tracking/cross_track_error_m"],
+            "Tracking error (m): position (orange), cross-track (blue); estimation error (green)",
+            ["/sim/tracking/position_error_m", "/sim/tracking/cross_track_error_m", "/sim/tracking/estimation_error_m"],
             sim_end_s,
             None,
         ),

@@ -32,6 +32,7 @@ COLORS: dict[str, tuple[int, ...]] = {
     "trail": (255, 135, 0),
     "robot": (235, 0, 255),
     "sim_reference": (255, 255, 255),
+    "sim_estimate": (0, 255, 120),
     "axes": (200, 200, 200),
     "start_label": (150, 190, 255),
     "goal_label": (255, 150, 150),
@@ -52,6 +53,7 @@ LEGEND = {
     "sim_path": ("black, thin", "whole executed path (sim_time)"),
     "robot": ("magenta", "robot marker and heading arrow (its true footprint: white circle)"),
     "sim_reference": ("white arrow", "reference pose the controller tracks"),
+    "sim_estimate": ("green arrow", "estimated pose the controller reads (EKF; on the robot when ideal)"),
 }
 
 # Sizes in UI points (a point is a pixel at 100 % scale): lines are given by their half width.
@@ -73,6 +75,7 @@ UI = {
     "robot": 5.0,
     "robot_arrow": 1.4,
     "sim_reference": 0.8,
+    "sim_estimate": 0.8,
     "tick": 0.7,
 }
 
@@ -81,6 +84,7 @@ SERIES = {
     "/sim/tracking/position_error_m": ("position error (m)", (255, 140, 0)),
     "/sim/tracking/cross_track_error_m": ("cross-track error (m)", (80, 170, 255)),
     "/sim/tracking/heading_error_rad": ("heading error (rad)", (230, 90, 230)),
+    "/sim/tracking/estimation_error_m": ("estimation error (m)", (0, 220, 110)),
     "/sim/cost/running": ("running cost C (cost/s)", (120, 220, 120)),
     "/sim/cost/J_sim": ("J_sim (simulated)", (255, 140, 0)),
     "/sim/cost/J_plan": ("J_plan (reference)", (230, 230, 230)),

@@ -301,9 +301,26 @@ def log_sim(
             translation=np.column_stack([ref[:, 0], ref[:, 1], np.zeros(len(t))]), quaternion=yaw_quat(ref[:, 2])
         ),
     )
+    est = np.asarray(sim.est_pose if sim.est_pose is not None else pose, dtype=float)
+    rec.send_columns(
+        "/world/sim/estimate",
+        indexes=idx,
+        columns=rr.Transform3D.columns(
+            translation=np.column_stack([est[:, 0], est[:, 1], np.zeros(len(t))]), quaternion=yaw_quat(est[:, 2])
+        ),
+    )
     t0 = float(t[0]) if len(t) else 0.0
     rec.set_time("sim_time", duration=t0)
     log_robot(rec, lay)
+    rec.log(
+        "/world/sim/estimate",
+        rr.Arrows3D(
+            origins=[[0, 0, Z["marker"]]],
+            vectors=[[0.6 * lay.arrow_length, 0, 0]],
+            colors=[COLORS["sim_estimate"]],
+            radii=ui("sim_estimate"),
+        ),
+    )
     rec.log(
         "/world/sim/reference",
         rr.Arrows3D(
@@ -326,6 +343,8 @@ def log_sim(
     _scalars(rec, "/sim/tracking/position_error_m", idx, pos)
     _scalars(rec, "/sim/tracking/heading_error_rad", idx, head)
     _scalars(rec, "/sim/tracking/cross_track_error_m", idx, cte)
+    est_err = sim.estimation_error_m if sim.estimation_error_m is not None else np.zeros(len(t))
+    _scalars(rec, "/sim/tracking/estimation_error_m", idx, np.asarray(est_err, dtype=float))
     ranges["heading"] = _axis_range(head, symmetric=True)  # 0 in the middle
     cmd = np.asarray(sim.wheel_cmd_rad_s, dtype=float)
     meas = np.asarray(sim.wheel_meas_rad_s, dtype=float)

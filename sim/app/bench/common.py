@@ -1,5 +1,6 @@
 """What the benchmark runners share: a pool of spawned worker processes, a loop that keeps a bounded number
-of tasks in flight on it and hands each back as it finishes, and a one-line progress bar.
+of tasks in flight on it and hands each back as it finishes (both in :mod:`sim.execution.pool`, where the
+validation floor uses them too), and a one-line progress bar.
 
 Keeping only as many tasks in flight as there are workers means an interrupt loses at most those, and a
 task starts only when a worker is free to time it.
@@ -7,48 +8,12 @@ task starts only when a worker is free to time it.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from contextlib import contextmanager
-from itertools import islice
-from typing import TypeVar
+
+from sim.execution.pool import as_finished, process_pool
 
 __all__ = ["Progress", "as_finished", "process_pool"]
-
-T = TypeVar("T")
-R = TypeVar("R")
-
-
-@contextmanager
-def process_pool(workers: int, initializer: Callable[[], None] | None = None) -> Iterator[ProcessPoolExecutor]:
-    """A pool of ``workers`` spawned processes (nothing inherited but the environment), shut down however the
-    block is left: work not yet started is cancelled, work running is waited for."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=initializer)
-    try:
-        yield pool
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def as_finished(submit: Callable[[T], Future[R]], jobs: Iterable[T], limit: int) -> Iterator[tuple[T, Future[R]]]:
-    """Submit ``jobs`` in order with ``submit``, at most ``limit`` at a time, and yield ``(job, future)`` for
-    each as it finishes; ``future.result()`` returns what the task returned or raises what it raised."""
-    it = iter(jobs)
-    pending: dict[Future[R], T] = {}
-
-    def fill() -> None:
-        for job in islice(it, max(limit - len(pending), 0)):
-            pending[submit(job)] = job
-
-    fill()
-    while pending:
-        done, _ = wait(pending, return_when=FIRST_COMPLETED)
-        for fut in done:
-            yield pending.pop(fut), fut
-        fill()
 
 
 class Progress:

@@ -11,13 +11,13 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate
+from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate, validate
 from sim.app.cli.args import Parser
 from sim.app.cli.errors import EXIT_USAGE, NoPlanError, UsageError
 
 __all__ = ["build_parser", "main"]
 
-GROUPS = (scenario, plan, simulate, cache, logs, reference, bench)  # in the order ``--help`` lists them
+GROUPS = (scenario, plan, simulate, validate, cache, logs, reference, bench)  # in the order ``--help`` lists them
 
 
 class Terminated(KeyboardInterrupt):

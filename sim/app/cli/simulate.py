@@ -38,6 +38,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="perturbation: offset_x_m, offset_y_m, offset_theta_rad, wheel_radius_mismatch, "
         "floor_friction_scale, actuator_noise_rad_s, payload_kg",
     )
+    a.add_argument(
+        "--sensing",
+        choices=("ekf", "ideal"),
+        help="how the controller knows the pose: ekf (default: encoders, gyro, RTK fixes, 20 ms latency) or ideal "
+        "(the true pose)",
+    )
+    a.add_argument(
+        "--sense",
+        action="append",
+        metavar="KEY=VALUE",
+        help="sensing parameter (sim.execution.sensing.Sensing): encoder_cpr, encoder_noise_counts, gyro_noise_rad_s, "
+        "gyro_bias_rad_s, fix_rate_hz, fix_noise_m, fix_dropout, latency_s, initial_position_std_m, "
+        "initial_heading_std_rad, seed",
+    )
     a.add_argument("--json", action="store_true", help="print the summary as JSON")
     a.add_argument("--rrd", help="recording path (with --all: the folder for the recordings)")
     a.add_argument("--no-rrd", action="store_true", help="do not write a recording")
@@ -81,6 +95,26 @@ def _perturbation(items: list[str] | None, seed: int):
         return Perturbation(**{k: float(v) for k, v in values.items()}, rng=np.random.default_rng(seed))
     except ValueError as exc:
         raise UsageError(f"--perturb {exc}") from None
+
+
+def _sensing(mode: str | None, items: list[str] | None, seed: int):
+    """The Sensing of --sensing and --sense KEY=VALUE (seed: the plan's, unless --sense seed=N)."""
+    import dataclasses
+
+    from sim.execution.sensing import Sensing
+
+    values = assignments(items, "--sense")
+    fields = {f.name for f in dataclasses.fields(Sensing) if f.name != "mode"}
+    for key, value in values.items():
+        if key not in fields:
+            raise UsageError(f"--sense: unknown sensing parameter {key!r} (known: {', '.join(sorted(fields))})")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise UsageError(f"--sense {key}: expected a number, got {value!r}")
+    values.setdefault("seed", seed)
+    try:
+        return Sensing(mode=mode or "ekf", **values)
+    except ValueError as exc:
+        raise UsageError(f"--sense {exc}") from None
 
 
 def _check_robot_fits(sc, perturbation) -> None:
@@ -153,6 +187,7 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
     seed_for_noise = seed or 0
     perturbation = _perturbation(args.perturb, seed_for_noise)  # checked before planning
     _check_robot_fits(sc, perturbation)
+    sensing = _sensing(args.sensing, args.sense, seed_for_noise)
     if setup is not None:
         proto = setup.run()
         best = proto.best
@@ -160,7 +195,9 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
             raise NoPlanError(
                 f"{sc.name}: {name} found no successful run in {proto.totals['runs']} runs; nothing to simulate"
             )
-    sim = simulate(sc, best.controls, mode="open" if args.open_loop else "closed", perturbation=perturbation)
+    sim = simulate(
+        sc, best.controls, mode="open" if args.open_loop else "closed", perturbation=perturbation, sensing=sensing
+    )
     summary = sim_summary(sc, name, seed, best.cost, sim)
     if not args.no_rrd:
         from sim.recording.record import default_recording_path
@@ -198,7 +235,7 @@ def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
 def _sim_table(rows: list[dict[str, Any]]) -> str:
     head = (
         f"{'scenario':<20} {'planner':<22} {'goal':>4} {'coll':>4} {'J_plan':>9} {'J_sim':>9} {'dJ %':>6} "
-        f"{'max err m':>9} {'rms m':>7} {'RTF':>5}"
+        f"{'max err m':>9} {'rms m':>7} {'est max m':>9} {'E J':>8} {'RTF':>5}"
     )
     lines = [head]
     for r in rows:
@@ -210,7 +247,8 @@ def _sim_table(rows: list[dict[str, Any]]) -> str:
             f"{r['scenario']:<20} {r['planner']:<22} {'yes' if r['reached_goal'] else 'NO':>4} "
             f"{'YES' if r['collided'] else 'no':>4} {r['J_plan']:>9.3f} {r['J_sim']:>9.3f} {dj:>6.2f} "
             f"{r['max_position_error_m']:>9.4f} {r['rms_position_error_m']:>7.4f} "
-            f"{r['real_time_factor']:>5.0f}"
+            f"{r.get('max_estimation_error_m', float('nan')):>9.4f} "
+            f"{r.get('energy_j', float('nan')):>8.1f} {r['real_time_factor']:>5.0f}"
         )
     return "\n".join(lines)
 
@@ -255,6 +293,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
                 f"collision  t = {c['time_s']:.2f} s at ({c['position_m'][0]:.2f}, {c['position_m'][1]:.2f}) m "
                 f"with {c['geom']}"
             )
+        if r.get("stalled"):
+            x, y = r.get("stall_position_m") or (float("nan"), float("nan"))
+            print(f"stall      t = {r['stall_time_s']:.2f} s at ({x:.2f}, {y:.2f}) m: too steep to climb")
         if "recording" in r:
             print(f"recording  {r['recording']}")
     ok = all("error" not in r and r["reached_goal"] and not r["collided"] for r in rows)
