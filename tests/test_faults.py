@@ -431,3 +431,81 @@ def test_written_files_get_the_umask(plan_file, tmp_path):
         os.umask(old)
     for name in ("p.json", "s.npz", "a.xml"):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o640, name
+
+
+# ------------------------------------------------------------------------------------------- processes, files
+# Each test below provokes one fault as it happens on a user's machine (a full disk through a file-size limit,
+# a killed parent, a second command on one folder, a torn or damaged file, a silent cluster, an early Ctrl-C)
+# and checks the command's answer: one line, nothing half-written, nothing left running, and a resume that
+# completes. Names introduced by these fixes are imported inside the tests.
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pythonpath(*first: str | Path, **extra: str) -> dict[str, str]:
+    """The environment of a child Python that imports this tree (and ``first`` before it), plus ``extra``."""
+    parts = [str(p) for p in first] + [str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    return _env(PYTHONPATH=os.pathsep.join(parts), **extra)
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie left to a PID 1 that does not reap is not running)."""
+    stat = Path(f"/proc/{pid}/stat")
+    if stat.parent.parent.is_dir() and Path("/proc/self").exists():
+        try:
+            return stat.read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+        except (OSError, IndexError):
+            return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+_PARENT = """
+import os, signal, sys, time
+from planner.util.interruptible import call_interruptibly
+from sim.execution.pool import process_pool
+
+def compute():
+    with open(sys.argv[1], "w") as fh:
+        fh.write(str(os.getpid()))
+    time.sleep(600)
+
+with process_pool(1) as pool:
+    quiet = pool.submit(signal.getsignal, signal.SIGINT).result() == signal.SIG_DFL
+    print(pool.submit(os.getpid).result(), quiet, flush=True)
+    pool.submit(time.sleep, 600)
+    call_interruptibly(compute)
+"""
+
+
+def test_children_die_with_a_killed_parent(tmp_path):
+    """A pool's worker and an interruptible computation's fork end when their parent is killed with SIGKILL
+    (which runs no cleanup): they used to compute on under PID 1, with hundreds of MB each. A worker takes
+    Ctrl-C's default action (it ends silently; its parent reports the interrupt in one line)."""
+    pid_file = tmp_path / "fork.pid"
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _PARENT, str(pid_file)], stdout=subprocess.PIPE, text=True, env=_pythonpath()
+    )
+    try:
+        pid, quiet = parent.stdout.readline().split()
+        worker = int(pid)
+        assert quiet == "True"  # no KeyboardInterrupt traceback from a worker
+        for _ in range(600):
+            if pid_file.is_file() and pid_file.read_text():
+                break
+            time.sleep(0.1)
+        forked = int(pid_file.read_text())
+        assert _alive(worker) and _alive(forked)
+    finally:
+        parent.kill()
+        parent.wait()
+    for _ in range(600):
+        if not (_alive(worker) or _alive(forked)):
+            break
+        time.sleep(0.1)
+    left = [pid for pid in (worker, forked) if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, "children outlived their parent"

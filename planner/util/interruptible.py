@@ -6,7 +6,7 @@ factorisations through scipy: a watchdog thread does not run for their whole dur
 run by :func:`call_interruptibly` in a forked child process: the parent waits in a read of a pipe, which a
 signal interrupts, so a KeyboardInterrupt reaches it at once; it then kills the child and re-raises. The
 child only computes and sends its result back (pickled); it writes no files, so an interrupt leaves nothing
-half-written.
+half-written; and it ends with the parent, even one killed with SIGKILL (:mod:`planner.util.children`).
 
 Used only where the work is large (the callers decide by size), on the main thread of a POSIX system; else
 the function is simply called.
@@ -20,6 +20,8 @@ import signal
 import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
+
+from planner.util.children import die_with_parent
 
 __all__ = ["call_interruptibly"]
 
@@ -40,10 +42,12 @@ def call_interruptibly(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     if not _can_fork():
         return fn(*args, **kwargs)
     r, w = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: compute, send, exit without running the parent's cleanup handlers
         status = 1
         try:
+            die_with_parent(parent)  # a parent killed with SIGKILL takes the computation with it
             signal.signal(signal.SIGINT, signal.SIG_DFL)  # a terminal's Ctrl-C ends the child at once
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             os.close(r)

@@ -15,6 +15,8 @@ from contextlib import contextmanager
 from itertools import islice
 from typing import Any, TypeVar
 
+from planner.util.children import pool_initializer
+
 __all__ = ["as_finished", "dask_as_finished", "process_pool"]
 
 T = TypeVar("T")
@@ -24,8 +26,11 @@ R = TypeVar("R")
 @contextmanager
 def process_pool(workers: int, initializer: Callable[[], None] | None = None) -> Iterator[ProcessPoolExecutor]:
     """A pool of ``workers`` spawned processes (nothing inherited but the environment), shut down however the
-    block is left: work not yet started is cancelled, work running is waited for."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=initializer)
+    block is left: work not yet started is cancelled, work running is waited for. The workers end with this
+    process, even when it is killed (:mod:`planner.util.children`); ``initializer`` then runs in each."""
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=pool_initializer(initializer)
+    )
     try:
         yield pool
     finally:

@@ -54,6 +54,7 @@ import numpy as np
 from planner.methods.fields import cost_to_come, cost_to_go
 from planner.model.scenario import parse_scenario
 from planner.planners.ompl.convert import PLANNERS, convert_path
+from planner.util.children import die_with_parent
 
 DENSE_STEP_M = 0.05  # spacing of the interpolated path states handed to the conversion
 EDGE_CACHE = 65536  # edges kept for the validity check and the cost of the same edge (cleared when full)
@@ -390,7 +391,9 @@ def solve(
 
 def child_main(conn, payload: tuple[str, Any], planner: str, deadline_wall: float | None, seed: int, params) -> None:
     """Entry point of the child process: stream each improvement, then one ``{"type": "final", ...}`` summary
-    (without the improvements, already sent) through ``conn``."""
+    (without the improvements, already sent) through ``conn``. It ends with its parent (the forkserver,
+    which ends with the process that plans; :mod:`planner.util.children`)."""
+    die_with_parent()
     try:
         out = solve(payload, planner, deadline_wall, seed, params, send=conn.send)
         out.pop("improvements", None)

@@ -25,6 +25,7 @@ from planner.model import kernel
 from planner.model.scenario import builtin_scenarios, load_scenario
 from planner.planners import make_planner
 from planner.planners.cepp import coarse_objective
+from planner.util.children import die_with_parent
 from sim.app.bench.planners_perf import planner_perf
 from sim.execution.simulate import simulate
 from sim.recording.record import write_recording
@@ -180,10 +181,11 @@ def reference_figures(names: list[str]) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------------ GP at scale
-def _gp_survey_job(n: int, folder: str, queue) -> None:
+def _gp_survey_job(n: int, folder: str, queue, parent_pid: int) -> None:
     """Child process: one synthetic survey of n measurements, timed through the map source, peak RSS."""
     import resource
 
+    die_with_parent(parent_pid)
     workspace = (-45.0, 45.0, -45.0, 45.0)
     rng = np.random.default_rng(n)
     # the paper's prior (sigma_l^2 = 5 m^2) drawn at 0.25 m as L_y Z L_x^T with 1-D Cholesky factors: the
@@ -232,7 +234,7 @@ def gp_scaling(sizes: tuple[int, ...]) -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             queue = ctx.Queue()
-            proc = ctx.Process(target=_gp_survey_job, args=(n, tmp, queue))
+            proc = ctx.Process(target=_gp_survey_job, args=(n, tmp, queue, os.getpid()))
             proc.start()
             row = queue.get()
             proc.join()
