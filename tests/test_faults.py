@@ -447,6 +447,102 @@ def _pythonpath(*first: str | Path, **extra: str) -> dict[str, str]:
     return _env(PYTHONPATH=os.pathsep.join(parts), **extra)
 
 
+def _tiny_toml(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(_small_scenario(name="tiny").to_toml())
+    return path
+
+
+def _one_line(err: str) -> str:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+# A child that builds (and caches) what it needs, then runs under a file-size limit: a write past ``limit``
+# bytes fails with EFBIG, as one on a full disk fails with ENOSPC (Python ignores SIGXFSZ).
+_LIMITED = """
+import resource, sys
+from planner.api import setup
+from planner.model.scenario import load_scenario
+from planner.bounds import lower_bound_estimate
+toml, limit, warm, *argv = sys.argv[1:]
+sc = load_scenario(toml).prepare()
+for name in warm.split(","):  # the compiled kernels are cached before the limit
+    if name == "bound":
+        lower_bound_estimate(sc, check=False)
+    elif name == "threads":  # the campaign's tasks in threads of this process (no worker to start)
+        import contextlib, concurrent.futures, sim.app.bench.anytime
+        sim.app.bench.anytime.process_pool = contextlib.contextmanager(
+            lambda n, initializer=None: (yield concurrent.futures.ThreadPoolExecutor(n, initializer=initializer))
+        )
+    elif name:
+        setup(sc, name, runs=1, seed=0).run()
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(limit), resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+if argv[0] == "record":
+    from sim.recording.record import RecordingWriteError, write_recording
+    try:
+        write_recording(argv[1], sc)
+    except RecordingWriteError as exc:
+        print(exc, file=sys.stderr)
+        sys.exit(2)
+    sys.exit(0)
+from sim.app.cli import main
+sys.exit(main(argv))
+"""
+
+
+def _limited(tmp_path: Path, limit: int, warm: str, *argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run ``argv`` (a command, or ``record PATH``) in the child above, after warming ``warm`` (planners,
+    ``bound``, and ``threads`` for :func:`thread_pool`; comma-separated), with files limited to ``limit``
+    bytes."""
+    return subprocess.run(
+        [sys.executable, "-c", _LIMITED, str(_tiny_toml(tmp_path)), str(limit), warm, *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_pythonpath(COSTAWARE_CACHE_DIR=str(tmp_path / "cache")),
+    )
+
+
+def test_a_recording_that_cannot_be_written_ends_at_once(tmp_path):
+    """Rerun's own file sink stopped at the first failed write and its flush then waited for ever (deaf to
+    Ctrl-C); now the write's error ends the call at once, as one line, and no file (nor .part) is left."""
+    out = tmp_path / "logs"
+    out.mkdir()
+    try:
+        done = _limited(tmp_path, 20_000, "", "record", str(out / "run.rrd"), timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("writing the recording onto a full disk hung")
+    assert done.returncode == 2, done.stderr
+    assert "run.rrd" in _one_line(done.stderr) and "File too large" in done.stderr
+    assert list(out.iterdir()) == []
+
+
+def test_recordings_keep_their_content(tmp_path):
+    """The recording written from rerun's in-memory stream holds what rerun's own file sink wrote."""
+    import rerun as rr
+
+    from sim.recording import record
+
+    sc = _small_scenario()
+    created = "2026-01-01T00:00:00Z"
+    args = (sc, None, None, None, {"success": True}, None, {"planner": "p", "seed": 0}, None, created)
+    new = write_recording(tmp_path / "new.rrd", sc, summary={"success": True}, params={"planner": "p", "seed": 0})
+    rec = rr.RecordingStream(record.APPLICATION_ID, make_default=False, make_thread_default=False)
+    rec.set_log_tick_enabled(False)
+    rec.set_log_time_enabled(False)
+    rec.save(tmp_path / "old.rrd")
+    rec.send_recording_name("new")
+    record._log_run(rec, *args)
+    rec.flush()
+    rec.disconnect()
+    shown = [logs.show_recording(p) for p in (new, tmp_path / "old.rrd")]
+    for info in shown:
+        info.pop("path"), info.pop("size_bytes"), info["meta"].pop("created_utc")
+    assert shown[0] == shown[1]
+    assert abs((tmp_path / "old.rrd").stat().st_size - new.stat().st_size) < 1000  # the same encoder's bytes
+
+
 def _alive(pid: int) -> bool:
     """Whether ``pid`` runs (a zombie left to a PID 1 that does not reap is not running)."""
     stat = Path(f"/proc/{pid}/stat")

@@ -4,7 +4,6 @@ recording holds it (docs/recording.md), and every trial's chassis path overlaid 
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import os
 from collections.abc import Mapping, Sequence
@@ -16,9 +15,8 @@ import rerun as rr
 
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
-from planner.util.files import atomic_output
 from sim.execution.execute import SimResult
-from sim.recording.record import APPLICATION_ID, RecordingWriteError, _log_run, _verify
+from sim.recording.record import _log_run, write_rrd
 from sim.recording.style import ui
 from sim.recording.summary import json_text
 
@@ -43,43 +41,15 @@ def write_ensemble_recording(
     """Write ``path``: the run recording of the worst trial ``worst`` (with ``plan`` and its ``summary``)
     plus ``/world/ensemble/successes`` and ``/world/ensemble/failures`` (each trial's (x, y) path in
     ``paths``; ``failed`` says which) and ``/info/ensemble`` (JSON of ``ensemble``: the validation's
-    statistics). Raises :class:`RecordingWriteError` (one line); nothing is left under ``path`` then."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise RecordingWriteError(f"{path}: cannot write the recording: the folder {folder} does not exist")
-    try:
-        with atomic_output(path) as out:
-            created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-            rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
-            try:
-                rec.set_log_tick_enabled(False)
-                rec.set_log_time_enabled(False)
-                rec.save(out.tmp)
-                rec.send_recording_name(path.stem)
-                _log_ensemble(rec, paths, failed, ensemble)
-                _log_run(
-                    rec,
-                    scenario,
-                    plan,
-                    None,
-                    worst,
-                    summary,
-                    scenario.objective.running_cost,
-                    params,
-                    None,
-                    created,
-                )
-                rec.flush()
-                rec.disconnect()
-            except BaseException:
-                with contextlib.suppress(Exception):
-                    rec.disconnect()
-                raise
-            _verify(out.tmp, path)
-    except OSError as exc:
-        raise RecordingWriteError(f"{path}: cannot write the recording in {folder}: {exc.strerror or exc}") from None
-    return out.path
+    statistics). Raises :class:`~sim.recording.record.RecordingWriteError` (one line); nothing is left under
+    ``path`` then (:func:`~sim.recording.record.write_rrd`)."""
+    created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+    def log(rec: rr.RecordingStream) -> None:
+        _log_ensemble(rec, paths, failed, ensemble)
+        _log_run(rec, scenario, plan, None, worst, summary, scenario.objective.running_cost, params, None, created)
+
+    return write_rrd(path, log)
 
 
 def _log_ensemble(

@@ -4,6 +4,11 @@ The file's contents (entities, timelines, views) are documented in docs/recordin
 timelines, robot and summary log them, blueprint lays them out, and this one writes the file. A recording
 appears under its final name only once it is complete and reads back (:func:`planner.util.files.atomic_output`),
 so a failure or Ctrl-C never leaves a truncated file there.
+
+Rerun encodes the recording in memory (``RecordingStream.binary_stream``) and this thread writes the bytes
+(:func:`write_rrd`): a write that fails (a full disk) raises its OSError here at once. Rerun's own file
+sink writes from a thread of its own; on a full disk that thread stopped and ``flush`` then waited for it
+for ever, deaf to Ctrl-C and SIGTERM. The bytes are the same encoder's output either way.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import contextlib
 import datetime as _dt
 import os
 import secrets
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +36,18 @@ from sim.recording.scene import log_scene
 from sim.recording.summary import json_text, log_inputs, log_legend, log_summary
 from sim.recording.timelines import log_planning, log_sim
 
-__all__ = ["APPLICATION_ID", "FORMAT_VERSION", "RecordingWriteError", "default_recording_path", "write_recording"]
+__all__ = [
+    "APPLICATION_ID",
+    "FORMAT_VERSION",
+    "RecordingWriteError",
+    "default_recording_path",
+    "write_recording",
+    "write_rrd",
+]
 
 APPLICATION_ID = "costaware"
 FORMAT_VERSION = 2
+ENCODE_TIMEOUT_S = 600.0  # rerun's in-memory encoder has this long to hand over the bytes (it takes well under 1 s)
 
 
 class RecordingWriteError(ValueError):
@@ -96,26 +109,44 @@ def write_recording(
     """
     if running_cost is None and sim is not None:
         running_cost = scenario.objective.running_cost
+    created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return write_rrd(
+        path,
+        lambda rec: _log_run(rec, scenario, plan, protocol, sim, summary, running_cost, params, reference, created),
+        exclusive=exclusive,
+    )
+
+
+def write_rrd(path: str | os.PathLike[str], log: Callable[[rr.RecordingStream], None], exclusive: bool = False) -> Path:
+    """Write the recording that ``log(rec)`` logs to ``path``, whole or not at all; returns the final path.
+
+    The recording is named after the file's stem, encoded in memory and written here, synced and read back
+    (:func:`_verify`). ``exclusive`` as for :func:`write_recording`. Raises :class:`RecordingWriteError`
+    (one line) for a missing folder, a failed write (the disk's OSError: a full disk ends the call at once)
+    or a file that does not read back; nothing is left under ``path`` then, nor on Ctrl-C.
+    """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise RecordingWriteError(f"{path}: cannot write the recording: the folder {folder} does not exist")
     try:
         with atomic_output(path, exclusive=exclusive) as out:
-            created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
             rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
             try:
                 rec.set_log_tick_enabled(False)  # only the timelines of docs/recording.md
                 rec.set_log_time_enabled(False)
-                rec.save(out.tmp)
+                stream = rec.binary_stream()
                 rec.send_recording_name(path.stem)
-                _log_run(rec, scenario, plan, protocol, sim, summary, running_cost, params, reference, created)
-                rec.flush()
-                rec.disconnect()
-            except BaseException:
+                log(rec)
+                data = stream.read(flush=True, flush_timeout_sec=ENCODE_TIMEOUT_S) or b""
+            finally:
                 with contextlib.suppress(Exception):
                     rec.disconnect()
-                raise
+            with open(out.tmp, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            del data
             _verify(out.tmp, path)
     except FileExistsError:  # exclusive, and every free name is taken
         raise RecordingWriteError(f"{path}: cannot write the recording: 1000 files of that name exist") from None
