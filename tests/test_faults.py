@@ -605,3 +605,22 @@ def test_children_die_with_a_killed_parent(tmp_path):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert not left, "children outlived their parent"
+
+
+def test_a_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, capsys):
+    """A cache entry cut short (a full disk, a broken copy) broke every command on its map with a BadZipFile
+    traceback until ``cache clear``; now it is listed as damaged, and the next use warns once and rebuilds it."""
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "cache"))
+    good = _map(1)
+    (entry,) = cache_entries()
+    path = Path(entry["path"])
+    path.write_bytes(path.read_bytes()[: entry["size_bytes"] // 2])
+    assert main(["cache", "list"]) == 0
+    assert "damaged" in capsys.readouterr().out
+    toml = tmp_path / "s.toml"
+    toml.write_text(_small_scenario(costmap={"source": "gp-prior", "seed": 1, "length_scale2": 5.0}).to_toml())
+    assert main(["scenario", "validate", str(toml)]) == 0
+    err = capsys.readouterr().err
+    assert "warning" in _one_line(err) and path.name in err and "damaged" in err
+    np.testing.assert_array_equal(_map(1).grid, good.grid)  # rebuilt, cached again, and loads
+    assert path.stat().st_size == entry["size_bytes"]

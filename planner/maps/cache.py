@@ -4,6 +4,10 @@ The directory is ``$COSTAWARE_CACHE_DIR`` or ``~/.cache/costaware``. A map whose
 ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` (default 256) is not cached; after each write the least recently used
 entries are removed until the cache holds at most ``$COSTAWARE_CACHE_MAX_MB`` (default 2048; a load counts
 as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
+
+An entry that does not load (cut short by a full disk or a copy, overwritten, from a foreign program) is
+damaged, not an error of the command: :func:`load_cached` warns once (:class:`CacheWarning`), removes it
+and returns None so that the map is rebuilt and cached again; ``cache list`` shows it as damaged.
 """
 
 from __future__ import annotations
@@ -11,6 +15,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
+import zipfile
+import zlib
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -25,11 +32,13 @@ from planner.util.files import atomic_output
 
 __all__ = [
     "CacheConfigError",
+    "CacheWarning",
     "cache_dir",
     "cache_entries",
     "cache_key",
     "cache_policy",
     "clear_cache",
+    "load_cached",
     "load_entry",
     "save_entry",
 ]
@@ -42,6 +51,14 @@ _ENTRY_GLOB = "costmap-*.npz"
 
 class CacheConfigError(ValueError):
     """A cache setting in the environment is unusable; the message is one line naming the variable."""
+
+
+class CacheWarning(UserWarning):
+    """A damaged cache entry was removed and its map is rebuilt; the message is one line naming the file."""
+
+
+# what reading a damaged .npz raises: a cut zip, a bad member header, a missing array, a cut deflate stream
+_DAMAGED = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 def cache_dir() -> Path:
@@ -88,8 +105,12 @@ def _describe_entry(path: Path) -> str | None:
     try:
         with np.load(path, allow_pickle=False) as z:
             return str(z["describes"]) if "describes" in z.files else None
-    except (OSError, ValueError, KeyError, EOFError):
-        return None
+    except _DAMAGED as exc:
+        return f"damaged ({_reason(exc)}): removed and rebuilt on its next use"
+
+
+def _reason(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
 
 
 def clear_cache() -> tuple[int, int]:
@@ -228,6 +249,30 @@ def save_entry(cmap: CostMap, path: Path, policy: tuple[float, float], describes
         _evict(max_total, keep=path)
     except OSError:
         pass  # the cache is an optimisation; an unwritable cache directory only costs rebuild time
+
+
+def load_cached(path: Path) -> CostMap | None:
+    """The map cached at ``path``, or None if there is none or it is damaged (then removed, with one
+    :class:`CacheWarning`); a load counts as a use (for the eviction order)."""
+    if not path.exists():
+        return None
+    try:
+        cmap = load_entry(path)
+    except _DAMAGED as exc:
+        warnings.warn(
+            CacheWarning(f"the cached cost map {path} is damaged ({_reason(exc)}); removed, rebuilding it"),
+            stacklevel=2,
+        )
+        try:
+            path.unlink()
+        except OSError:
+            pass  # e.g. a read-only cache: the map is rebuilt each time
+        return None
+    try:
+        os.utime(path)  # the least recently used entries are evicted first
+    except OSError:
+        pass
+    return cmap
 
 
 def load_entry(path: Path) -> CostMap:

@@ -25,11 +25,9 @@ read by :mod:`planner.maps.readers`.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from planner.maps.cache import cache_dir, cache_key, cache_policy, load_entry, save_entry
+from planner.maps.cache import cache_dir, cache_key, cache_policy, load_cached, save_entry
 from planner.maps.costmap import CostMap
 from planner.maps.gp import (
     EXACT_MAX_SITES,
@@ -55,16 +53,9 @@ def build_costmap(spec: CostMapSpec, workspace: tuple[float, float, float, float
     policy = cache_policy() if use_cache else None  # a bad setting is reported before any work
     key = cache_key(spec, tuple(workspace)) if use_cache else None
     path = cache_dir() / f"costmap-{key}.npz" if key else None
-    if path is not None and path.exists():
-        try:
-            cmap = load_entry(path)
-            try:
-                os.utime(path)  # the least recently used entries are evicted first
-            except OSError:
-                pass
-            return cmap
-        except (OSError, ValueError, KeyError, EOFError):
-            pass  # a damaged cache entry is rebuilt
+    cached = load_cached(path) if path is not None else None  # a damaged entry: None, with a warning
+    if cached is not None:
+        return cached
     cmap = _build_interruptibly(spec, workspace)
     if path is not None:
         save_entry(cmap, path, policy, describes=f"{spec.source}, {spec.resolution:g} m, workspace {list(workspace)}")

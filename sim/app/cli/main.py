@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Sequence
 
 from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate, validate
@@ -50,11 +51,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ.setdefault("RUST_LOG", "off")
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        if argv[:2] == ["sim", "model"]:
-            args = simulate.model_parser().parse_args(argv[2:])
-        else:
-            args = build_parser().parse_args(argv)
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
+            if argv[:2] == ["sim", "model"]:
+                args = simulate.model_parser().parse_args(argv[2:])
+            else:
+                args = build_parser().parse_args(argv)
+            return args.func(args)
     except (UsageError, ScenarioError, CacheConfigError) as exc:
         print(f"costaware: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -78,6 +81,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if cause is None:
             raise
         return _interrupted(cause, console)
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning is one line on stderr, like an error (e.g. a damaged cache entry that is rebuilt)."""
+    print(f"costaware: warning: {(str(message).splitlines() or [''])[0]}", file=sys.stderr)
 
 
 def _interrupted(exc: KeyboardInterrupt, console: bool) -> int:
