@@ -624,3 +624,34 @@ def test_a_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, capsys):
     assert "warning" in _one_line(err) and path.name in err and "damaged" in err
     np.testing.assert_array_equal(_map(1).grid, good.grid)  # rebuilt, cached again, and loads
     assert path.stat().st_size == entry["size_bytes"]
+
+
+# Delivers SIGINT to the process while it imports numpy (the first heavy import of every command): a Ctrl-C
+# in the first half second of a command, made deterministic.
+_SIGINT_AT_NUMPY = """
+import os, signal, sys
+
+class _InterruptAtNumpy:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+
+sys.meta_path.insert(0, _InterruptAtNumpy())
+"""
+
+
+def test_ctrl_c_while_the_command_starts(tmp_path):
+    """Ctrl-C during the imports (before ``main`` runs) printed a KeyboardInterrupt traceback of 9-58 lines
+    (once an ImportError); now it is the command's one line and exit code 130, run as ``python -m`` or as
+    the ``costaware`` script."""
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_SIGINT_AT_NUMPY)
+    script = tmp_path / "bin" / "costaware"  # what pip writes for the console entry point
+    script.parent.mkdir()
+    script.write_text("import sys\nfrom sim.app.cli import main\nif __name__ == '__main__':\n    sys.exit(main())\n")
+    for argv in ([*CLI, "scenario", "list"], [sys.executable, str(script), "scenario", "list"]):
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=_pythonpath(hook))
+        assert (done.returncode, done.stderr) == (130, "costaware: interrupted\n"), (argv, done.stderr[-2000:])

@@ -45,12 +45,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     from planner.model.scenario import ScenarioError
 
     console = argv is None  # run as the costaware command, not called from Python
-    if console and threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _on_sigterm)
     if console:  # rerun's Rust logger would add its own lines for failures reported here in one (RUST_LOG=warn)
         os.environ.setdefault("RUST_LOG", "off")
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if console and threading.current_thread() is threading.main_thread():
+            # from here on Ctrl-C and SIGTERM unwind (cleaning up) to the except clauses below; until here they
+            # ended the process at once (sim.app.cli, while the modules were imported)
+            if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # a background job keeps ignoring Ctrl-C
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGTERM, _on_sigterm)
         with warnings.catch_warnings():
             warnings.showwarning = _warning_line
             if argv[:2] == ["sim", "model"]:
