@@ -7,6 +7,7 @@ during the long numerical calls), and the cost-map cache keeps to its size polic
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -458,6 +460,12 @@ def _one_line(err: str) -> str:
     return err
 
 
+def _last_line(err: str) -> str:
+    """The last line of a stderr that also shows progress (bench anytime): the failure's one line."""
+    assert "Traceback" not in err and err.endswith("\n"), err
+    return err.splitlines()[-1]
+
+
 # A child that builds (and caches) what it needs, then runs under a file-size limit: a write past ``limit``
 # bytes fails with EFBIG, as one on a full disk fails with ENOSPC (Python ignores SIGXFSZ).
 _LIMITED = """
@@ -502,6 +510,14 @@ def _limited(tmp_path: Path, limit: int, warm: str, *argv: str, timeout: float =
         timeout=timeout,
         env=_pythonpath(COSTAWARE_CACHE_DIR=str(tmp_path / "cache")),
     )
+
+
+@contextlib.contextmanager
+def thread_pool(workers: int, initializer=None):
+    """``process_pool`` in threads of this process: a campaign's files are written as with worker processes,
+    without the seconds that starting one takes."""
+    with ThreadPoolExecutor(workers, initializer=initializer) as pool:
+        yield pool
 
 
 def test_a_recording_that_cannot_be_written_ends_at_once(tmp_path):
@@ -607,6 +623,94 @@ def test_children_die_with_a_killed_parent(tmp_path):
     assert not left, "children outlived their parent"
 
 
+def test_one_command_at_a_time_writes_a_folder(plan_file, tmp_path, capsys):
+    """While a sweep, a campaign or a validation writes a folder, another one into it is refused at once with
+    one line (it crashed on a UNIQUE constraint, or mixed its files with the first one's) and writes nothing."""
+    from planner.util.files import folder_lock
+
+    tiny = str(_tiny_toml(tmp_path))
+    commands = {
+        "sweep": ["bench", "paper", "--scenarios", tiny, "--planners", "b-rrt", "--runs", "1", "--trials", "1"]
+        + ["--no-sim", "--no-reference", "--workers", "1"],
+        "campaign": ["bench", "anytime", "--scenarios", tiny, "--planners", "ce-rrt", "--budgets", "0.1"]
+        + ["--seeds", "1"],
+        "validation": ["validate", "smooth-1", "--plan", str(plan_file), "--trials", "2", "--workers", "1"],
+    }
+    for what, argv in commands.items():
+        out = tmp_path / what
+        with folder_lock(out):  # as another costaware process holds it
+            assert main([*argv, "--out", str(out)]) == 2
+        assert f"another {what} is writing {out}" in _one_line(capsys.readouterr().err)
+        assert list(out.iterdir()) == []
+
+
+def test_appended_lines_are_whole(tmp_path, monkeypatch):
+    """A JSON-lines file torn by a killed writer loses only its torn line: the next append cuts it (it used to
+    append onto it, losing that row on every later resume), and a failed append leaves no part of its lines."""
+    import planner.util.files as files
+
+    path = tmp_path / "rows.jsonl"
+    files.append_lines(path, ['{"a": 1}', '{"a": 2}'])
+    path.write_bytes(path.read_bytes()[:-5])  # torn mid-line
+    assert files.read_lines(path) == ['{"a": 1}']
+    files.append_lines(path, ['{"a": 3}'])
+    assert path.read_text() == '{"a": 1}\n{"a": 3}\n'
+    real = os.write
+
+    def half_then_full(fd, data):  # what a disk that fills mid-write does
+        if len(data) > 4:
+            return real(fd, bytes(data)[: len(data) // 2])
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files.os, "write", half_then_full)
+    with pytest.raises(OSError, match="No space"):
+        files.append_lines(path, ['{"a": 4}', '{"a": 5}'])
+    monkeypatch.undo()
+    assert path.read_text() == '{"a": 1}\n{"a": 3}\n'
+
+
+def test_full_disk_then_a_torn_line_in_a_campaign(tmp_path, monkeypatch, capsys):
+    """A campaign whose results.jsonl cannot grow ends with one line naming it, exit 2, and whole lines only
+    (it ended in an OSError traceback with a row cut mid-line). A line torn later (the file's last 150 bytes
+    lost, as a killed campaign leaves it) is cut by the resume (it appended onto it, losing that task on
+    every later resume); ``--resume`` then completes the campaign, every task in whole lines."""
+    out = tmp_path / "any"
+    argv = ["bench", "anytime", "--scenarios", str(_tiny_toml(tmp_path)), "--planners", "ce-rrt"]
+    argv += ["--budgets", "0.1,0.2", "--seeds", "4", "--out", str(out)]
+    done = _limited(tmp_path, 2500, "ce-rrt,bound,threads", *argv)
+    assert done.returncode == 2, done.stderr
+    assert _last_line(done.stderr).endswith("results.jsonl: File too large")
+    results = out / "results.jsonl"
+    kept = results.read_bytes()
+    assert kept.endswith(b"\n") and all(json.loads(line) for line in kept.splitlines())
+    results.write_bytes(kept[:-150])  # the second row of the last task torn, its first row whole
+    monkeypatch.setattr("sim.app.bench.anytime.process_pool", thread_pool)
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 0
+    whole_tasks = kept.count(b"\n") // 2 - 1
+    assert f"{4 - whole_tasks} tasks run, {whole_tasks} already done" in capsys.readouterr().out
+    lines = results.read_text().splitlines()
+    rows = {(r["seed"], r["budget_s"]): r for r in map(json.loads, lines)}  # the torn task's first row, again
+    assert sorted(rows) == [(s, b) for s in range(4) for b in (0.1, 0.2)] and len(lines) == 9
+    summary = json.loads((out / "summary.json").read_text())
+    assert [c["seeds"] for c in summary["cells"]] == [4, 4]
+
+
+def test_full_disk_during_a_sweep(tmp_path, capsys):
+    """A sweep whose results.sqlite cannot grow ends with one line naming it, exit 2 (it was a
+    ``database or disk is full`` traceback); the file holds the finished trials and ``--resume`` completes."""
+    out = tmp_path / "sweep"
+    argv = ["bench", "paper", "--scenarios", str(_tiny_toml(tmp_path)), "--planners", "b-rrt", "--runs", "1"]
+    argv += ["--trials", "30", "--no-sim", "--no-reference", "--workers", "1", "--out", str(out)]
+    done = _limited(tmp_path, 100_000, "b-rrt", *argv)
+    assert done.returncode == 2 and "results.sqlite" in _one_line(done.stderr), done.stderr
+    check_results(out / "results.sqlite")
+    assert 0 < _trial_count(out / "results.sqlite") < 30
+    assert main([*argv, "--resume"]) == 0
+    assert _trial_count(out / "results.sqlite") == 30
+    capsys.readouterr()
+
+
 def test_a_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, capsys):
     """A cache entry cut short (a full disk, a broken copy) broke every command on its map with a BadZipFile
     traceback until ``cache clear``; now it is listed as damaged, and the next use warns once and rebuilds it."""
@@ -624,6 +728,86 @@ def test_a_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, capsys):
     assert "warning" in _one_line(err) and path.name in err and "damaged" in err
     np.testing.assert_array_equal(_map(1).grid, good.grid)  # rebuilt, cached again, and loads
     assert path.stat().st_size == entry["size_bytes"]
+
+
+class _SilentListener:
+    """A TCP port that accepts connections and never says a word (a wrong service, a hung scheduler)."""
+
+    def __init__(self) -> None:
+        import socket
+
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.address = f"tcp://127.0.0.1:{self.sock.getsockname()[1]}"
+        self.conns: list = []
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                self.conns.append(self.sock.accept()[0])
+            except OSError:
+                return
+
+    def close(self) -> None:
+        for c in self.conns:
+            c.close()
+        self.sock.close()
+
+
+def _within(seconds: float, fn, *args):
+    """``fn(*args)``, or a failure if it has not returned after ``seconds`` (it hangs: left in a daemon thread)."""
+    out: list = []
+
+    def call() -> None:
+        try:
+            out.append(("ok", fn(*args)))
+        except BaseException as exc:  # noqa: BLE001 - handed to the test's thread
+            out.append(("raise", exc))
+
+    worker = threading.Thread(target=call, daemon=True)
+    worker.start()
+    worker.join(seconds)
+    if worker.is_alive():
+        pytest.fail(f"still waiting after {seconds} s")
+    kind, value = out[0]
+    if kind == "raise":
+        raise value
+    return value
+
+
+def test_a_cluster_that_does_not_answer(plan_file, tmp_path, monkeypatch, capsys):
+    """``--scheduler`` with nothing listening (a traceback after 30 s), a listener that never speaks (a hang)
+    or a wrong scheme (a line without the flag, and an empty results.sqlite that refused the corrected run):
+    one line naming the flag within the stated time, and nothing written; likewise without dask installed."""
+    pytest.importorskip("distributed", reason="dask[distributed] not installed (the bench extra)")
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        closed = f"tcp://127.0.0.1:{s.getsockname()[1]}"  # nothing listens there once closed
+    monkeypatch.setenv("COSTAWARE_SCHEDULER_TIMEOUT_S", "0.5")
+    tiny = str(_tiny_toml(tmp_path))
+    commands = {
+        "bench paper": ["bench", "paper", "--scenarios", tiny, "--planners", "b-rrt", "--runs", "1", "--trials", "1"]
+        + ["--no-sim", "--no-reference"],
+        "validate": ["validate", "smooth-1", "--plan", str(plan_file), "--trials", "2"],
+    }
+    out = tmp_path / "out"
+    silent = _SilentListener()
+    try:
+        for what, argv in commands.items():
+            for address in (closed, silent.address, "http://x"):
+                assert _within(120, main, [*argv, "--scheduler", address, "--out", str(out)]) == 2
+                err = _one_line(capsys.readouterr().err)
+                assert f"{what} --scheduler {address}" in err and not out.exists()
+                assert address == "http://x" or "no Dask scheduler answered within 0.5 s" in err
+    finally:
+        silent.close()
+    monkeypatch.setitem(sys.modules, "distributed", None)  # not installed
+    assert main([*commands["bench paper"], "--scheduler", closed, "--out", str(out)]) == 2
+    assert "dask[distributed]" in _one_line(capsys.readouterr().err) and not out.exists()
 
 
 # Delivers SIGINT to the process while it imports numpy (the first heavy import of every command): a Ctrl-C

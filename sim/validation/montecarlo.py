@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from planner.model.scenario import Scenario, parse_scenario
-from sim.execution.pool import as_finished, dask_as_finished, process_pool
+from sim.execution.pool import as_finished, dask_as_finished, process_pool, scheduler_client
 from sim.execution.simulate import simulate
 from sim.validation.conditions import VarySpec, build_conditions, trial_conditions, trial_noise_seed
 
@@ -175,22 +175,10 @@ def trial_runner(
         return [rows[j] for j in range(n)]
 
     if scheduler is not None:
-        client = scheduler
-        if isinstance(scheduler, str):
-            try:
-                from distributed import Client
-            except ImportError as exc:
-                raise RuntimeError(
-                    "validate --scheduler needs dask[distributed] (pip install 'costaware[bench]')"
-                ) from exc
-            client = Client(scheduler)
-        try:
+        with scheduler_client(scheduler, "validate") as client:
             yield lambda tasks, on_row=None: collect(
                 dask_as_finished(run_trial, tasks, client, "validate"), len(tasks), on_row
             )
-        finally:
-            if client is not scheduler:
-                client.close()
         return
     workers = workers or os.cpu_count() or 1
     if workers <= 1:

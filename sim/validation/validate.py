@@ -3,6 +3,7 @@ when asked, and its files (validation.sqlite, report.md with figures, ensemble.r
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -14,6 +15,7 @@ import numpy as np
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
+from planner.util.files import folder_lock
 from sim.execution.sensing import MODES
 from sim.validation.conditions import ConditionError, VarySpec, known_keys, parse_vary
 from sim.validation.falsify import FALSIFY_MEASURES, cross_entropy_search, margin_bisection, search_box
@@ -112,7 +114,10 @@ def validate(
 
         check_out(out)
     tasks = make_tasks(scenario, controls, plan_cost, specs, seed, range(trials), sensing=sensing)
-    with trial_runner(workers, scheduler, scenario) as runner:
+    with contextlib.ExitStack() as held:
+        runner = held.enter_context(trial_runner(workers, scheduler, scenario))  # the cluster answers first
+        if out is not None:  # then no other validation may write the folder until this one has
+            held.enter_context(folder_lock(out, "validation"))
         result = _montecarlo(scenario, specs, planner, seed, tasks, runner, on_row)
         result.sensing = sensing
         run = {"runner": runner, "scenario": scenario, "sensing": sensing, "confirm": confirm_runs}
@@ -122,11 +127,11 @@ def validate(
             result.margin = _margin(
                 scenario, specs, controls, plan_cost, seed, trials, margin, level, margin_steps, run
             )
-    result.wall_s = time.perf_counter() - t0
-    if out is not None:
-        from sim.validation.outputs import write_outputs
+        result.wall_s = time.perf_counter() - t0
+        if out is not None:
+            from sim.validation.outputs import write_outputs
 
-        result.paths = write_outputs(out, scenario, plan, controls, plan_cost, result, tasks)
+            result.paths = write_outputs(out, scenario, plan, controls, plan_cost, result, tasks)
     return result
 
 

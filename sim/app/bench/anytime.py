@@ -23,7 +23,11 @@ cost map and distance caches of the scenario, the OMPL peers' forkserver).
 Output folder: ``config.json`` (each invocation's settings), ``bounds.json`` (lower bounds),
 ``results.jsonl`` (one line per finished task, written as it finishes, so an interrupted campaign resumes
 with ``--resume``), and, made from them, ``summary.json``, ``table.md`` and ``plots/`` (one PNG per
-scenario and an overview). Every row records the load average at its start.
+scenario and an overview). Every row records the load average at its start. One campaign at a time writes
+a folder (:func:`planner.util.files.folder_lock`); the rows of a task are appended whole or not at all and
+a line torn by a killed campaign is cut before the next append (:func:`planner.util.files.append_lines`);
+the other files are replaced whole (:func:`planner.util.files.atomic_output`). A failed write (a full disk)
+raises its OSError, and the campaign resumes from the rows written.
 
 Route statistics: each row holds the route signature (which side of each obstacle,
 :func:`planner.model.routes.route_signature`) of the plan it reports; the summary counts, per planner
@@ -51,6 +55,7 @@ from planner.model.scenario import load_scenario
 from planner.planners import Budget, make_planner
 from planner.planners.base import budget_use
 from planner.protocol import run_generator, run_until
+from planner.util.files import append_lines, atomic_output, folder_lock, read_lines
 from sim.app.bench.common import as_finished, process_pool
 
 __all__ = [
@@ -272,15 +277,24 @@ def _init_worker() -> None:
 
 # ------------------------------------------------------------------------------------------- campaign
 def _read_jsonl(path: Path) -> list[dict[str, Any]]:
-    """The rows of a results file; a line cut off by an interruption is dropped."""
-    rows = []
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return rows
+    """The rows of a results file: its whole lines (a line torn by an interruption is not one), the last row
+    of each (task, budget) where a task was run again after it had been cut short."""
+    rows: dict[tuple[str, float], dict[str, Any]] = {}
+    for line in read_lines(path):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        key = (row["task"], float(row["budget_s"]))
+        rows.pop(key, None)  # the newer row, in the place of the newer run
+        rows[key] = row
+    return list(rows.values())
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Replace ``path`` with ``data`` as JSON, whole or not at all."""
+    with atomic_output(path) as out:
+        out.tmp.write_text(json.dumps(data, indent=1))
 
 
 def bench_anytime(
@@ -296,69 +310,67 @@ def bench_anytime(
     """Run the campaign into the folder ``out`` (see the module docstring) and write its report.
 
     Raises FileExistsError when ``out`` already holds results and ``resume`` is False, ValueError for an
-    unknown planner.
+    unknown planner, :class:`~planner.util.files.FolderBusyError` while another campaign writes ``out``, and
+    OSError for a failed write (a full disk; the rows written stay, ``resume`` continues).
     """
     out = Path(out)
     results = out / RESULTS
-    if results.exists() and not resume:
-        raise FileExistsError(f"{out}: already holds {RESULTS} (use --resume to continue, or another --out)")
     seeds = [int(x) for x in seeds]
     budgets = sorted(float(b) for b in budgets)
     tasks = plan_tasks(scenarios, planners, budgets, seeds)
-    out.mkdir(parents=True, exist_ok=True)
-    config = {
-        "scenarios": list(scenarios),
-        "planners": list(planners),
-        "budgets_s": budgets,
-        "seeds": seeds,
-        "workers": workers,
-    }
-    runs = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
-    (out / CONFIG).write_text(json.dumps([*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}], indent=1))
-    done = {row["task"] for row in _read_jsonl(results)}
-    todo = [t for t in tasks if t.key not in done]
-    say = progress or (lambda _msg: None)
-    for var in PINNED:  # inherited by the worker processes (and theirs)
-        os.environ.setdefault(var, "1")
-    bounds_path = out / BOUNDS
-    bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
-    missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
-    say(
-        f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
-        f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
-        + (f" after {len(missing)} lower bounds" if missing else "")
-    )
-    t0 = time.perf_counter()
-    errors: list[str] = []
-    with process_pool(workers, initializer=_init_worker) as pool:
-        for info in pool.map(_bound, missing):
-            bounds[info["scenario"]] = info
-            bounds_path.write_text(json.dumps(bounds, indent=1))
-            say(
-                f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
-                f"{info['wall_time_s']:.1f} s)"
-            )
+    with folder_lock(out, "campaign"):  # before anything is read or written: one campaign per folder
+        if results.exists() and not resume:
+            raise FileExistsError(f"{out}: already holds {RESULTS} (use --resume to continue, or another --out)")
+        config = {
+            "scenarios": list(scenarios),
+            "planners": list(planners),
+            "budgets_s": budgets,
+            "seeds": seeds,
+            "workers": workers,
+        }
+        runs = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
+        _write_json(out / CONFIG, [*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}])
+        have = {(row["task"], float(row["budget_s"])) for row in _read_jsonl(results)}
+        todo = [t for t in tasks if not all((t.key, b) in have for b in t.budgets)]  # a torn task runs again
+        say = progress or (lambda _msg: None)
+        for var in PINNED:  # inherited by the worker processes (and theirs)
+            os.environ.setdefault(var, "1")
+        bounds_path = out / BOUNDS
+        bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
+        missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
+        say(
+            f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
+            f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
+            + (f" after {len(missing)} lower bounds" if missing else "")
+        )
+        t0 = time.perf_counter()
+        errors: list[str] = []
+        with process_pool(workers, initializer=_init_worker) as pool:
+            for info in pool.map(_bound, missing):
+                bounds[info["scenario"]] = info
+                _write_json(bounds_path, bounds)
+                say(
+                    f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
+                    f"{info['wall_time_s']:.1f} s)"
+                )
 
-        def submit(task: Task) -> Future:
-            return pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])
+            def submit(task: Task) -> Future:
+                return pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])
 
-        with results.open("a") as fh:
             for task, fut in as_finished(submit, todo, workers):
                 try:
                     rows = fut.result()
                 except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
                     errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
                     continue
-                for row in rows:
-                    fh.write(json.dumps(row) + "\n")
-                fh.flush()
+                append_lines(results, [json.dumps(row) for row in rows])  # the task's rows whole, or none
                 best = [r["ratio"] for r in rows if r["ratio"] is not None]
                 say(
                     f"{task.key}: "
                     + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
                     + f" ({rows[0]['wall_time_s']:.1f} s)"
                 )
-    report = make_report(out)
+        report = make_report(out)
     return {
         "tasks": len(tasks),
         "ran": len(todo) - len(errors),
@@ -568,7 +580,7 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             ax.legend(fontsize=6, ncol=2, loc="upper right")
         fig.tight_layout()
         path = folder / f"{s}.png"
-        fig.savefig(path)
+        _save_png(fig, path)
         plt.close(fig)
         made.append(str(path))
     n = len(scenarios)
@@ -596,10 +608,15 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
     fig.suptitle("J / lower bound against the budget (s, log scale): median over seeds, band min-max", fontsize=9)
     fig.tight_layout(rect=(0, 0.13 if rows_ == 1 else 0.07, 1, 1))
     path = folder / "overview.png"
-    fig.savefig(path)
+    _save_png(fig, path)
     plt.close(fig)
     made.append(str(path))
     return made
+
+
+def _save_png(fig, path: Path) -> None:
+    with atomic_output(path) as out:
+        fig.savefig(out.tmp, format="png")
 
 
 def make_report(out: str | Path) -> dict[str, Any]:
@@ -610,9 +627,10 @@ def make_report(out: str | Path) -> dict[str, Any]:
         return {"rows": 0}
     bounds = json.loads((out / BOUNDS).read_text()) if (out / BOUNDS).is_file() else {}
     summary = summarize(rows)
-    (out / "summary.json").write_text(json.dumps({"bounds": bounds, **summary}, indent=1))
+    _write_json(out / "summary.json", {"bounds": bounds, **summary})
     config = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
-    (out / "table.md").write_text(_table(summary, bounds, rows, config))
+    with atomic_output(out / "table.md") as table:
+        table.tmp.write_text(_table(summary, bounds, rows, config))
     try:
         plots = _plots(summary, out / "plots")
     except ImportError:

@@ -38,6 +38,8 @@ Query it with ``sqlite3`` or ``pandas.read_sql("select * from results", sqlite3.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import math
 import os
@@ -46,7 +48,8 @@ import socket
 import sqlite3
 import time
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,7 +62,9 @@ from planner.model.scenario import load_scenario, scenario_sets
 from planner.planners import make_planner, planner_names
 from planner.planners.sizes import planner_estimates
 from planner.protocol import run_generator, run_until
+from planner.util.files import FolderBusyError, folder_lock
 from sim.app.bench.common import Progress, as_finished, process_pool
+from sim.execution.pool import dask_as_finished, scheduler_client
 from sim.execution.simulate import simulate
 
 __all__ = [
@@ -166,6 +171,41 @@ class ResultsFileError(ValueError):
 _TABLES = ("meta", "scenarios", "trials", "runs", "results")
 
 
+# SQLite's primary result codes of a file system that fails the write: full, I/O error, read-only, ...
+_DISK_ERRORS = {
+    3: errno.EACCES,
+    5: errno.EBUSY,
+    6: errno.EBUSY,
+    8: errno.EROFS,
+    10: errno.EIO,
+    13: errno.ENOSPC,
+    14: errno.EIO,
+}
+
+
+def _disk_error(exc: sqlite3.Error, path: Path) -> OSError | None:
+    """The OSError (one line, naming ``path``) of a results-file write that the file system failed, else None
+    (a damaged or foreign file). Every committed task stays in the file: the sweep resumes."""
+    code = _DISK_ERRORS.get(getattr(exc, "sqlite_errorcode", 0) & 0xFF)
+    if code is None:
+        return None
+    return OSError(
+        code, f"cannot write the results ({exc}); the finished tasks are kept: --resume continues", str(path)
+    )
+
+
+@contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """Turn a failed write of the results file (a full disk, an I/O error) into :func:`_disk_error`'s OSError."""
+    try:
+        yield
+    except sqlite3.Error as exc:
+        err = _disk_error(exc, path)
+        if err is None:
+            raise
+        raise err from None
+
+
 def open_results(path: str | Path) -> sqlite3.Connection:
     """Open (creating if needed) a results file with the sweep schema, in rollback-journal mode (the main file
     is whole after every commit; see the module docstring). Raises :class:`ResultsFileError`."""
@@ -177,6 +217,8 @@ def open_results(path: str | Path) -> sqlite3.Connection:
         conn.execute("PRAGMA synchronous=FULL")
         conn.executescript(SCHEMA)
     except sqlite3.DatabaseError as exc:
+        if _disk_error(exc, Path(path)) is not None:
+            raise  # the disk, not the file
         raise ResultsFileError(f"{path}: not a usable results file: {exc}") from None
     return conn
 
@@ -619,23 +661,6 @@ def _execute_local(tasks: list[dict[str, Any]], workers: int, on_result: Callabl
             on_result(fut.result())
 
 
-def _execute_dask(tasks: list[dict[str, Any]], scheduler: Any, on_result: Callable[[dict], None]) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:
-        raise RuntimeError("bench paper --scheduler needs dask[distributed] (pip install 'costaware[bench]')") from exc
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-    try:
-        # pure=False: every task runs (a trial is deterministic in its seed anyway with runs=N)
-        futures = [client.submit(run_task, t, pure=False) for t in tasks]
-        for fut in as_completed(futures):
-            on_result(fut.result())
-            fut.release()
-    finally:
-        if client is not scheduler:
-            client.close()
-
-
 def bench_paper(
     out: str | Path,
     *,
@@ -659,6 +684,10 @@ def bench_paper(
     ``scenarios`` (names or TOML paths) overrides ``scenario_set``; ``runs`` replaces ``deadlines``;
     ``workers`` local processes (default: CPU count), or ``scheduler`` a Dask address ``tcp://HOST:PORT`` (or a
     ``distributed.Client``). ``max_tasks`` stops after that many tasks (for tests of ``resume``).
+
+    Before anything is written the cluster must answer (:func:`sim.execution.pool.scheduler_client`) and the
+    folder must be free: a second sweep on ``out`` raises :class:`~planner.util.files.FolderBusyError`. A
+    failed write of the results file (a full disk) raises OSError; the finished tasks stay in the file.
     """
 
     if scenarios is None:
@@ -690,48 +719,57 @@ def bench_paper(
     )
     _check_sizes(config, scenarios)
     out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ResultsFileError(f"{out}: cannot create the results folder: {exc.strerror}") from None
     path = out / RESULTS_NAME
-    if path.exists() and resume:
-        check_results(path)
-    elif path.exists():
-        _check_openable(path)
-    conn = open_results(path)
-    t0 = time.perf_counter()
-    try:
-        write_meta(conn, config, resume)
-        done_trials, done_refs = _done(conn)
-        sources = {_scenario(s).name: str(Path(s).resolve()) if Path(s).is_file() else s for s in scenarios}
-        all_tasks = sweep_tasks(config, sources)
-        todo = [
-            t
-            for t in all_tasks
-            if (t["kind"] == "reference" and t["scenario"] not in done_refs)
-            or (t["kind"] == "trial" and (t["scenario"], t["planner"], t["trial"]) not in done_trials)
-        ]
-        skipped = len(all_tasks) - len(todo)
-        if max_tasks is not None:
-            todo = todo[:max_tasks]
-        bar = Progress(len(todo), progress)
-        errors: list[str] = []
+    with contextlib.ExitStack() as held:
+        # the cluster answers, and no other sweep writes the folder, before anything is written
+        client = held.enter_context(scheduler_client(scheduler, "bench paper")) if scheduler is not None else None
+        try:
+            held.enter_context(folder_lock(out, "sweep"))
+        except FolderBusyError:
+            raise
+        except OSError as exc:
+            raise ResultsFileError(f"{out}: cannot create the results folder: {exc.strerror}") from None
+        if path.exists() and resume:
+            check_results(path)
+        elif path.exists():
+            _check_openable(path)
+        t0 = time.perf_counter()
+        with _writing(path):
+            conn = open_results(path)
+            try:
+                write_meta(conn, config, resume)
+                done_trials, done_refs = _done(conn)
+                sources = {_scenario(s).name: str(Path(s).resolve()) if Path(s).is_file() else s for s in scenarios}
+                all_tasks = sweep_tasks(config, sources)
+                todo = [
+                    t
+                    for t in all_tasks
+                    if (t["kind"] == "reference" and t["scenario"] not in done_refs)
+                    or (t["kind"] == "trial" and (t["scenario"], t["planner"], t["trial"]) not in done_trials)
+                ]
+                skipped = len(all_tasks) - len(todo)
+                if max_tasks is not None:
+                    todo = todo[:max_tasks]
+                bar = Progress(len(todo), progress)
+                errors: list[str] = []
 
-        def on_result(row: dict[str, Any]) -> None:
-            store_task(conn, row, config)
-            if row.get("error"):
-                errors.append(f"{_label(row)}: {row['error']}")
-            bar.step(_label(row))
+                def on_result(row: dict[str, Any]) -> None:
+                    store_task(conn, row, config)
+                    if row.get("error"):
+                        errors.append(f"{_label(row)}: {row['error']}")
+                    bar.step(_label(row))
 
-        if scheduler is not None:
-            _execute_dask(todo, scheduler, on_result)
-        else:
-            _execute_local(todo, workers or os.cpu_count() or 1, on_result)
-        with conn:
-            conn.execute("INSERT OR REPLACE INTO meta VALUES ('wall_s_last', ?)", (str(time.perf_counter() - t0),))
-    finally:
-        conn.close()
+                if client is not None:
+                    for _, row in dask_as_finished(run_task, todo, client, "bench paper"):
+                        on_result(row)
+                else:
+                    _execute_local(todo, workers or os.cpu_count() or 1, on_result)
+                with conn:
+                    conn.execute(
+                        "INSERT OR REPLACE INTO meta VALUES ('wall_s_last', ?)", (str(time.perf_counter() - t0),)
+                    )
+            finally:
+                conn.close()
     return {
         "results": str(path),
         "tasks": len(all_tasks),

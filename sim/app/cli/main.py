@@ -1,6 +1,7 @@
 """The entry point: build the parser from every command group, run the chosen handler, and turn each way a
-command can fail into one line on stderr and an exit code: 2 for a bad input, 1 for no plan or no memory,
-130 for Ctrl-C and 143 for SIGTERM (both after the same cleanup)."""
+command can fail into one line on stderr and an exit code: 2 for a bad input or an output that cannot be
+written (a full disk, a folder another command holds, a cluster that does not answer), 1 for no plan or no
+memory, 130 for Ctrl-C and 143 for SIGTERM (both after the same cleanup)."""
 
 from __future__ import annotations
 
@@ -68,6 +69,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoPlanError as exc:
         print(f"costaware: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # the file system or the network failed the command (ENOSPC, a busy folder, ...)
+        print(f"costaware: error: {_os_error_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     except MemoryError as exc:
         print(
             f"costaware: out of memory{': ' + str(exc) if str(exc) else ''} (see the [limits] table of the README)",
@@ -90,6 +94,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
     """A warning is one line on stderr, like an error (e.g. a damaged cache entry that is rebuilt)."""
     print(f"costaware: warning: {(str(message).splitlines() or [''])[0]}", file=sys.stderr)
+
+
+def _os_error_line(exc: OSError) -> str:
+    """One line for an OSError: ``FILE: what went wrong`` (the file when it has one)."""
+    text = exc.strerror or (str(exc).splitlines() or [type(exc).__name__])[0]
+    return f"{exc.filename}: {text}" if exc.filename else text
 
 
 def _interrupted(exc: KeyboardInterrupt, console: bool) -> int:
