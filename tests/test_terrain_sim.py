@@ -264,7 +264,7 @@ BAD = [
     ("nofile", ["terrain.file", "missing"]),
     ("line", ["terrain.file", "2-D"]),
     ("thin", ["terrain.file", "2 x 2"]),
-    ("nan", ["terrain.file", "non-finite", "grid[2, 3]"]),
+    ("nan", ["terrain.file", "NaN or infinite", "grid[2, 3]"]),
     ("text", ["terrain.file", "not a readable"]),
     ("array_unknown", ["terrain.array", "'height'", "elevation, other"]),
     ("array_unnamed", ["terrain.array", "2 arrays"]),

@@ -5,13 +5,14 @@ the file, the row or array and what is wrong."""
 from __future__ import annotations
 
 import csv
-import math
+import io
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.util.inputs import TextFileError, array_problem, number_problem, read_text
 
 __all__ = ["MEASUREMENT_COLUMNS", "read_measurements", "read_raster"]
 
@@ -23,7 +24,9 @@ def read_measurements(path: str) -> np.ndarray:
 
     ``.npy``: an array of shape (n, 3); ``.npz``: three equal 1-D arrays ``x``, ``y``, ``value``; any
     other name: CSV, comma-separated x, y, value, an optional header line, blank lines and ``#`` comments
-    (to the end of a line) ignored. Raises :class:`MapSourceError` (key ``costmap.file``) whose message
+    (to the end of a line) ignored, read as text by :func:`planner.util.inputs.read_text` (UTF-8 with or
+    without a BOM, UTF-16 with one, any line ends). Every value must be real, finite and within
+    :data:`planner.util.inputs.MAX_MAGNITUDE`. Raises :class:`MapSourceError` (key ``costmap.file``) whose message
     names the file, the line or row and field, and the problem.
     """
     suffix = Path(path).suffix.lower()
@@ -42,14 +45,18 @@ def _file_error(path: str, where: str, problem: str) -> MapSourceError:
     return MapSourceError("costmap.file", f"{path}: {where}{': ' if where else ''}{problem}")
 
 
-def _check_finite(path: str, data: np.ndarray, row_label: str = "row {} (0-based)") -> np.ndarray:
-    bad = ~np.isfinite(data)
-    if bad.any():
-        r, c = (int(i) for i in np.argwhere(bad)[0])
-        raise _file_error(
-            path, f"{row_label.format(r)}, field {MEASUREMENT_COLUMNS[c]}", f"NaN or infinite value ({data[r, c]})"
-        )
-    return data
+def _checked(path: str, data: np.ndarray, row_label: str = "row {} (0-based)", field: str | None = None) -> np.ndarray:
+    """``data`` as floats once :func:`planner.util.inputs.array_problem` finds nothing wrong (dtype, NaN, range);
+    the error names the row and field (columns x, y, value, or the one ``field`` of a 1-D array)."""
+    problem = array_problem(data)
+    if problem is not None:
+        index, phrase = problem
+        if not index:
+            where = f"array {field}" if field else ""
+        else:
+            where = f"{row_label.format(index[0])}, field {field or MEASUREMENT_COLUMNS[index[1]]}"
+        raise _file_error(path, where, phrase)
+    return data.astype(float)
 
 
 def _read_npy_measurements(path: str) -> np.ndarray:
@@ -57,14 +64,14 @@ def _read_npy_measurements(path: str) -> np.ndarray:
         arr = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise _file_error(path, "", f"not a readable .npy array: {exc}") from None
-    if not isinstance(arr, np.ndarray) or arr.ndim != 2 or arr.shape[1] != 3 or not np.issubdtype(arr.dtype, np.number):
+    if not isinstance(arr, np.ndarray) or arr.ndim != 2 or arr.shape[1] != 3:
         raise _file_error(
             path,
             "",
             f"expected a numeric array of shape (n, 3) with columns x, y, value, got "
             f"shape {getattr(arr, 'shape', '?')} dtype {getattr(arr, 'dtype', '?')}",
         )
-    return _check_finite(path, arr.astype(float))
+    return _checked(path, arr)
 
 
 def _read_npz_measurements(path: str) -> np.ndarray:
@@ -84,76 +91,78 @@ def _read_npz_measurements(path: str) -> np.ndarray:
     except (OSError, ValueError, EOFError) as exc:
         raise _file_error(path, "", f"not a readable .npz archive: {exc}") from None
     for name, col in zip(MEASUREMENT_COLUMNS, cols, strict=True):
-        if col.ndim != 1 or not np.issubdtype(col.dtype, np.number):
+        if col.ndim != 1:
             raise _file_error(
                 path, f"array {name}", f"expected a numeric 1-D array, got shape {col.shape} dtype {col.dtype}"
             )
         if len(col) != len(cols[0]):
             raise _file_error(path, f"array {name}", f"has {len(col)} entries, x has {len(cols[0])}")
-    return _check_finite(path, np.column_stack(cols).astype(float))
+    return np.column_stack(
+        [_checked(path, col, field=name) for name, col in zip(MEASUREMENT_COLUMNS, cols, strict=True)]
+    )
 
 
 def _read_csv_measurements(path: str) -> np.ndarray:
     """Fast path: numpy's C parser; on anything it cannot take, the line-by-line reader decides (and
     names the offending line)."""
+    text = _csv_text(path)
+    skip = 0
+    for line in io.StringIO(text):  # the first line that holds data: a header if it is not numeric
+        skip += 1
+        first = line.split("#", 1)[0].strip()
+        if first:
+            try:
+                [float(c) for c in first.split(",")]
+            except ValueError:
+                break  # a header: skip through it
+            skip -= 1
+            break
     try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            skip = 0
-            for line in fh:  # the first line that holds data: a header if it is not numeric
-                skip += 1
-                text = line.split("#", 1)[0].strip()
-                if text:
-                    try:
-                        [float(c) for c in text.split(",")]
-                    except ValueError:
-                        break  # a header: skip through it
-                    skip -= 1
-                    break
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data": the slow path reports it
-            data = np.loadtxt(
-                path, delimiter=",", comments="#", skiprows=skip, ndmin=2, dtype=float, encoding="utf-8-sig"
-            )
-    except (OSError, UnicodeDecodeError, ValueError):
-        return _read_csv_lines(path)
-    if data.shape[1] != 3 or not np.all(np.isfinite(data)):
-        return _read_csv_lines(path)
+            data = np.loadtxt(io.StringIO(text), delimiter=",", comments="#", skiprows=skip, ndmin=2, dtype=float)
+    except ValueError:
+        return _read_csv_lines(path, text)
+    if data.shape[1] != 3 or array_problem(data) is not None:
+        return _read_csv_lines(path, text)
     return data
 
 
-def _read_csv_lines(path: str) -> np.ndarray:
-    """The reference CSV reader: line by line, with the error messages."""
+def _csv_text(path: str) -> str:
+    try:
+        return read_text(path)
+    except (OSError, TextFileError) as exc:
+        raise MapSourceError("costmap.file", f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+def _read_csv_lines(path: str, text: str | None = None) -> np.ndarray:
+    """The reference CSV reader: line by line of the file's ``text`` (read here if None), with the error messages."""
+    if text is None:
+        text = _csv_text(path)
     rows = []
     header_allowed = True
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            for lineno, line in enumerate(fh, start=1):
-                text = line.split("#", 1)[0]
-                row = next(csv.reader([text]), [])
-                if not row or all(not c.strip() for c in row):
-                    continue
-                if len(row) != 3:
-                    raise _file_error(path, f"line {lineno}", f"expected 3 columns x, y, value, found {len(row)}")
-                vals = []
-                for name, cell in zip(MEASUREMENT_COLUMNS, row, strict=True):
-                    try:
-                        vals.append(float(cell))
-                    except ValueError:
-                        if header_allowed:
-                            vals = None
-                            break
-                        raise _file_error(
-                            path, f"line {lineno}, field {name}", f"non-numeric value {cell.strip()!r}"
-                        ) from None
-                    if not math.isfinite(vals[-1]):
-                        raise _file_error(
-                            path, f"line {lineno}, field {name}", f"NaN or infinite value ({cell.strip()})"
-                        )
-                header_allowed = False
-                if vals is not None:
-                    rows.append(vals)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapSourceError("costmap.file", f"{path}: cannot read: {exc}") from None
+    for lineno, line in enumerate(io.StringIO(text), start=1):
+        row = next(csv.reader([line.split("#", 1)[0]]), [])
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != 3:
+            raise _file_error(path, f"line {lineno}", f"expected 3 columns x, y, value, found {len(row)}")
+        vals = []
+        for name, cell in zip(MEASUREMENT_COLUMNS, row, strict=True):
+            try:
+                vals.append(float(cell))
+            except ValueError:
+                if header_allowed:
+                    vals = None
+                    break
+                raise _file_error(path, f"line {lineno}, field {name}", f"non-numeric value {cell.strip()!r}") from None
+            problem = number_problem(vals[-1])
+            if problem is not None:
+                phrase = f"NaN or infinite value ({cell.strip()})" if not np.isfinite(vals[-1]) else problem
+                raise _file_error(path, f"line {lineno}, field {name}", phrase)
+        header_allowed = False
+        if vals is not None:
+            rows.append(vals)
     return np.array(rows, dtype=float).reshape(-1, 3)
 
 
@@ -172,14 +181,18 @@ def read_raster(spec: CostMapSpec, workspace):
         raster = np.load(spec.file, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise MapSourceError("costmap.file", f"{spec.file}: not a readable .npy array: {exc}") from None
-    if raster.ndim != 2 or min(raster.shape) < 2 or not np.issubdtype(raster.dtype, np.number):
+    if raster.ndim != 2 or min(raster.shape) < 2:
         raise MapSourceError(
             "costmap.file",
             f"{spec.file}: expected a numeric 2-D array grid[iy, ix] with "
             f"at least 2 x 2 nodes, got shape {raster.shape} dtype {raster.dtype}",
         )
+    problem = array_problem(raster)
+    if problem is not None:
+        index, phrase = problem
+        raise MapSourceError(
+            "costmap.file", f"{spec.file}: {f'grid[{index[0]}, {index[1]}]: ' if index else ''}{phrase}"
+        )
     raster = raster.astype(float)
-    if not np.all(np.isfinite(raster)):
-        raise MapSourceError("costmap.file", f"{spec.file}: contains NaN or infinite values")
     extent = tuple(spec.extent) if spec.extent is not None else tuple(workspace)
     return raster, extent

@@ -90,8 +90,8 @@ def costmap_estimates(
 
 def data_shape(spec: Any) -> tuple[int, ...] | None:
     """The size of a map's data file without reading its values: ``(rows,)`` of measurements (a CSV's line
-    count, an upper bound; a ``.npy``'s or ``.npz``'s header), ``(ny, nx)`` of a ``.npy`` raster (its
-    header); None if unknown or unreadable (the reader then reports the problem)."""
+    count, LF, CRLF or CR ends, an upper bound; a ``.npy``'s or ``.npz``'s header), ``(ny, nx)`` of a ``.npy``
+    raster (its header); None if unknown or unreadable (the reader then reports the problem)."""
     if not spec.file:
         return None
     try:
@@ -102,12 +102,14 @@ def data_shape(spec: Any) -> tuple[int, ...] | None:
             with zipfile.ZipFile(spec.file) as zf, zf.open("x.npy") as fh:
                 return (_npy_header_shape(fh)[0],)
         if spec.source == "measurements":
-            rows, last = 0, b"\n"
+            lf = cr = 0
+            last = b"\n"
             with open(spec.file, "rb") as fh:
                 while block := fh.read(1 << 24):
-                    rows += block.count(b"\n")
+                    lf, cr = lf + block.count(b"\n"), cr + block.count(b"\r")
                     last = block[-1:]
-            return (rows + (last != b"\n"),)  # a last line without its newline counts too
+            # LF, CRLF or old-Mac CR line ends; a last line without its line end counts too
+            return (max(lf, cr) + (last not in (b"\n", b"\r")),)
         if spec.source == "raster":
             return _npy_shape(spec.file)
     except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile):  # the reader reports it

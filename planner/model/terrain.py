@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.util.inputs import array_problem
 from planner.util.sizes import SizeEstimate
 
 __all__ = ["Terrain", "TerrainError", "TerrainSpec", "load_terrain", "terrain_estimates"]
@@ -130,6 +131,15 @@ def terrain_estimates(spec: TerrainSpec) -> list[SizeEstimate]:
     return [SizeEstimate("grid_nodes", "terrain.file", "an elevation raster of {n} nodes", n, 8.0 * n)]
 
 
+def _check_elevations(path: str, values: np.ndarray, scaled: str) -> None:
+    """Raise TerrainError naming the first elevation that :func:`planner.util.inputs.array_problem` refuses."""
+    problem = array_problem(values)
+    if problem is not None:
+        index, phrase = problem
+        where = f" at grid[{index[0]}, {index[1]}]" if index else ""
+        raise TerrainError("terrain.file", f"{path}: elevation{where}{scaled}: {phrase}")
+
+
 def load_terrain(spec: TerrainSpec) -> Terrain:
     """Read and check the elevation raster of ``spec`` (cached while the file is unchanged); raises
     :class:`TerrainError`."""
@@ -174,17 +184,11 @@ def _load_terrain(spec: TerrainSpec, _stamp) -> Terrain:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise TerrainError("terrain.file", f"{path}: not a readable {suffix} array: {exc}") from None
-    if raw.dtype.kind not in "biuf":
-        raise TerrainError("terrain.file", f"{path}: expected numbers, got dtype {raw.dtype}")
     if raw.ndim != 2:
         raise TerrainError("terrain.file", f"{path}: expected a 2-D raster grid[iy, ix], got shape {raw.shape}")
     if raw.shape[0] < 2 or raw.shape[1] < 2:
         raise TerrainError("terrain.file", f"{path}: expected at least 2 x 2 nodes, got shape {raw.shape}")
+    _check_elevations(path, raw, "")  # the file's values: real, finite, within the input range
     grid = np.asarray(raw, dtype=float) * float(spec.scale)
-    bad = ~np.isfinite(grid)
-    if bad.any():
-        iy, ix = (int(i) for i in np.argwhere(bad)[0])
-        raise TerrainError(
-            "terrain.file", f"{path}: {int(bad.sum())} non-finite elevations (first at grid[{iy}, {ix}])"
-        )
+    _check_elevations(path, grid, f" x scale {spec.scale:g}")  # and once scaled to metres
     return Terrain(grid, spec.extent)
