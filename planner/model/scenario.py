@@ -3,11 +3,14 @@
 A scenario holds the workspace, start (x, y, theta) and goal (x, y, radius), obstacles, the soft-obstacle
 zone (radius r, logistic slope nu), the cost-map source, the objective weights (alpha, beta, w_Phi), the
 robot (speed, turn-rate bound, control period), planner defaults and optional size limits. Data files are
-referenced by paths relative to the TOML file. Every key is checked: unknown keys (typos), missing keys, wrong
-types, NaN or infinite numbers, non-positive radii or length scales, negative seeds, unknown planner names, a
-start or goal outside the workspace or inside a soft-obstacle zone, unusable data files, and problems larger
-than a size limit (:mod:`planner.util.sizes`; the ``[limits]`` table raises them) each raise
-:class:`ScenarioError`, whose message is one line naming the file, the key and the problem.
+referenced by paths relative to the TOML file, which is read by :func:`planner.util.inputs.read_text` (UTF-8,
+a BOM allowed, or UTF-16 with one; any line ends). Every key is checked: unknown keys (typos), missing keys,
+wrong types, NaN or infinite numbers or numbers beyond +-1e100 (:mod:`planner.util.inputs`), angles beyond a
+full turn (``start.theta`` and ``obstacles[i].angle`` are radians in [-2 pi, 2 pi]: 45 is refused, not read as
+45 rad), non-positive radii or length scales, negative seeds, unknown planner names, a start or goal outside
+the workspace or inside a soft-obstacle zone, a start inside the goal disk (nothing to plan), unusable data
+files, and problems larger than a size limit (:mod:`planner.util.sizes`; the ``[limits]`` table raises them)
+each raise :class:`ScenarioError`, whose message is one line naming the file, the key and the problem.
 
 Built-in scenarios live in ``planner/scenarios/<set>/<name>.toml``; sets are the folder names.
 """
@@ -35,6 +38,7 @@ from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estim
 from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terrain_estimates
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from planner.util import sizes as size_limits
+from planner.util.inputs import TextFileError, number_problem, read_text
 
 __all__ = [
     "Scenario",
@@ -205,6 +209,7 @@ NON_NEGATIVE = {
     "planner.seed",
     "costmap.risk_kappa",
 }
+MAX_ANGLE_RAD = 2 * math.pi  # start.theta and obstacles[i].angle: larger is a typo or degrees, not a heading
 PRIOR_DEFAULTS = {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 1e-4}
 
 
@@ -236,10 +241,21 @@ def _check_table(src: str, prefix: str, table: Any, schema: dict[str, tuple[Any,
         ok = isinstance(value, typ) and not (typ in (_NUM, int) and isinstance(value, bool))
         if not ok:
             raise ScenarioError(src, full, f"expected {_typename(typ)}, got {value!r}")
+        if isinstance(value, int) and not -(2**63) <= value < 2**63:
+            digits = int(value.bit_length() * math.log10(2)) + 1
+            raise ScenarioError(src, full, f"an integer of {digits} digits, beyond the 64-bit integers of TOML")
         if typ is _NUM:
             value = float(value)
-            if not math.isfinite(value):
-                raise ScenarioError(src, full, f"expected a finite number, got {value}")
+            problem = number_problem(value)
+            if problem:
+                raise ScenarioError(src, full, problem)
+        if (full == "start.theta" or prefix.startswith("obstacles[") and key == "angle") and abs(value) > MAX_ANGLE_RAD:
+            raise ScenarioError(
+                src,
+                full,
+                f"{value:g} rad is more than a full turn: angles are radians in [-2 pi, 2 pi]"
+                + (f" (if {value:g} is in degrees: {math.radians(value):.6g} rad)" if abs(value) <= 360 else ""),
+            )
         if full in POSITIVE and value <= 0:
             raise ScenarioError(src, full, f"must be > 0, got {value}")
         if full in NON_NEGATIVE and value < 0:
@@ -304,6 +320,15 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
                 f"to the nearest obstacle, zone radius {world.zone_radius} m)",
             )
 
+    to_goal = math.hypot(st["x"] - gl["x"], st["y"] - gl["y"])
+    if to_goal <= gl["radius"]:  # the goal test (x - gx)^2 + (y - gy)^2 <= r^2 holds at the start already
+        raise ScenarioError(
+            src,
+            "start",
+            f"({st['x']:g}, {st['y']:g}) lies inside the goal disk (distance {to_goal:.4g} m <= goal.radius "
+            f"{gl['radius']:.4g} m): nothing to plan; move the start or shrink the goal",
+        )
+
     spec = _parse_costmap(src, tables["costmap"], base_dir, data.get("costmap", {}))
     obj = tables["objective"]
     raw = _canonical(data, tables, spec, obstacles)
@@ -356,13 +381,7 @@ def _parse_terrain(
     if extent is None:
         extent = ws_extent
     else:
-        if len(extent) != 4 or not all(
-            isinstance(e, _NUM) and not isinstance(e, bool) and math.isfinite(e) for e in extent
-        ):
-            raise ScenarioError(src, "terrain.extent", "expected 4 finite numbers [xmin, xmax, ymin, ymax]")
-        if not (extent[1] > extent[0] and extent[3] > extent[2]):
-            raise ScenarioError(src, "terrain.extent", f"expected xmin < xmax and ymin < ymax, got {extent}")
-        extent = tuple(float(e) for e in extent)
+        extent = _extent(src, "terrain.extent", extent)
         tol = 1e-9 * max(1.0, *(abs(e) for e in ws_extent))
         if not (
             extent[0] <= ws_extent[0] + tol
@@ -381,6 +400,17 @@ def _parse_terrain(
     except TerrainError as exc:
         raise ScenarioError(src, exc.key, str(exc)) from None
     return spec
+
+
+def _extent(src: str, key: str, extent: list) -> tuple[float, float, float, float]:
+    """An ``extent`` array: 4 finite numbers within the input range, xmin < xmax and ymin < ymax."""
+    if len(extent) != 4 or not all(
+        isinstance(e, _NUM) and not isinstance(e, bool) and number_problem(float(e)) is None for e in extent
+    ):
+        raise ScenarioError(src, key, "expected 4 finite numbers [xmin, xmax, ymin, ymax] (|x| <= 1e100)")
+    if not (extent[1] > extent[0] and extent[3] > extent[2]):
+        raise ScenarioError(src, key, f"expected xmin < xmax and ymin < ymax, got {extent}")
+    return tuple(float(e) for e in extent)
 
 
 def _parse_obstacles(src: str, items: Any) -> list[CircleObstacle | RectObstacle]:
@@ -453,13 +483,7 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
         )
     extent = cm["extent"]
     if extent is not None:
-        if len(extent) != 4 or not all(
-            isinstance(e, _NUM) and not isinstance(e, bool) and math.isfinite(e) for e in extent
-        ):
-            raise ScenarioError(src, "costmap.extent", "expected 4 finite numbers [xmin, xmax, ymin, ymax]")
-        if not (extent[1] > extent[0] and extent[3] > extent[2]):
-            raise ScenarioError(src, "costmap.extent", f"expected xmin < xmax and ymin < ymax, got {extent}")
-        extent = tuple(float(e) for e in extent)
+        extent = _extent(src, "costmap.extent", extent)
     return CostMapSpec(
         source=source,
         resolution=cm["resolution"],
@@ -607,9 +631,11 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     if problem:
         raise ScenarioError(src, "file", problem)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(src, "toml", f"malformed TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(src, "file", f"cannot read: {exc}") from None
+    except TextFileError as exc:
+        raise ScenarioError(src, "file", str(exc)) from None
+    except OSError as exc:
+        raise ScenarioError(src, "file", f"cannot read: {exc.strerror or exc}") from None
     return parse_scenario(data, src, path.parent)
