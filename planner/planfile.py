@@ -3,7 +3,11 @@
 A plan file holds the scenario name and digest (hashes of its parts, see :func:`scenario_digest`), planner
 and parameters, seed, ``ts`` (s), ``v`` (m/s), ``start`` (x m, y m, theta rad), the workspace, the control
 list ``u`` (rad/s, one per t_s), the states, J, the mean cost J / T, length (m), duration (s), success and
-run statistics. :func:`load_plan` validates the file's structure; :func:`check_plan_matches` checks that a
+run statistics. :func:`load_plan` checks the file's size against the limits before reading it (``plan_bytes``,
+then its controls' cost nodes against ``rollout_nodes``: :mod:`planner.util.sizes`, raised by the scenario's
+``[limits]`` table), reads it as text (:func:`planner.util.inputs.read_text`: UTF-8, a BOM allowed, or UTF-16
+with one) and validates its structure and numbers (real, finite, within +-1e100; the start heading within a
+full turn, as a scenario's); :func:`check_plan_matches` checks that a
 plan belongs to a scenario (same name, same obstacles, cost map and task when the file records them, same
 start, workspace, t_s and v), that its controls respect the scenario's bound and still produce the file's
 states. Problems raise :class:`PlanFileError`, whose message is one line naming the file, the field and the
@@ -15,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +27,10 @@ from typing import Any
 import numpy as np
 
 from planner.maps.cache import cache_key
-from planner.model.scenario import file_problem
+from planner.model.scenario import MAX_ANGLE_RAD, file_problem
+from planner.model.sizes import plan_estimates
+from planner.util import sizes as size_limits
+from planner.util.inputs import TextFileError, array_problem, number_problem, read_text
 
 __all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json", "scenario_digest"]
 
@@ -30,9 +38,18 @@ FORMAT = "costaware-plan/1"
 
 
 class PlanFileError(ValueError):
+    """A bad plan file: ``str(err)`` is ``"<file>: <key>: <problem>"``, one line."""
+
     def __init__(self, source: str, key: str, problem: str) -> None:
         super().__init__(f"{source}: {key}: {problem}")
         self.source, self.key, self.problem = source, key, problem
+
+    @classmethod
+    def from_size_error(cls, exc: size_limits.SizeLimitError) -> PlanFileError:
+        """The plan-file error of a size limit's one-line message (which already names the file and key)."""
+        prefix = f"{exc.source}: {exc.key}: "
+        text = str(exc)
+        return cls(exc.source, exc.key, text[len(prefix) :] if text.startswith(prefix) else text)
 
     def __reduce__(self):
         return type(self), (self.source, self.key, self.problem)
@@ -127,8 +144,14 @@ def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | 
 
 def _number(src: str, data: dict, key: str) -> float:
     value = data.get(key)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float):
         raise PlanFileError(src, key, f"expected a finite number, got {value!r}")
+    try:
+        problem = number_problem(float(value))
+    except OverflowError:  # an integer beyond any float
+        problem = "an integer beyond the input range"
+    if problem:
+        raise PlanFileError(src, key, problem)
     return float(value)
 
 
@@ -138,25 +161,53 @@ def _vector(src: str, data: dict, key: str, length: int | None) -> np.ndarray:
     if not ok or (length is not None and len(value) != length):
         want = f"a list of {length} numbers" if length else "a list of numbers"
         raise PlanFileError(src, key, f"expected {want}")
-    arr = np.array(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise PlanFileError(src, key, "contains NaN or infinite values")
+    return _checked(src, key, value, (-1,), "expected a list of numbers")
+
+
+def _checked(src: str, key: str, value: Any, shape: tuple[int, ...], want: str) -> np.ndarray:
+    """``value`` as a float array of ``shape`` whose numbers :func:`planner.util.inputs.array_problem` accepts;
+    ``want`` says what was expected when it is not an array of that shape."""
+    try:
+        arr = np.array(value, dtype=float).reshape(shape)
+    except OverflowError:
+        raise PlanFileError(src, key, "an integer beyond the input range") from None
+    except (ValueError, TypeError):
+        raise PlanFileError(src, key, want) from None
+    problem = array_problem(arr)
+    if problem:
+        index, phrase = problem
+        raise PlanFileError(src, f"{key}{''.join(f'[{i}]' for i in index)}", phrase)
     return arr
 
 
-def load_plan(path: str | Path) -> Plan:
-    """Read and structurally validate a plan file."""
+def _check_sizes(src: str, estimates, limits: Mapping[str, float] | None) -> None:
+    try:
+        size_limits.check(estimates, limits, src)
+    except size_limits.SizeLimitError as exc:
+        raise PlanFileError.from_size_error(exc) from None
+
+
+def load_plan(path: str | Path, limits: Mapping[str, float] | None = None) -> Plan:
+    """Read and validate a plan file (module docstring); ``limits`` are the scenario's ``[limits]`` table (over
+    :data:`planner.util.sizes.DEFAULT_LIMITS`). Raises :class:`PlanFileError`."""
 
     src = str(path)
     problem = file_problem(path)
     if problem:
         raise PlanFileError(src, "file", problem)
+    size = Path(path).stat().st_size
+    what = f"a plan file of {size:,} bytes, parsed in memory"
+    _check_sizes(src, [size_limits.SizeEstimate("plan_bytes", "file", what, size, 20.0 * size)], limits)
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanFileError(src, "file", f"cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+        data = json.loads(read_text(path))
+    except TextFileError as exc:
+        raise PlanFileError(src, "file", str(exc)) from None
+    except OSError as exc:
+        raise PlanFileError(src, "file", f"cannot read: {exc.strerror or exc}") from None
     except json.JSONDecodeError as exc:
         raise PlanFileError(src, "json", f"malformed JSON: {exc.msg} at line {exc.lineno}") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise PlanFileError(src, "json", f"malformed JSON: {exc}") from None
     if not isinstance(data, dict):
         raise PlanFileError(src, "json", "expected a JSON object")
     if data.get("format") != FORMAT:
@@ -167,29 +218,31 @@ def load_plan(path: str | Path) -> Plan:
     ts, v = _number(src, data, "ts"), _number(src, data, "v")
     if ts <= 0 or v <= 0:
         raise PlanFileError(src, "ts" if ts <= 0 else "v", "must be > 0")
+    if isinstance(data.get("u"), list):
+        _check_sizes(src, plan_estimates(len(data["u"]), v, ts), limits)
     u = _vector(src, data, "u", None)
     if u.size == 0:
         raise PlanFileError(src, "u", "the plan has no controls")
     states = data.get("states")
     states_arr = None
     if states is not None:
-        try:
-            states_arr = np.array(states, dtype=float).reshape(len(u) + 1, 3)
-        except (ValueError, TypeError):
-            raise PlanFileError(src, "states", f"expected {len(u) + 1} states of (x, y, theta)") from None
+        states_arr = _checked(src, "states", states, (len(u) + 1, 3), f"expected {len(u) + 1} states of (x, y, theta)")
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise PlanFileError(src, "seed", "expected an integer or null")
     digest = data.get("scenario_digest") or {}
     if not isinstance(digest, dict) or not all(isinstance(v, str) for v in digest.values()):
         raise PlanFileError(src, "scenario_digest", "expected an object of strings")
+    start = _vector(src, data, "start", 3)
+    if abs(start[2]) > MAX_ANGLE_RAD:
+        raise PlanFileError(src, "start[2]", f"theta = {start[2]:g} rad is more than a full turn (a scenario's is not)")
     return Plan(
         scenario=data["scenario"],
         planner=data["planner"],
         seed=seed,
         ts=ts,
         v=v,
-        start=tuple(_vector(src, data, "start", 3)),
+        start=tuple(start),
         workspace=tuple(_vector(src, data, "workspace", 4)),
         u=u,
         cost=_number(src, data, "J"),

@@ -38,23 +38,26 @@ DEFAULT_LIMITS: dict[str, float] = {
     "gp_sites": 5e3,  # scattered sites of an exact GP prior draw (dense n x n kernel, O(n^3))
     "gp_lattice_axis": 2.5e3,  # sites along one axis of a lattice GP (gp-prior lattice, raster "gp"), O(n^3)
     "measurements": 5e6,  # rows of a measurements CSV
-    "rollout_nodes": 1e6,  # cost-evaluation nodes of a plan that crosses the workspace diagonal
+    "rollout_nodes": 1e6,  # cost-evaluation nodes of a plan across the workspace diagonal, or of a plan file
     "fmm_nodes": 4e7,  # nodes of one fast-marching grid (lower bound, lattice heuristic)
     "lattice_keys": 2e8,  # lattice A* (cell, heading bin) table: 16 bytes a key
     "batch_nodes": 1e8,  # cost nodes of one batch of rollouts a planner evaluates at once
     "obstacles": 1e3,  # obstacles: every exact distance query loops over them
+    "plan_bytes": 5e7,  # bytes of a plan file: its JSON is parsed in memory (up to ~20 bytes of objects a byte)
 }
 LIMIT_DOCS: dict[str, str] = {
     "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance grid",
     "gp_sites": 'scattered sites of an exact GP prior draw (costmap.sites = "random")',
     "gp_lattice_axis": 'sites along one axis of a lattice GP (gp-prior lattice, raster with interpolation "gp")',
     "measurements": "rows of a measurements CSV",
-    "rollout_nodes": "cost-evaluation nodes of a plan that crosses the workspace diagonal",
+    "rollout_nodes": "cost-evaluation nodes of a plan that crosses the workspace diagonal, and of a plan file's "
+    "controls",
     "fmm_nodes": "nodes of one fast-marching grid (the lower bound at 0.05 m, the lattice heuristic)",
     "lattice_keys": "(cell, heading bin) keys of the lattice A* search",
     "batch_nodes": "cost nodes of one batch of rollouts a planner evaluates at once (samples, controls or "
     "lattice primitives)",
     "obstacles": "obstacles of a scenario (each distance query and the distance grid loop over them)",
+    "plan_bytes": "bytes of a plan file (sim --plan, validate --plan), checked before it is read",
 }
 
 DISTANCE_GRID_M = 0.1  # planner.model.world's signed-distance grid spacing (m)
@@ -136,6 +139,7 @@ LONG_PHASE: dict[str, float] = {
     "lattice_keys": math.inf,
     "obstacles": math.inf,
     "batch_nodes": math.inf,
+    "plan_bytes": math.inf,
 }
 
 

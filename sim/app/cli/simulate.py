@@ -145,7 +145,7 @@ def _plan_from_file(path: str, sc):
     from planner.planfile import PlanFileError, check_plan_matches, load_plan
 
     try:
-        plan = load_plan(path)
+        plan = load_plan(path, sc.limits)
         check_plan_matches(plan, sc)
     except PlanFileError as exc:
         raise UsageError(str(exc)) from None
