@@ -37,6 +37,13 @@ Collision: any contact between a robot geom and an obstacle / wall geom, checked
 after every control tick (i.e. on the contacts of the last physics step of each
 tick), ends the run as a failure; time, chassis position and geom names are reported.
 
+Divergence: a run whose physics blows up ends as a failure, not as numbers. After every control tick the run
+checks MuJoCo's instability warnings (NaN, Inf or huge values in qpos, qvel, qacc or ctrl: MuJoCo then resets
+the state and would carry on from it) and the chassis pose; on either it stops as ``diverged`` with
+``diverge_reason`` (which quantity, at ``diverge_time_s``), keeping the ticks before it, and ``reached_goal``
+is False. MuJoCo's warnings never reach the terminal or a ``MUJOCO_LOG.TXT``: the run keeps their text in
+``mujoco_warnings``.
+
 Energy: ``energy_j`` = integral over time of max(0, tau_w omega_w) summed over both wheels, tau_w the wheel
 actuator's force (N m) and omega_w its joint speed (rad/s) read from MuJoCo after every physics step (2 ms,
 rectangle rule): the mechanical work the motors deliver, braking not recovered.
@@ -100,6 +107,15 @@ STALL_PROGRESS_FRACTION = 0.5  # along-path advance over the window below this f
 STALL_TORQUE_FRACTION = 0.3  # ... while the weaker wheel's mean forward torque is at least this fraction of the limit
 
 MIN_FRICTION_SCALE = 0.01  # the wheels slip but MuJoCo stays stable; far lower is unstable (docs/design/execution.md)
+MAX_FRICTION_SCALE = 3.0  # mu = 3: beyond any floor a rubber wheel meets (Perturbation docstring)
+MAX_PAYLOAD_FACTOR = 100.0  # payload_kg at most this many times the robot's own mass (Perturbation docstring)
+_INSTABILITY = {  # MuJoCo's warnings that the simulation went unstable, and the quantity each names
+    mujoco.mjtWarning.mjWARN_BADQPOS: "qpos",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "qvel",
+    mujoco.mjtWarning.mjWARN_BADQACC: "qacc",
+    mujoco.mjtWarning.mjWARN_BADCTRL: "ctrl",
+}
+_MUJOCO_WARNINGS: list[str] = []  # the messages MuJoCo gave during the current run (_on_mujoco_warning)
 
 
 @dataclass(frozen=True)
@@ -117,8 +133,22 @@ class Perturbation:
         rng: generator for the actuator noise; None -> np.random.default_rng(0).
         payload_kg: rigid payload added on top of the chassis (kg).
 
-    Every number must be finite; wheel_radius_mismatch > -1 (a positive radius), floor_friction_scale >=
-    MIN_FRICTION_SCALE, actuator_noise_rad_s and payload_kg >= 0. A ValueError names the field otherwise.
+    Every number must be finite, and within physical bounds (a ValueError names the field otherwise):
+
+    * ``wheel_radius_mismatch`` > -1 (a positive radius; the arena checks that the wheels fit the zone);
+    * ``floor_friction_scale`` in [MIN_FRICTION_SCALE, MAX_FRICTION_SCALE] = [0.01, 3]: below, MuJoCo's contact
+      solver goes unstable; mu = 3 is beyond any floor a rubber wheel meets (dry concrete is about 1, racing
+      slicks under 2), and from 5 MuJoCo's contacts grip the wheels so hard that the run goes wild (measured:
+      6 m off the path at 5, upside down at 10);
+    * ``payload_kg`` in [0, MAX_PAYLOAD_FACTOR x the robot's mass] = [0, 460 kg]: the motors (2 x 1.2 N m at
+      0.065 m) give up well before (measured on smooth-1: 2.5 m off the path at 100 kg, stalled at 460 kg), and
+      far above MuJoCo's contacts give way (at 1e20 kg the robot sinks through the floor, at 1e300 kg MuJoCo
+      resets an unstable state);
+    * ``actuator_noise_rad_s`` in [0, the wheel speed limit] = [0, 45 rad/s]: noise larger than the motors'
+      whole range is no longer a perturbation of the commands;
+    * ``offset_theta_rad`` in [-pi, pi]: a heading offset beyond half a turn is a smaller one the other way;
+      ``offset_x_m`` and ``offset_y_m`` are bounded by the workspace (:func:`start_problem`, checked by
+      :func:`execute` and before a command runs).
     """
 
     offset_x_m: float = 0.0
@@ -153,9 +183,42 @@ class Perturbation:
                 f"floor_friction_scale: expected >= {MIN_FRICTION_SCALE} (below, MuJoCo's contact "
                 f"solver goes unstable), got {self.floor_friction_scale}"
             )
+        if not self.floor_friction_scale <= MAX_FRICTION_SCALE:
+            raise ValueError(
+                f"floor_friction_scale: expected <= {MAX_FRICTION_SCALE:g} (mu = {MAX_FRICTION_SCALE:g} is beyond any "
+                f"floor), got {self.floor_friction_scale:g}"
+            )
         for name in ("actuator_noise_rad_s", "payload_kg"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
+        robot = nominal_robot_params()
+        heaviest = round(MAX_PAYLOAD_FACTOR * robot.mass_kg, 6)  # 460 kg, not 459.99999999999994
+        if self.payload_kg > heaviest:
+            raise ValueError(
+                f"payload_kg: expected <= {heaviest:g} kg ({MAX_PAYLOAD_FACTOR:g} x the robot's {robot.mass_kg:g} "
+                f"kg), got {self.payload_kg:g}"
+            )
+        if self.actuator_noise_rad_s > robot.wheel_speed_limit_rad_s:
+            raise ValueError(
+                f"actuator_noise_rad_s: expected <= {robot.wheel_speed_limit_rad_s:g} rad/s (the wheel speed "
+                f"limit), got {self.actuator_noise_rad_s:g}"
+            )
+        if abs(self.offset_theta_rad) > math.pi:
+            raise ValueError(f"offset_theta_rad: expected within [-pi, pi], got {self.offset_theta_rad:g}")
+
+
+def start_problem(world: Any, start: Sequence[float], perturbation: Perturbation | None) -> str | None:
+    """Why the robot cannot start at ``start`` (x m, y m, theta rad) moved by the perturbation's offsets (one
+    phrase naming offset_x_m / offset_y_m), or None: the offset start must lie inside the workspace."""
+    if perturbation is None:
+        return None
+    x, y = float(start[0]) + perturbation.offset_x_m, float(start[1]) + perturbation.offset_y_m
+    if not world.workspace.contains_xy(x, y):
+        return (
+            f"offset_x_m/offset_y_m: the robot would start at ({x:g}, {y:g}), outside the workspace "
+            f"{world.workspace.extent}"
+        )
+    return None
 
 
 @dataclass(frozen=True)
@@ -203,6 +266,10 @@ class SimResult:
     energy_j: float = 0.0  # mechanical energy the wheel motors delivered (J, module docstring)
     stalled: bool = False  # the run stopped on a stall (module docstring)
     stall_time_s: float | None = None  # when the stall window began (s)
+    diverged: bool = False  # the run stopped because the physics blew up (module docstring)
+    diverge_time_s: float | None = None  # the tick at which it was seen (s)
+    diverge_reason: str | None = None  # what blew up, one phrase
+    mujoco_warnings: list[str] = field(default_factory=list)  # MuJoCo's messages during the run (distinct)
     plan_cost: float | None = None  # J of the executed plan (cost units), when the caller knows it
     sensing: str = "ideal"  # Sensing.mode of the run
     est_pose: np.ndarray | None = field(default=None, repr=False)  # (N, 3) the pose the controller read
@@ -217,6 +284,7 @@ class SimResult:
         """One-line human-readable summary."""
         col = f" COLLISION t={self.collision.time_s:.2f}s with {self.collision.geom_name}" if self.collision else ""
         col += f" STALL t={self.stall_time_s:.2f}s" if self.stalled else ""
+        col += f" DIVERGED t={self.diverge_time_s:.2f}s: {self.diverge_reason}" if self.diverged else ""
         return (
             f"{self.mode}: goal={self.reached_goal} err max/rms/final="
             f"{self.max_position_error_m:.4f}/{self.rms_position_error_m:.4f}/"
@@ -464,6 +532,27 @@ def _first_collision(robot: _Robot, time_s: float, x: float, y: float) -> Collis
     )
 
 
+def _on_mujoco_warning(message: str) -> None:
+    """MuJoCo's warning handler while this module runs: keep the text for the run, print and log nothing."""
+    message = message.strip()
+    if message not in _MUJOCO_WARNINGS and len(_MUJOCO_WARNINGS) < 10:
+        _MUJOCO_WARNINGS.append(message)
+
+
+def _divergence(robot: _Robot, x: float, y: float, th: float) -> str | None:
+    """Why the physics of this tick cannot be trusted (one phrase), or None (module docstring)."""
+    counts = robot.data.warning.number
+    for kind, name in _INSTABILITY.items():
+        if counts[kind] > 0:
+            return (
+                f"MuJoCo found NaN, Inf or huge values in {name} (index {int(robot.data.warning.lastinfo[kind])}) "
+                "and reset the unstable simulation"
+            )
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
+        return "the chassis pose is not finite"
+    return None
+
+
 def _stall_sums(robot: _Robot, ref: _Reference, i: int, x: float, y: float, prev: np.ndarray, sums: list) -> None:
     """Append tick i's running sums of the stall rule (module docstring) to ``sums`` = [along, ref, drive]: the
     chassis' advance along the reference heading (m), the reference's advance (m), the weaker wheel's forward
@@ -596,7 +685,12 @@ def execute(
     if mode not in ("closed", "open"):
         raise ValueError(f"mode must be 'closed' or 'open', got {mode!r}")
     pert = perturbation or Perturbation()
+    problem = start_problem(world, start, pert)
+    if problem:
+        raise ValueError(problem)
     u_plan = np.asarray(controls, dtype=float).ravel()
+    mujoco.set_mju_user_warning(_on_mujoco_warning)  # MuJoCo's warnings go to the run, not the terminal
+    _MUJOCO_WARNINGS.clear()
 
     # set up
     robot = _set_up_robot(world, pert, control_rate_hz, terrain)
@@ -622,6 +716,8 @@ def execute(
     reached = False
     collision: CollisionEvent | None = None
     stall_time = None  # the stall window's start (s)
+    diverged: tuple[float, str] | None = None  # (time s, reason) of a run whose physics blew up
+    energy_at_tick = 0.0  # the energy before the last tick's physics (kept when that tick diverged)
     window = max(1, round(STALL_TIME_S / robot.tick_s))  # control ticks in the stall window
     sums: list = [[0.0], [0.0], [0.0]]  # the stall rule's running sums (_stall_sums)
     last = n_ticks
@@ -631,8 +727,12 @@ def execute(
         pose[i] = x, y, th
         if estimator is not None:  # the controller reads the estimate; the errors below stay on the truth
             est[i] = ex, ey, eth = estimator.step(i, x, y, th)
-        # stop: a collision in the last tick, the goal disk, or the end of the plan plus settling
+        # stop: diverged physics, a collision in the last tick, the goal disk, or the end of the plan plus settling
         if i > 0:
+            reason = _divergence(robot, x, y, th)
+            if reason is not None:  # the run ends with the ticks before this one
+                diverged, last, robot.energy_j = (i * robot.tick_s, reason), i - 1, energy_at_tick
+                break
             collision = _first_collision(robot, i * robot.tick_s, x, y)
             if collision is not None:
                 last = i
@@ -661,6 +761,7 @@ def execute(
             c_l += noise[i][0]
             c_r += noise[i][1]
         cmd[i] = c_l, c_r
+        energy_at_tick = robot.energy_j
         sat[i] = _step_with(robot, c_l, c_r)
 
     n = last + 1
@@ -683,6 +784,9 @@ def execute(
         wall0,
         stall_time_s=stall_time,
     )
+    if diverged is not None:
+        run.diverged, (run.diverge_time_s, run.diverge_reason) = True, diverged
+    run.mujoco_warnings = list(_MUJOCO_WARNINGS)
     return _with_estimate(run, sense, estimator, None if est is None else est[:n])
 
 

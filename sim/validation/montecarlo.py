@@ -5,9 +5,10 @@ mechanism: spawned workers, a bounded number of tasks in flight) or a Dask clust
 A trial is a pure function of its task (scenario TOML, controls, conditions, noise seed), so a pool, a
 cluster or this process give the same rows bit for bit on one machine; rows are returned in trial order.
 
-Per trial: ``success`` = reached the goal, no collision, no stall; ``collided``, ``stalled``, ``max_error_m``
-and ``rms_error_m`` (tracking), ``min_clearance_m`` (to obstacle geoms), ``J_sim``, ``J_plan``, ``J_ratio`` =
-J_sim / J_plan, ``energy_j`` (NaN until the executor reports it).
+Per trial: ``success`` = reached the goal, no collision, no stall, no divergence (the physics blew up);
+``collided``, ``stalled``, ``diverged``, ``max_error_m`` and ``rms_error_m`` (tracking), ``min_clearance_m``
+(to obstacle geoms), ``J_sim``, ``J_plan``, ``J_ratio`` = J_sim / J_plan, ``energy_j`` (NaN until the executor
+reports it).
 """
 
 from __future__ import annotations
@@ -133,6 +134,7 @@ def run_trial(task: dict[str, Any], scenario: Scenario | None = None) -> dict[st
     t0 = time.perf_counter()
     sim = simulate_task(task, scenario)
     stalled = bool(getattr(sim, "stalled", False))
+    diverged = bool(getattr(sim, "diverged", False))
     j_plan = task["plan_cost"]
     step = max(1, math.ceil(len(sim.pose) / PATH_POINTS))
     path = np.vstack([sim.pose[::step, :2], sim.pose[-1:, :2]])
@@ -141,10 +143,11 @@ def run_trial(task: dict[str, Any], scenario: Scenario | None = None) -> dict[st
         "trial": task["trial"],
         "seed": task["seed"],
         "params": dict(task["params"]),
-        "success": bool(sim.reached_goal and not sim.collided and not stalled),
+        "success": bool(sim.reached_goal and not sim.collided and not stalled and not diverged),
         "reached_goal": bool(sim.reached_goal),
         "collided": bool(sim.collided),
         "stalled": stalled,
+        "diverged": diverged,
         "max_error_m": float(sim.max_position_error_m),
         "rms_error_m": float(sim.rms_position_error_m),
         "min_clearance_m": clearance if math.isfinite(clearance) else math.nan,

@@ -29,7 +29,7 @@ __all__ = ["DB_NAME", "REPORT_NAME", "RRD_NAME", "check_out", "worst_trial", "wr
 
 DB_NAME, REPORT_NAME, RRD_NAME = "validation.sqlite", "report.md", "ensemble.rrd"
 HISTOGRAMS = ("max_error_m", "min_clearance_m", "J_ratio", "energy_j")
-_COLUMNS = ("success", "reached_goal", "collided", "stalled") + MEASURES + ("sim_time_s", "wall_s")
+_COLUMNS = ("success", "reached_goal", "collided", "stalled", "diverged") + MEASURES + ("sim_time_s", "wall_s")
 
 
 def check_out(out: str | Path) -> Path:

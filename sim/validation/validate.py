@@ -16,13 +16,14 @@ from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
 from planner.util.files import folder_lock
+from sim.execution.execute import Perturbation, start_problem
 from sim.execution.sensing import MODES
 from sim.validation.conditions import ConditionError, VarySpec, known_keys, parse_vary
 from sim.validation.falsify import FALSIFY_MEASURES, cross_entropy_search, margin_bisection, search_box
 from sim.validation.montecarlo import MEASURES, ValidationResult, make_tasks, trial_runner
 from sim.validation.stats import summarise
 
-__all__ = ["check_request", "plan_controls", "validate"]
+__all__ = ["check_request", "check_start", "plan_controls", "validate"]
 
 FALSIFY_TRIAL_BASE = 1_000_000  # trial indices of the falsifier's samples (their own noise seeds)
 CONFIRM_TRIAL_BASE = 2_000_000  # trial indices of the confirmation re-runs (noise seeds shared by both)
@@ -77,6 +78,17 @@ def check_request(
         raise ConditionError(f"--confirm: expected an integer >= 0, got {confirm_runs}")
 
 
+def check_start(scenario: Scenario, specs: tuple[VarySpec, ...]) -> None:
+    """Raise ConditionError unless every corner of the varied start offsets' box starts the robot inside the
+    scenario's workspace (:func:`sim.execution.execute.start_problem`)."""
+    box = {s.key: s.bounds for s in specs if s.key in ("offset_x_m", "offset_y_m")}
+    for ox in box.get("offset_x_m", (0.0,)):
+        for oy in box.get("offset_y_m", (0.0,)):
+            problem = start_problem(scenario.world, scenario.start, Perturbation(offset_x_m=ox, offset_y_m=oy))
+            if problem:
+                raise ConditionError(f"--vary {problem}")
+
+
 def validate(
     scenario: Scenario,
     plan: PlanResult | ProtocolResult | np.ndarray,
@@ -108,6 +120,7 @@ def validate(
     t0 = time.perf_counter()
     specs = parse_vary(vary)
     check_request(specs, trials, falsify, margin, level, sensing, confirm_runs)
+    check_start(scenario, specs)
     controls, plan_cost, planner = plan_controls(plan)
     if out is not None:
         from sim.validation.outputs import check_out

@@ -296,6 +296,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if r.get("stalled"):
             x, y = r.get("stall_position_m") or (float("nan"), float("nan"))
             print(f"stall      t = {r['stall_time_s']:.2f} s at ({x:.2f}, {y:.2f}) m: too steep to climb")
+        if r.get("diverged"):
+            print(f"diverged   t = {r['diverge_time_s']:.2f} s: {r['diverge_reason']}: the run failed")
         if "recording" in r:
             print(f"recording  {r['recording']}")
     ok = all("error" not in r and r["reached_goal"] and not r["collided"] for r in rows)

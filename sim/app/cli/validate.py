@@ -64,7 +64,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from sim.app.bench.common import Progress
     from sim.validation.conditions import ConditionError, parse_vary
     from sim.validation.outputs import check_out
-    from sim.validation.validate import check_request, validate
+    from sim.validation.validate import check_request, check_start, validate
 
     if args.workers is not None and args.scheduler is not None:
         raise UsageError("--workers and --scheduler are exclusive")
@@ -77,6 +77,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
     except ConditionError as exc:
         raise UsageError(str(exc)) from None
     sc = load_scenario(args.scenario)
+    try:
+        check_start(sc, specs)
+    except ConditionError as exc:
+        raise UsageError(str(exc)) from None
     if args.plan:
         from sim.app.cli.simulate import _plan_from_file
 
