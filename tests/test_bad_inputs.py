@@ -49,6 +49,16 @@ def files(tmp_path_factory) -> dict[str, str]:
     (d / "same.csv").write_text("x,y,value\n" + "1,1,5\n" * 5)
     (d / "plain.txt").write_text("not a folder\n")
     f["file"] = str(d / "plain.txt")
+    # numeric data files: beyond the input range, complex, for measurements, rasters and terrain
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-9.0, 9.0, (30, 2))
+    rows = np.column_stack([xy, rng.uniform(1, 2, 30) * 1e155])  # values the hyperparameter fit cannot square
+    (d / "huge.csv").write_text("x,y,value\n" + "".join(f"{x},{y},{v}\n" for x, y, v in rows))
+    np.save(d / "complex.npy", np.column_stack([xy, rng.uniform(0, 1, 30)]).astype(complex))
+    np.savez(d / "complex.npz", x=xy[:, 0].astype(complex), y=xy[:, 1], value=rng.uniform(0, 1, 30))
+    np.save(d / "complex_raster.npy", rng.uniform(0, 1, (20, 20)) + 0.5j)
+    np.save(d / "huge_raster.npy", rng.uniform(1, 2, (20, 20)) * 1e200)
+    (d / "latin1.csv").write_bytes("x,y,value # co\xfbt\n0,0,1\n1,0,2\n0,1,3\n".encode("latin-1"))
     big = {"xmin": 0.0, "xmax": 10000.0, "ymin": 0.0, "ymax": 10000.0}
     scen = {
         "seed": _with("costmap", seed=-1),
@@ -76,6 +86,24 @@ def files(tmp_path_factory) -> dict[str, str]:
         "cm_fifo": {"costmap": {"source": "measurements", "file": f["fifo"]}},
         "cm_dir": {"costmap": {"source": "measurements", "file": f["dir"]}},
         "cm_broken": {"costmap": {"source": "raster", "file": f["broken"]}},
+        "start_goal": {"goal": {"x": -7.5, "y": -7.6, "radius": 1.0}},
+        "goal_huge": {"goal": {"x": 8.0, "y": 8.0, "radius": 1e9}},
+        "theta_huge": _with("start", theta=1e17),
+        "theta_deg": _with("start", theta=45.0),
+        "rect_angle": {
+            "obstacles": [{"type": "rectangle", "x": 0.0, "y": 0.0, "width": 2.0, "height": 1.0, "angle": 1e17}]
+        },
+        "meas_huge": {"costmap": {"source": "measurements", "file": str(d / "huge.csv")}},
+        "meas_complex": {"costmap": {"source": "measurements", "file": str(d / "complex.npy")}},
+        "meas_complex_npz": {"costmap": {"source": "measurements", "file": str(d / "complex.npz")}},
+        "raster_complex": {"costmap": {"source": "raster", "file": str(d / "complex_raster.npy")}},
+        "raster_huge": {"costmap": {"source": "raster", "file": str(d / "huge_raster.npy")}},
+        "terrain_complex": {"terrain": {"file": str(d / "complex_raster.npy")}},
+        "terrain_huge": {"terrain": {"file": str(d / "huge_raster.npy")}},
+        "alpha_huge": {"objective": {"alpha": 1e200}},
+        "seed_huge": {"planner": {"seed": 10**30}},
+        "csv_latin1": {"costmap": {"source": "measurements", "file": str(d / "latin1.csv")}},
+        "plan_limit": {"limits": {"plan_bytes": 1000.0}},
     }
     for key, overrides in scen.items():
         f[f"sc_{key}"] = _scenario(d, key, **overrides)
@@ -89,6 +117,24 @@ def files(tmp_path_factory) -> dict[str, str]:
     edited["u"][5] += 0.01
     (d / "edited.json").write_text(json.dumps(edited))
     f |= {"plan": str(plan), "other_plan": str(d / "other.json"), "edited_plan": str(d / "edited.json")}
+    # plan files: too many controls, non-finite states, a huge number, a heading beyond a full turn, Latin-1
+    variants = {
+        "long": {"u": [0.0] * 300_000, "states": None},
+        "nan_states": {"states": [s if i != 3 else [s[0], s[1], float("nan")] for i, s in enumerate(doc["states"])]},
+        "big_J": {"J": 1e200},
+        "theta_plan": {"start": [*doc["start"][:2], 1e17]},
+    }
+    for name, changes in variants.items():
+        (d / f"{name}.json").write_text(json.dumps(dict(doc, **changes)))
+        f[name] = str(d / f"{name}.json")
+    latin1 = plan.read_text().replace('"scenario_digest"', '"note": "caf\xe9", "scenario_digest"', 1)
+    (d / "plan_latin1.json").write_bytes(latin1.encode("latin-1"))
+    f["plan_latin1"] = str(d / "plan_latin1.json")
+    # scenario TOML files an editor could write: Latin-1 bytes, NUL bytes
+    text = _toml(scenario_dict())
+    (d / "latin1.toml").write_bytes(text.replace('description = "', 'description = "caf\xe9 ').encode("latin-1"))
+    (d / "binary.toml").write_bytes(text.encode() + b"\x00\x00")
+    f |= {"toml_latin1": str(d / "latin1.toml"), "toml_binary": str(d / "binary.toml")}
     # results files: not SQLite at all, and a copy of a WAL-mode file without its -wal (an older sweep)
     (d / "corrupt").mkdir()
     (d / "corrupt" / "results.sqlite").write_bytes(np.random.default_rng(0).bytes(20000))
@@ -160,6 +206,42 @@ BAD = [
     ("scenario directory", ["plan", "{dir}"], ["adir", "directory"]),
     ("scenario broken link", ["sim", "{broken}"], ["broken.json", "broken symbolic link"]),
     ("reference sizes", ["reference", "{sc_fmm}"], ["limits.fmm_nodes"]),
+    # a start inside the goal disk: every command refuses it the same way, at load
+    (
+        "start in goal",
+        ["scenario", "validate", "{sc_start_goal}"],
+        ["start", "inside the goal disk", "nothing to plan"],
+    ),
+    ("start in goal plan", ["plan", "{sc_start_goal}", "--planner", "b-rrt", "--runs", "1"], ["inside the goal disk"]),
+    ("start in goal reference", ["reference", "{sc_start_goal}"], ["start", "inside the goal disk"]),
+    (
+        "start in goal bench",
+        ["bench", "paper", "--scenarios", "{sc_start_goal}", *_SWEEP[4:], "--out", "{root}/goal"],
+        ["start", "inside the goal disk"],
+    ),
+    ("goal over the workspace", ["sim", "{sc_goal_huge}", "--runs", "1", "--no-rrd"], ["start", "goal.radius 1e+09"]),
+    # angles: radians within a full turn
+    ("start.theta 1e17", ["scenario", "validate", "{sc_theta_huge}"], ["start.theta", "full turn"]),
+    ("start.theta degrees", ["plan", "{sc_theta_deg}", "--runs", "1"], ["start.theta", "0.785398 rad"]),
+    ("obstacle angle", ["scenario", "validate", "{sc_rect_angle}"], ["obstacles[0].angle", "full turn"]),
+    # numbers: real, finite, within +-1e100, in the scenario and its data files
+    (
+        "measurements 1e155",
+        ["scenario", "validate", "{sc_meas_huge}"],
+        ["costmap.file", "huge.csv", "line 2, field value", "beyond the input range"],
+    ),
+    ("measurements complex .npy", ["scenario", "validate", "{sc_meas_complex}"], ["complex.npy", "complex numbers"]),
+    ("measurements complex .npz", ["scenario", "validate", "{sc_meas_complex_npz}"], ["array x", "complex numbers"]),
+    ("raster complex", ["scenario", "validate", "{sc_raster_complex}"], ["costmap.file", "complex numbers"]),
+    ("raster 1e200", ["scenario", "validate", "{sc_raster_huge}"], ["grid[0, 0]", "beyond the input range"]),
+    ("terrain complex", ["scenario", "validate", "{sc_terrain_complex}"], ["terrain.file", "complex numbers"]),
+    ("terrain 1e200", ["scenario", "validate", "{sc_terrain_huge}"], ["terrain.file", "beyond the input range"]),
+    ("number 1e200", ["scenario", "validate", "{sc_alpha_huge}"], ["objective.alpha", "beyond the input range"]),
+    ("integer beyond 64 bits", ["scenario", "validate", "{sc_seed_huge}"], ["planner.seed", "64-bit"]),
+    # text encodings that cannot be read
+    ("TOML Latin-1", ["scenario", "validate", "{toml_latin1}"], ["latin1.toml", "not UTF-8", "0xE9", "line 2"]),
+    ("TOML binary", ["plan", "{toml_binary}"], ["binary.toml", "NUL bytes"]),
+    ("CSV Latin-1", ["scenario", "validate", "{sc_csv_latin1}"], ["costmap.file", "not UTF-8", "0xFB", "line 1"]),
     # plan flags
     ("plan --seed", ["plan", "smooth-1", "--seed", "-5", "--runs", "1"], ["--seed", ">= 0"]),
     ("--param abc", ["plan", "smooth-1", "--planner", "ce-rrt", "--param", "n_samples=abc"], ["--param n_samples"]),
@@ -233,6 +315,20 @@ BAD = [
     ("sim plan directory", ["sim", "smooth-1", "--plan", "{dir}", "--no-rrd"], ["adir", "directory"]),
     ("sim plan broken link", ["sim", "smooth-1", "--plan", "{broken}", "--no-rrd"], ["broken.json", "broken"]),
     (
+        "plan file bytes",
+        ["sim", "{sc_plan_limit}", "--plan", "{plan}", "--no-rrd"],
+        ["plan.json", "file", "above the limit limits.plan_bytes", "[limits]"],
+    ),
+    (
+        "plan of 300,000 controls",
+        ["sim", "smooth-1", "--plan", "{long}", "--no-rrd"],
+        ["long.json", "u: 300,000 controls", "above the limit limits.rollout_nodes"],
+    ),
+    ("plan NaN state", ["sim", "smooth-1", "--plan", "{nan_states}", "--no-rrd"], ["states[3][2]", "NaN"]),
+    ("plan J 1e200", ["sim", "smooth-1", "--plan", "{big_J}", "--no-rrd"], ["big_J.json", "J", "beyond the input"]),
+    ("plan theta 1e17", ["sim", "smooth-1", "--plan", "{theta_plan}", "--no-rrd"], ["start[2]", "full turn"]),
+    ("plan Latin-1", ["sim", "smooth-1", "--plan", "{plan_latin1}", "--no-rrd"], ["plan_latin1.json", "not UTF-8"]),
+    (
         "wheel_radius_mismatch",
         ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "wheel_radius_mismatch=-1"],
         ["--perturb wheel_radius_mismatch", "> -1"],
@@ -261,6 +357,36 @@ BAD = [
         "wheel too large",
         ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "wheel_radius_mismatch=1e6"],
         ["--perturb wheel_radius_mismatch", "zone_radius"],
+    ),
+    (
+        "payload 1e300",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "payload_kg=1e300"],
+        ["--perturb payload_kg", "<= 460 kg", "robot's 4.6 kg"],
+    ),
+    (
+        "friction 10",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "floor_friction_scale=10"],
+        ["--perturb floor_friction_scale", "<= 3"],
+    ),
+    (
+        "noise beyond the motors",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "actuator_noise_rad_s=100"],
+        ["--perturb actuator_noise_rad_s", "wheel speed limit"],
+    ),
+    (
+        "heading offset",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--perturb", "offset_theta_rad=7"],
+        ["--perturb offset_theta_rad", "[-pi, pi]"],
+    ),
+    (
+        "validate payload range",
+        ["validate", "smooth-1", "--plan", "{plan}", "--vary", "payload_kg=0:1000", "--out", "{root}/v"],
+        ["--vary payload_kg", "0:1000 (HI)", "460 kg"],
+    ),
+    (
+        "validate offset outside",
+        ["validate", "smooth-1", "--plan", "{plan}", "--vary", "offset_x_m=0:1e6", "--out", "{root}/v"],
+        ["--vary offset_x_m", "outside the workspace"],
     ),
     (
         "zone narrower than the robot",
@@ -362,3 +488,100 @@ def test_scenario_limits_can_be_raised(tmp_path):
     assert sc.limits == {"gp_lattice_axis": 5000.0}
     assert "[limits]" in sc.to_toml() and "gp_lattice_axis = 5000.0" in sc.to_toml()
     assert "[limits]" not in load_scenario("smooth-1").to_toml()  # defaults are not written out
+
+
+ENCODINGS = {
+    "UTF-8 BOM": lambda t: b"\xef\xbb\xbf" + t.encode(),
+    "CRLF": lambda t: t.replace("\n", "\r\n").encode(),
+    "CR": lambda t: t.replace("\n", "\r").encode(),
+    "UTF-16 BOM": lambda t: t.encode("utf-16"),
+    "UTF-16 BE BOM": lambda t: b"\xfe\xff" + t.encode("utf-16-be"),
+}
+
+
+@pytest.mark.parametrize("encoding", list(ENCODINGS))
+def test_text_inputs_read_in_any_common_encoding(encoding, files, tmp_path):
+    """What editors write (a BOM, CRLF or CR line ends, UTF-16 with its BOM) reads as the plain UTF-8 file."""
+    from planner.maps.readers import read_measurements
+    from planner.planfile import load_plan
+
+    write = ENCODINGS[encoding]
+    base = load_scenario("smooth-1")
+    (tmp_path / "s.toml").write_bytes(write(base.to_toml()))
+    assert load_scenario(tmp_path / "s.toml").raw == base.raw
+    csv_text = "# survey\nx,y,value\n0,0,1\n1,0,2\n\n0,1,3\n"
+    (tmp_path / "m.csv").write_bytes(write(csv_text))
+    np.testing.assert_array_equal(read_measurements(str(tmp_path / "m.csv")), [[0, 0, 1], [1, 0, 2], [0, 1, 3]])
+    (tmp_path / "p.json").write_bytes(write(json.dumps(json.loads(Path(files["plan"]).read_text()), indent=1)))
+    plan, ref = load_plan(tmp_path / "p.json"), load_plan(files["plan"])
+    np.testing.assert_array_equal(plan.u, ref.u)
+    assert plan.scenario_digest == ref.scenario_digest
+
+
+def test_perturbations_have_physical_bounds():
+    """Each field of a Perturbation is refused beyond its physical bound, by name; the bounds themselves pass."""
+    from sim.execution.execute import MAX_FRICTION_SCALE, Perturbation
+
+    Perturbation(payload_kg=460.0, floor_friction_scale=MAX_FRICTION_SCALE, actuator_noise_rad_s=45.0)
+    Perturbation(offset_theta_rad=-np.pi)
+    for field, value in (
+        ("payload_kg", 461.0),
+        ("payload_kg", 1e300),
+        ("floor_friction_scale", 3.01),
+        ("actuator_noise_rad_s", 45.5),
+        ("offset_theta_rad", 3.2),
+        ("offset_theta_rad", -1e17),
+    ):
+        with pytest.raises(ValueError, match=field):
+            Perturbation(**{field: value})
+
+
+def _blow_up_after(monkeypatch, ticks: int) -> None:
+    """Make the simulated physics blow up after ``ticks`` control ticks: velocities beyond MuJoCo's bound (1e10),
+    which its next step reports as an unstable simulation (and resets)."""
+    import sim.execution.execute as execute
+
+    real = execute._step_with
+
+    def step(robot, c_l, c_r):
+        saturated = real(robot, c_l, c_r)
+        robot.steps_taken = getattr(robot, "steps_taken", 0) + 1  # counted per run (one robot a run)
+        if robot.steps_taken == ticks:
+            robot.data.qvel[:] = 1e12
+        return saturated
+
+    monkeypatch.setattr(execute, "_step_with", step)
+
+
+def test_a_diverged_run_is_a_failed_run(monkeypatch, files, tmp_path, capfd):
+    """The run stops at the tick MuJoCo reports the instability, fails with the reason, keeps only finite numbers
+    from before it, and MuJoCo prints nothing (no terminal lines, no MUJOCO_LOG.TXT)."""
+    from planner.planfile import load_plan
+    from sim.execution.sensing import Sensing
+    from sim.execution.simulate import simulate
+
+    monkeypatch.chdir(tmp_path)
+    _blow_up_after(monkeypatch, 5)
+    sc = load_scenario("smooth-1")
+    run = simulate(sc, load_plan(files["plan"]).u, sensing=Sensing(mode="ideal"))
+    assert run.diverged and not run.reached_goal and "qvel" in run.diverge_reason
+    assert len(run.pose) == 6 and run.diverge_time_s == pytest.approx(0.06)  # tick 5 (the sixth step) reset it
+    assert np.isfinite(run.pose).all() and np.isfinite(run.cost) and 0 <= run.energy_j < 100
+    assert any("unstable" in w for w in run.mujoco_warnings)
+    assert main(["sim", "smooth-1", "--plan", files["plan"], "--no-rrd", "--sensing", "ideal"]) == 1
+    out, err = capfd.readouterr()
+    assert "diverged   t = 0.06 s: MuJoCo found NaN, Inf or huge values in qvel" in out and "the run failed" in out
+    assert "WARNING" not in out + err and not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert main(["sim", "smooth-1", "--plan", files["plan"], "--no-rrd", "--sensing", "ideal", "--json"]) == 1
+    summary = json.loads(capfd.readouterr().out)
+    assert summary["diverged"] and summary["diverge_time_s"] == pytest.approx(0.06) and not summary["reached_goal"]
+
+
+def test_a_diverged_validation_trial_fails(monkeypatch, files):
+    from planner.planfile import load_plan
+    from sim.validation.montecarlo import make_tasks, run_trial
+
+    _blow_up_after(monkeypatch, 3)
+    sc, plan = load_scenario("smooth-1"), load_plan(files["plan"])
+    row = run_trial(make_tasks(sc, plan.u, plan.cost, (), 0, [0], sensing="ideal")[0], sc)
+    assert row["diverged"] and not row["success"] and not row["reached_goal"]
