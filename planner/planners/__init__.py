@@ -10,15 +10,19 @@ from typing import Any
 from planner.methods.budget import Budget
 from planner.model.result import PlanResult, Tree
 from planner.planners import cepp, cerrt, geodesic, informed, lattice, refined, rrt  # noqa: F401  (they register)
-from planner.planners.base import REGISTRY, build_planner, register
+from planner.planners.base import REGISTRY, build_planner, planner_problem, register
 from planner.planners.ompl import peer  # noqa: F401  (registers the OMPL peers)
+from planner.util.checks import check_bool
 
-__all__ = ["Budget", "PlanResult", "Tree", "make_planner", "planner_names", "register"]
+__all__ = ["Budget", "PlanResult", "Tree", "make_planner", "planner_names", "planner_problem", "register"]
 
 
-def planner_names() -> list[str]:
-    """Every registered planner's name, in registration order."""
-    return list(REGISTRY)
+def planner_names(available: bool = True) -> list[str]:
+    """The registered planners' names, in registration order: those installed here (``available``; the OMPL
+    peers need the ``peers`` extra), or every known one. :func:`planner_problem` says why a name cannot be
+    used."""
+    available = check_bool(available, "planner_names: available")
+    return [name for name in REGISTRY if not available or planner_problem(name, quick=True) is None]
 
 
 def make_planner(name: str, **overrides: Any):

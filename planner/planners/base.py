@@ -32,6 +32,7 @@ __all__ = [
     "budget_use",
     "build_planner",
     "check_params",
+    "planner_problem",
     "register",
 ]
 
@@ -39,7 +40,9 @@ __all__ = [
 class Planner(Protocol):
     """What every registered planner provides. ``bit_for_bit`` (default True when absent) is False only for
     peers that search inside an external library under a wall-clock cap (OMPL). ``budget_use`` (see
-    :func:`budget_use`) declares how a run uses its budget."""
+    :func:`budget_use`) declares how a run uses its budget. A planner that needs an optional library has a
+    class method ``unavailable(quick=False)``: None when it can run here, else the one-line reason with the
+    install hint (``quick``: only whether the library is installed, without importing it)."""
 
     name: ClassVar[str]
     params: Any
@@ -227,15 +230,27 @@ def check_params(name: str, params_cls: type, overrides: dict[str, Any]) -> dict
     return out
 
 
+def planner_problem(name: str, quick: bool = False) -> str | None:
+    """Why the planner ``name`` cannot be built here, one phrase, or None: not a registered name, or a
+    registered planner whose optional library is not installed or does not import (its ``unavailable``;
+    ``quick``: installed is enough). Every place that takes a planner name asks this."""
+    if name not in REGISTRY:
+        return f"unknown planner {name!r} (known: {', '.join(REGISTRY)})"
+    unavailable = getattr(REGISTRY[name][0], "unavailable", None)
+    return unavailable(quick) if unavailable is not None else None
+
+
 def build_planner(name: str, **overrides: Any):
     """Build the registered planner ``name`` with its default parameters, overridden by ``overrides``.
 
-    Raises :class:`ParamError` (a ValueError) naming the planner or parameter when either is unknown, or a
-    value has the wrong type or is out of its range (:func:`check_params`). Only planners already imported
-    are known: :func:`planner.planners.make_planner` imports them all first.
+    Raises :class:`ParamError` (a ValueError) naming the planner or parameter when either is unknown, the
+    planner's library is missing (:func:`planner_problem`), or a value has the wrong type or is out of its
+    range (:func:`check_params`). Only planners already imported are known:
+    :func:`planner.planners.make_planner` imports them all first.
     """
-    if name not in REGISTRY:
-        raise ParamError(name, None, f"unknown planner {name!r} (known: {', '.join(REGISTRY)})")
+    problem = planner_problem(name) if isinstance(name, str) else f"expected a planner name (str), got {name!r}"
+    if problem:
+        raise ParamError(str(name), None, problem)
     cls, params_cls = REGISTRY[name]
     values = check_params(name, params_cls, overrides)
     try:

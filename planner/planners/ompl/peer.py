@@ -4,8 +4,11 @@ with their numbers: docs/design/ompl-peers.md.
 
 Registered: ``ompl-rrtstar`` (RRT*), ``ompl-informedrrtstar`` (Informed RRT*), ``ompl-sorrtstar`` (SORRT*),
 ``ompl-bitstar`` (BIT*), ``ompl-aorrtc`` (AORRTC), ``ompl-fmt`` (FMT*) and ``ompl-bfmt`` (BFMT*), each with
-OMPL's default settings except where stated here; only when ``ompl`` can be found, so this module imports
-cleanly without it (ompl itself is imported only in the child and the forkserver).
+OMPL's default settings except where stated here. They are registered whether or not ``ompl`` is
+installed, so their names are always known; without it (or when it does not import) building one fails
+with one line saying so and how to install it (:func:`ompl_problem`). This module imports cleanly without
+ompl: ompl is imported by the child and the forkserver, and once by the parent when a peer is built, to
+report a broken install before any run.
 
 Problem: geometric planning on OMPL's ``DubinsStateSpace`` with turning radius v / u_max; validity =
 ``World.is_free_xy`` (an edge checked every ``check_resolution_m``, in one vectorised call); the goal is the
@@ -39,6 +42,7 @@ prefix; the plan is re-scored by :func:`~planner.model.result.result_from_contro
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import math
 import multiprocessing as mp
@@ -56,7 +60,7 @@ from planner.planners.base import NON_NEGATIVE, Range, register
 from planner.planners.ompl.convert import PLANNERS
 from planner.planners.ompl.worker import child_main
 
-__all__ = ["OMPL_AVAILABLE", "OMPL_PLANNERS", "OmplParams", "OmplPeer"]
+__all__ = ["OMPL_AVAILABLE", "OMPL_HINT", "OMPL_PLANNERS", "OmplParams", "OmplPeer", "ompl_problem"]
 
 
 def _ompl_installed() -> bool:
@@ -67,6 +71,7 @@ def _ompl_installed() -> bool:
 
 
 OMPL_AVAILABLE = _ompl_installed()
+OMPL_HINT = 'pip install "costaware[peers]"'
 OMPL_PLANNERS = tuple(PLANNERS)
 HEURISTICS = ("fmm", "goal", "euclidean")
 MIN_SOLVE_S = 0.05  # s: a budget with less than this left after reserve_s is not worth a process
@@ -143,6 +148,27 @@ class OmplParams:
             raise ValueError(f"work_limit: expected >= 0 callbacks, got {self.work_limit}")
 
 
+@functools.cache
+def _import_problem() -> str | None:
+    """None if the modules the child uses import in this process, else the import error's first line."""
+    try:
+        import ompl.base  # noqa: F401
+        import ompl.geometric  # noqa: F401
+        import ompl.util  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - ImportError, a shared library's OSError, whatever its init raises
+        return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    return None
+
+
+def ompl_problem(name: str, quick: bool = False) -> str | None:
+    """Why the peer ``name`` cannot run here, one line with the install hint, or None: the ompl package is
+    not installed, or (unless ``quick``) it does not import (the error's own message)."""
+    if not OMPL_AVAILABLE:
+        return f"{name} needs the ompl package, which is not installed ({OMPL_HINT}, ompl==2.0.1)"
+    problem = None if quick else _import_problem()
+    return f"{name} needs the ompl package, which cannot be imported: {problem} ({OMPL_HINT})" if problem else None
+
+
 _PAYLOAD: list = [None, None]  # (scenario, payload) of the last scenario sent, pickled once
 
 
@@ -181,6 +207,11 @@ class OmplPeer:
     def __init__(self, params: OmplParams | None = None) -> None:
         self.params = params or OmplParams()
 
+    @classmethod
+    def unavailable(cls, quick: bool = False) -> str | None:
+        """See :func:`ompl_problem` (the registry asks before building a peer)."""
+        return ompl_problem(cls.name, quick)
+
     @staticmethod
     def warm_up(scenario=None) -> None:
         """Start the forkserver (importing ompl there) and prepare ``scenario``'s payload, so that a timed
@@ -195,10 +226,9 @@ class OmplPeer:
         return result_from_controls(self.name, self.params, scenario, np.zeros(0), stats=stats)
 
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
-        if not OMPL_AVAILABLE:
-            raise RuntimeError(
-                f"{self.name}: the ompl package is not installed (pip install 'costaware[peers]', ompl==2.0.1)"
-            )
+        problem = ompl_problem(self.name)
+        if problem:
+            raise RuntimeError(problem)
         p = self.params
         t0, t0_wall = time.perf_counter(), time.time()
         timed = budget is not None and budget.seconds is not None
@@ -293,7 +323,6 @@ class OmplPeer:
 # on some seeds and not others: its runs are not reliably reproducible
 _NOT_REPRODUCIBLE = ("ompl-aorrtc",)
 
-if OMPL_AVAILABLE:
-    for _name in OMPL_PLANNERS:
-        _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
-        register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs))
+for _name in OMPL_PLANNERS:  # known names with or without ompl (building one says what is missing)
+    _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
+    register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs))

@@ -59,7 +59,7 @@ import numpy as np
 from planner.bounds import reference_estimates, reference_report
 from planner.methods.budget import Budget
 from planner.model.scenario import load_scenario, scenario_sets
-from planner.planners import make_planner, planner_names
+from planner.planners import make_planner, planner_problem
 from planner.planners.sizes import planner_estimates
 from planner.protocol import run_generator, run_until
 from planner.util.files import FolderBusyError, folder_lock
@@ -699,10 +699,10 @@ def bench_paper(
     for s in scenarios:
         _scenario(s)  # validate names early (raises ScenarioError)
     planners = tuple(planners)
-    known = planner_names()
     for p in planners:
-        if p not in known:
-            raise ValueError(f"bench paper: unknown planner {p!r} (known: {', '.join(known)})")
+        problem = planner_problem(p)
+        if problem:
+            raise ValueError(f"bench paper: {problem}")
     if runs is not None:
         deadlines = None
     if base_seed < 0:
