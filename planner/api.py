@@ -21,29 +21,34 @@ from typing import Any
 
 from planner import DEFAULT_PLANNER
 from planner.model.scenario import Scenario, ScenarioError, load_scenario
-from planner.planners import make_planner, planner_names
+from planner.planners import make_planner, planner_problem
 from planner.planners.sizes import planner_estimates
 from planner.protocol import ProtocolResult, run_until
+from planner.util.checks import check_bool, check_int, check_mapping, check_number, check_type
 
 __all__ = ["DEFAULT_PLANNER", "PlanSetup", "plan", "planner_of", "resolve_scenario", "setup"]
 
 
-def resolve_scenario(scenario: Scenario | str | os.PathLike) -> Scenario:
-    """A Scenario as given, or loaded from a TOML path or a built-in name."""
-    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+def resolve_scenario(scenario: Scenario | str | os.PathLike, name: str = "scenario") -> Scenario:
+    """A Scenario as given, or loaded from a TOML path or a built-in name; anything else is a TypeError
+    naming the argument ``name`` (e.g. "simulate: scenario")."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    check_type(scenario, name, (str, os.PathLike), "a Scenario, a built-in scenario name or a TOML path")
+    return load_scenario(scenario)
 
 
 def planner_of(scenario: Scenario, planner: str | None = None) -> str:
     """The planner to run: ``planner`` if given, else the scenario's ``planner.name``, else
     :data:`DEFAULT_PLANNER`. A name the scenario gives that no planner has is the scenario's error
-    (:class:`~planner.model.scenario.ScenarioError` on ``planner.name``)."""
-    if planner:
+    (:class:`~planner.model.scenario.ScenarioError` on ``planner.name``), as is one whose library is missing
+    (:func:`~planner.planners.planner_problem`)."""
+    if planner is not None:
         return planner
     name = scenario.planner.get("name")
-    if name is not None and name not in planner_names():
-        raise ScenarioError(
-            scenario.source, "planner.name", f"unknown planner {name!r} (known: {', '.join(planner_names())})"
-        )
+    problem = planner_problem(name) if name is not None else None
+    if problem:
+        raise ScenarioError(scenario.source, "planner.name", problem)
     return name or DEFAULT_PLANNER
 
 
@@ -82,19 +87,21 @@ def setup(
     its parameters, and the sizes that planner implies on the scenario (its ``[limits]``). Takes the
     arguments of :func:`plan`; raises ValueError (a :class:`~planner.planners.base.ParamError` for the
     planner) or :class:`~planner.model.scenario.ScenarioError` (a size over a limit)."""
-    sc = resolve_scenario(scenario)
+    check_type(planner, "plan: planner", str, "a planner name (see planner_names())", none=True)
+    deadline = check_number(deadline, "plan: deadline", low=0.0, low_open=True, none=True, unit="s")
+    runs = check_int(runs, "plan: runs", low=1, none=True)
+    seed = check_int(seed, "plan: seed", low=0, none=True)
+    params = check_mapping(params, "plan: params")
+    refine = check_bool(refine, "plan: refine")
+    sc = resolve_scenario(scenario, "plan: scenario")
     if deadline is not None and runs is not None:
         raise ValueError("plan: give deadline or runs, not both")
     if deadline is None and runs is None:
         runs = sc.planner.get("runs")
         deadline = None if runs is not None else sc.planner.get("deadline_s")
-    if deadline is not None and not 0 < deadline < float("inf"):
-        raise ValueError(f"plan: deadline: expected a positive, finite number of seconds, got {deadline}")
-    if runs is not None and (isinstance(runs, bool) or not isinstance(runs, int) or runs < 1):
-        raise ValueError(f"plan: runs: expected a positive whole number, got {runs!r}")
     name = planner_of(sc, planner)
     trial_seed = int(sc.planner.get("seed", 0)) if seed is None else seed
-    instance = make_planner(name, **dict(params or {}))
+    instance = make_planner(name, **params)
     sc.check_sizes(planner_estimates(instance, sc.workspace.extent, sc.car))
     return PlanSetup(sc, name, instance, trial_seed, deadline, runs, refine)
 

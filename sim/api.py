@@ -15,9 +15,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from planner.api import resolve_scenario
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
+from planner.util.checks import check_int, check_path, check_type
+from planner.util.files import check_output
 from sim.execution.execute import Perturbation, SimResult
 from sim.execution.sensing import Sensing
 from sim.execution.simulate import sim_summary, simulate
@@ -30,7 +33,7 @@ __all__ = ["Perturbation", "Sensing", "SimResult", "ValidationResult", "record",
 
 def record(
     path: str | os.PathLike,
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike,
     plan: PlanResult | ProtocolResult | None = None,
     sim: SimResult | None = None,
     *,
@@ -38,7 +41,14 @@ def record(
 ) -> Path:
     """Write one Rerun recording (.rrd) of a scenario, a plan (a PlanResult, or a ProtocolResult: its best
     run and the protocol's runs) and a simulated run; returns the path written. Any of plan and sim may be
-    left out. The file appears whole or not at all."""
+    left out. ``path`` is checked before anything is written (a file name in an existing writable folder,
+    :func:`planner.util.files.check_output`); the file appears whole or not at all."""
+    check_path(path, "record: path")
+    check_type(plan, "record: plan", PlanResult | ProtocolResult, "a PlanResult or a ProtocolResult", none=True)
+    check_type(sim, "record: sim", SimResult, "a SimResult (from simulate)", none=True)
+    seed = check_int(seed, "record: seed", low=0, none=True)
+    scenario = resolve_scenario(scenario, "record: scenario")
+    check_output(path, "record: path")
     protocol = plan if isinstance(plan, ProtocolResult) else None
     best: PlanResult | None = plan.best if isinstance(plan, ProtocolResult) else plan
     summary = None

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import os
-import stat
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -38,6 +37,8 @@ from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estim
 from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terrain_estimates
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from planner.util import sizes as size_limits
+from planner.util.checks import check_type
+from planner.util.files import input_problem
 from planner.util.inputs import TextFileError, number_problem, read_text
 
 __all__ = [
@@ -597,34 +598,29 @@ def scenario_sets() -> dict[str, list[str]]:
 
 
 def file_problem(path: str | os.PathLike[str]) -> str | None:
-    """Why ``path`` cannot be read as a data file (one phrase), or None if it is a readable regular file."""
-    path = Path(path)
-    if path.is_symlink() and not path.exists():
-        return f"a broken symbolic link (to {os.readlink(path)})"
-    if not path.exists():
-        return "no such file"
-    if path.is_dir():
-        return "a directory, not a file"
-    if not path.is_file():
-        kind = "a FIFO" if stat.S_ISFIFO(path.stat().st_mode) else "a special file"
-        return f"{kind}, not a regular file"
-    if not os.access(path, os.R_OK):
-        return "not readable (permission denied)"
-    return None
+    """Why ``path`` cannot be read as a data file (one phrase), or None if it is a readable regular file
+    (:func:`planner.util.files.input_problem`: nothing is opened, so a FIFO never blocks)."""
+    return input_problem(path)
 
 
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     """Load a built-in scenario by name, or a scenario TOML file by path; raises :class:`ScenarioError`."""
+    check_type(
+        name_or_path, "load_scenario: name_or_path", (str, os.PathLike), "a built-in scenario name or a TOML path"
+    )
     builtins = builtin_scenarios()
     text_name = str(name_or_path)
     path = Path(name_or_path)
-    if text_name in builtins and not path.exists() and not path.is_symlink():
+    if text_name in builtins and not os.path.lexists(path):
         path = builtins[text_name]
-    elif not path.exists() and not path.is_symlink():
+    elif not os.path.lexists(path):
+        problem = input_problem(path)  # a name too long or not encodable is said as such
         raise ScenarioError(
             text_name,
             "scenario",
-            f"no such file and no built-in scenario of that name (built-in: {', '.join(builtins)})",
+            problem
+            if problem and not problem.startswith("no such")
+            else f"no such file and no built-in scenario of that name (built-in: {', '.join(builtins)})",
         )
     src = str(path) if text_name not in builtins else f"{text_name} ({path.name})"
     problem = file_problem(path)

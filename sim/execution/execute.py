@@ -205,6 +205,8 @@ class Perturbation:
             )
         if abs(self.offset_theta_rad) > math.pi:
             raise ValueError(f"offset_theta_rad: expected within [-pi, pi], got {self.offset_theta_rad:g}")
+        if self.rng is not None and not isinstance(self.rng, np.random.Generator):
+            raise ValueError(f"rng: expected a numpy.random.Generator or None, got {type(self.rng).__name__}")
 
 
 def start_problem(world: Any, start: Sequence[float], perturbation: Perturbation | None) -> str | None:

@@ -7,53 +7,105 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from planner.api import resolve_scenario
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.model.terrain import load_terrain
 from planner.protocol import ProtocolResult
+from planner.util.checks import ArgumentTypeError, check_choice, check_mapping, check_number
 from sim.execution.execute import Perturbation, SimResult, execute
 from sim.execution.sensing import Sensing
 
-__all__ = ["simulate", "sim_summary"]
+__all__ = ["check_plan", "fields_of", "simulate", "sim_summary"]
+
+
+def check_plan(plan: Any, name: str) -> PlanResult | ProtocolResult | np.ndarray:
+    """``plan`` as :func:`simulate` and validation take it: a PlanResult, a ProtocolResult, or the controls
+    (K,) in rad/s as a sequence of finite numbers (then as an array); else a one-line error naming ``name``."""
+    if isinstance(plan, PlanResult | ProtocolResult):
+        return plan
+    what = "a PlanResult, a ProtocolResult or the controls (K,) in rad/s"
+    if not isinstance(plan, np.ndarray | list | tuple):
+        raise ArgumentTypeError(f"{name}: expected {what}, got {type(plan).__name__}")
+    try:
+        u = np.asarray(plan, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentTypeError(f"{name}: expected {what}, got a sequence that is not numbers") from None
+    if u.ndim != 1 or u.size == 0 or not np.isfinite(u).all():
+        raise ValueError(f"{name}: expected a non-empty control sequence (K,) of finite rad/s, got shape {u.shape}")
+    return u
+
+
+def fields_of(value: Any, cls: type, name: str) -> Any:
+    """``value`` as ``cls`` (Perturbation, Sensing): an instance, or a mapping of its fields; None passes.
+    An unknown field or a bad value is a one-line error naming ``name`` and the field."""
+    if value is None or isinstance(value, cls):
+        return value
+    values = check_mapping(value, name, none=False)
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = next((k for k in values if k not in known), None)
+    if unknown is not None:
+        raise ValueError(f"{name}: unknown field {unknown!r} (known: {', '.join(known)})")
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise ValueError(f"{name}.{exc}") from None
 
 
 def simulate(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike,
     plan: PlanResult | ProtocolResult | np.ndarray,
     mode: str = "closed",
-    perturbation: Perturbation | None = None,
+    perturbation: Perturbation | Mapping[str, Any] | None = None,
     *,
     settle_s: float = 2.0,
     control_rate_hz: float = 100.0,
-    sensing: Sensing | None = None,
+    sensing: Sensing | Mapping[str, Any] | None = None,
 ) -> SimResult:
     """Execute a plan from the scenario's start on the MuJoCo robot and return the run, tick by tick.
 
+    scenario: a Scenario, a built-in scenario name or a TOML path.
     plan: a :class:`~planner.planners.base.PlanResult`, a :class:`~planner.protocol.ProtocolResult` (its
         best run) or the controls themselves (rad/s at the scenario's t_s).
     mode: "closed" (Kanayama tracking, default) or "open" (feed-forward wheel speeds only).
+    perturbation: a :class:`~sim.execution.execute.Perturbation` or a mapping of its fields.
+    settle_s: simulated time allowed after the plan's end (s, >= 0); control_rate_hz: the controller's rate.
     sensing: what the controller knows of the pose; None -> ``Sensing()`` (EKF on encoders, gyro and RTK fixes,
-        20 ms latency); ``Sensing(mode="ideal")`` reads the true pose. The errors are always against the truth.
+        20 ms latency); ``Sensing(mode="ideal")`` reads the true pose; a mapping of Sensing's fields. The
+        errors are always against the truth.
+
+    Every argument is checked before the run: a TypeError or ValueError naming it, in one line.
 
     Cost is accumulated with the scenario's own running cost (alpha + C_map + w_Phi Phi) along the simulated
     chassis position: ``result.cost`` is J_sim and ``result.plan_cost`` the plan's own J (when the plan
     carries it), so ``result.cost / result.plan_cost - 1`` is the relative cost error; the tracking errors are
     ``result.position_error_m`` (per tick) and its ``max_`` / ``rms_`` summaries.
     """
+    plan = check_plan(plan, "simulate: plan")
+    mode = check_choice(mode, "simulate: mode", ("closed", "open"))
+    perturbation = fields_of(perturbation, Perturbation, "simulate: perturbation")
+    settle_s = check_number(settle_s, "simulate: settle_s", low=0.0, unit="s")
+    control_rate_hz = check_number(control_rate_hz, "simulate: control_rate_hz", low=0.0, low_open=True, unit="Hz")
+    sensing = fields_of(sensing, Sensing, "simulate: sensing")
+    scenario = resolve_scenario(scenario, "simulate: scenario")
     if isinstance(plan, ProtocolResult):
         if plan.best is None:
             raise ValueError(
-                f"plan: {plan.planner} found no successful run in {len(plan.runs)} runs: nothing to simulate"
+                f"simulate: plan: {plan.planner} found no successful run in {len(plan.runs)} runs: nothing to simulate"
             )
         plan = plan.best
     plan_cost = float(plan.cost) if isinstance(plan, PlanResult) else None
-    controls = plan.controls if isinstance(plan, PlanResult) else np.asarray(plan, dtype=float)
+    controls = plan.controls if isinstance(plan, PlanResult) else plan
     if controls.ndim != 1 or controls.size == 0:
-        raise ValueError(f"plan: expected a non-empty control sequence (K,) in rad/s, got shape {controls.shape}")
+        raise ValueError(
+            f"simulate: plan: expected a non-empty control sequence (K,) in rad/s, got shape {controls.shape}"
+        )
     run = execute(
         scenario.world,
         scenario.objective.running_cost,

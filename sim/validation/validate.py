@@ -5,19 +5,30 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from planner.api import resolve_scenario
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
+from planner.util.checks import (
+    ArgumentTypeError,
+    check_callable,
+    check_choice,
+    check_int,
+    check_number,
+    check_path,
+    check_type,
+)
 from planner.util.files import folder_lock
 from sim.execution.execute import Perturbation, start_problem
 from sim.execution.sensing import MODES
+from sim.execution.simulate import check_plan
 from sim.validation.conditions import ConditionError, VarySpec, known_keys, parse_vary
 from sim.validation.falsify import FALSIFY_MEASURES, cross_entropy_search, margin_bisection, search_box
 from sim.validation.montecarlo import MEASURES, ValidationResult, make_tasks, trial_runner
@@ -90,7 +101,7 @@ def check_start(scenario: Scenario, specs: tuple[VarySpec, ...]) -> None:
 
 
 def validate(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike,
     plan: PlanResult | ProtocolResult | np.ndarray,
     *,
     trials: int = 200,
@@ -104,7 +115,7 @@ def validate(
     margin_steps: int = 6,
     confirm_runs: int = CONFIRM_RUNS,
     sensing: str = "ekf",
-    out: str | Path | None = None,
+    out: str | os.PathLike | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> ValidationResult:
     """Run ``trials`` closed-loop MuJoCo executions of ``plan`` on ``scenario``, each under conditions drawn
@@ -116,16 +127,22 @@ def validate(
     ``confirm_runs`` re-runs of the falsifier's and the Monte Carlo's worst conditions compare them (0: none).
     ``sensing`` "ekf" (the default sensing, its fields varied by ``vary``) or "ideal" (the true pose: the
     sensing keys then have no effect and are refused). With
-    ``out`` a folder, writes validation.sqlite, report.md (+ figures/) and ensemble.rrd there."""
+    ``out`` a folder, writes validation.sqlite, report.md (+ figures/) and ensemble.rrd there. ``scenario``
+    may be a built-in name or a TOML path. Every argument is checked before any trial (:func:`_check_args`)."""
     t0 = time.perf_counter()
+    _check_args(plan, trials, vary, seed, workers, scheduler, falsify, margin, level, margin_steps, confirm_runs)
+    check_choice(sensing, "validate: sensing", MODES)
+    check_path(out, "validate: out", none=True)
+    check_callable(on_row, "validate: on_row")
+    scenario = resolve_scenario(scenario, "validate: scenario")
+    if out is not None:
+        from sim.validation.outputs import check_out
+
+        check_out(out, "validate: out")
     specs = parse_vary(vary)
     check_request(specs, trials, falsify, margin, level, sensing, confirm_runs)
     check_start(scenario, specs)
     controls, plan_cost, planner = plan_controls(plan)
-    if out is not None:
-        from sim.validation.outputs import check_out
-
-        check_out(out)
     tasks = make_tasks(scenario, controls, plan_cost, specs, seed, range(trials), sensing=sensing)
     with contextlib.ExitStack() as held:
         runner = held.enter_context(trial_runner(workers, scheduler, scenario))  # the cluster answers first
@@ -146,6 +163,30 @@ def validate(
 
             result.paths = write_outputs(out, scenario, plan, controls, plan_cost, result, tasks)
     return result
+
+
+def _check_args(
+    plan, trials, vary, seed, workers, scheduler, falsify, margin, level, margin_steps, confirm_runs
+) -> None:
+    """The types and ranges of :func:`validate`'s arguments, each error one line naming it."""
+    check_plan(plan, "validate: plan")
+    check_int(trials, "validate: trials", low=1)
+    if vary is not None and not isinstance(vary, Mapping):
+        check_type(vary, "validate: vary", list | tuple, "a mapping {key: spec} or a list of 'KEY=SPEC' strings")
+        bad = next((v for v in vary if not isinstance(v, str)), None)
+        if bad is not None:
+            raise ArgumentTypeError(f"validate: vary: expected 'KEY=SPEC' strings, got {bad!r}")
+    check_int(seed, "validate: seed", low=0)
+    check_int(workers, "validate: workers", low=1, none=True)
+    if scheduler is not None and not isinstance(scheduler, str) and not hasattr(scheduler, "submit"):
+        raise ArgumentTypeError(
+            f"validate: scheduler: expected an address tcp://HOST:PORT or a distributed.Client, got {scheduler!r}"
+        )
+    check_choice(falsify, "validate: falsify", tuple(FALSIFY_MEASURES), none=True)
+    check_type(margin, "validate: margin", str, "the name of a varied key", none=True)
+    check_number(level, "validate: level", low=0.0, high=1.0, low_open=True, high_open=True)
+    check_int(margin_steps, "validate: margin_steps", low=1)
+    check_int(confirm_runs, "validate: confirm_runs", low=0)
 
 
 def _montecarlo(scenario, specs, planner, seed, tasks, runner, on_row) -> ValidationResult:
