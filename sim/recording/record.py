@@ -26,7 +26,7 @@ import rerun as rr
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
-from planner.util.files import atomic_output
+from planner.util.files import atomic_output, fit_name
 from sim.execution.execute import RunningCost, SimResult
 from sim.recording.blueprint import blueprint
 from sim.recording.geometry import layout
@@ -48,6 +48,9 @@ __all__ = [
 APPLICATION_ID = "costaware"
 FORMAT_VERSION = 2
 ENCODE_TIMEOUT_S = 600.0  # rerun's in-memory encoder has this long to hand over the bytes (it takes well under 1 s)
+# bytes of a generated recording name: with "-999" (a collision) and atomic_output's temporary name it fits
+# the NAME_MAX of every common file system (255; eCryptfs 143)
+RECORDING_NAME_BYTES = 128
 
 
 class RecordingWriteError(ValueError):
@@ -66,12 +69,17 @@ def default_recording_path(
 
     The UTC time is ``YYYYmmddTHHMMSS.ffffffZ`` (microseconds) and ``suffix`` six random hex digits (drawn
     when not given), so two runs started together get different names; ``write_recording(...,
-    exclusive=True)`` still never replaces an existing file if they collide.
+    exclusive=True)`` still never replaces an existing file if they collide. A name is at most
+    :data:`RECORDING_NAME_BYTES` long, on every file system: a longer scenario name (planner name, seed) is
+    cut and ends in ``~`` and 8 hex digits of its hash (:func:`planner.util.files.fit_name`), the same for
+    the same name.
     """
     now = now or _dt.datetime.now(_dt.UTC)
     stamp = now.astimezone(_dt.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
-    suffix = secrets.token_hex(3) if suffix is None else slug(suffix)
-    return Path(logs_dir) / f"{slug(scenario_name)}__{slug(planner)}__seed{int(seed)}__{stamp}-{suffix}.rrd"
+    suffix = secrets.token_hex(3) if suffix is None else slug(suffix)[:16]
+    tail = f"__{stamp}-{suffix}.rrd"
+    rest = f"__{fit_name(slug(planner), 40)}__{fit_name(f'seed{int(seed)}', 24)}{tail}"
+    return Path(logs_dir) / f"{fit_name(slug(scenario_name), RECORDING_NAME_BYTES - len(rest))}{rest}"
 
 
 def write_recording(

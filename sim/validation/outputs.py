@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sqlite3
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from planner.util.files import atomic_output
+from planner.util.files import PathError, atomic_output, check_output
 from sim.validation.conditions import ConditionError
 from sim.validation.montecarlo import MEASURES, ValidationResult, simulate_task
 
@@ -32,21 +30,13 @@ HISTOGRAMS = ("max_error_m", "min_clearance_m", "J_ratio", "energy_j")
 _COLUMNS = ("success", "reached_goal", "collided", "stalled", "diverged") + MEASURES + ("sim_time_s", "wall_s")
 
 
-def check_out(out: str | Path) -> Path:
-    """``out`` is a folder that exists or can be made, and is writable (checked before any work)."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConditionError(f"--out {out}: is not a folder")
-    probe = out if out.exists() else out.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
+def check_out(out: str | Path, label: str = "--out") -> Path:
+    """``out`` is a folder that exists or can be made, and is writable (checked before any work by
+    :func:`planner.util.files.check_output`); ConditionError naming ``label`` otherwise."""
     try:
-        fd, name = tempfile.mkstemp(dir=probe, prefix=".costaware-probe-")
-        os.close(fd)
-        os.unlink(name)
-    except OSError as exc:
-        raise ConditionError(f"--out {out}: cannot write in {probe}: {exc.strerror}") from None
-    return out
+        return check_output(out, label, folder=True)
+    except PathError as exc:
+        raise ConditionError(str(exc)) from None
 
 
 def worst_trial(result: ValidationResult) -> dict[str, Any]:

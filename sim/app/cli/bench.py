@@ -12,11 +12,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sim.app.cli.args import Parser, comma_list, load_scenario, nonneg_int, pos_int, seconds
+from sim.app.cli.args import Parser, comma_list, load_scenario, nonneg_int, planner_list, pos_int, seconds
 from sim.app.cli.errors import UsageError
-from sim.app.cli.files import check_folder
+from sim.app.cli.files import check_folder, check_input
 
 __all__ = ["cmd_bench_anytime", "cmd_bench_paper", "cmd_bench_perf", "cmd_bench_report", "register"]
+
+PAPER_SET = "paper"  # the scenario set bench paper sweeps by default
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     a.set_defaults(func=cmd_bench_perf)
     a = bs.add_parser("paper", help="the paper's sweep: deadline protocol x planners x trials, reference, MuJoCo")
-    a.add_argument("--set", default="paper", help="scenario set (default: paper)")
+    a.add_argument("--set", help=f"scenario set (default: {PAPER_SET})")
     a.add_argument("--scenarios", help="comma-separated scenario names or TOML paths (instead of --set)")
     a.add_argument("--planners", help="comma-separated planner names (default: b-rrt,ca-rrt,cepp,ce-rrt)")
     a.add_argument("--deadlines", help="comma-separated deadlines in s (default: 1,2,5,10,20)")
@@ -39,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--resume", action="store_true", help="skip what the results file already holds")
     a.add_argument("--no-sim", action="store_true", help="do not execute the best plans in MuJoCo")
     a.add_argument("--no-reference", action="store_true", help="do not compute the lower bound and lattice")
+    a.exclusive("--deadlines", "--runs", why="give one budget")
+    a.exclusive("--workers", "--scheduler", why="the tasks run on local processes or on the cluster")
+    a.exclusive("--set", "--scenarios", why="give a set or a list of scenarios")
     a.set_defaults(func=cmd_bench_paper)
     a = bs.add_parser("report", help="Markdown tables and PNG figures of a sweep, plus OMPL benchmark files")
     a.add_argument("dir")
@@ -51,12 +56,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated registered planners (default: the anytime and refined planners and every OMPL peer)",
     )
     a.add_argument("--budgets", help="comma-separated budgets in s (default: 0.5,1,2,5,10)")
-    a.add_argument("--seeds", type=pos_int, default=5, help="number of trial seeds (default: 5)")
-    a.add_argument("--seed", type=nonneg_int, default=0, help="first trial seed (default: 0)")
-    a.add_argument("--workers", type=pos_int, default=1, help="worker processes (default: 1)")
+    a.add_argument("--seeds", type=pos_int, help="number of trial seeds (default: 5)")
+    a.add_argument("--seed", type=nonneg_int, help="first trial seed (default: 0)")
+    a.add_argument("--workers", type=pos_int, help="worker processes (default: 1)")
     a.add_argument("--out", default="results/anytime", help="results folder (default: results/anytime)")
     a.add_argument("--resume", action="store_true", help="skip the tasks the results file already holds")
     a.add_argument("--report-only", action="store_true", help="only rewrite the table and plots from --out")
+    a.exclusive("--set", "--scenarios", why="give a set or a list of scenarios")
+    a.exclusive(
+        "--report-only",
+        "--scenarios",
+        "--set",
+        "--planners",
+        "--budgets",
+        "--seeds",
+        "--seed",
+        "--workers",
+        "--resume",
+        why="--report-only runs nothing",
+    )
     a.set_defaults(func=cmd_bench_anytime)
 
 
@@ -70,10 +88,7 @@ def cmd_bench_perf(args: argparse.Namespace) -> int:
 def cmd_bench_paper(args: argparse.Namespace) -> int:
     from sim.app.bench.sweep import PAPER_DEADLINES, PAPER_PLANNERS, ResultsFileError, bench_paper
 
-    if args.deadlines is not None and args.runs is not None:
-        raise UsageError("--deadlines and --runs are exclusive")
-    if args.workers is not None and args.scheduler is not None:
-        raise UsageError("--workers and --scheduler are exclusive")
+    args.set = args.set or PAPER_SET
     deadlines = comma_list(args.deadlines, "--deadlines", seconds) or list(PAPER_DEADLINES)
     out = args.out or f"results/{args.set}"
     check_folder(out, "--out")
@@ -82,7 +97,7 @@ def cmd_bench_paper(args: argparse.Namespace) -> int:
             out,
             scenarios=comma_list(args.scenarios, "--scenarios"),
             scenario_set=args.set,
-            planners=comma_list(args.planners, "--planners") or list(PAPER_PLANNERS),
+            planners=planner_list(args.planners, "--planners", PAPER_PLANNERS),
             deadlines=deadlines,
             runs=args.runs,
             trials=args.trials,
@@ -113,9 +128,7 @@ def cmd_bench_report(args: argparse.Namespace) -> int:
     from sim.app.bench.report import bench_report
     from sim.app.bench.sweep import RESULTS_NAME, ResultsFileError, check_results
 
-    folder = Path(args.dir)
-    if not folder.is_dir():
-        raise UsageError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}")
+    folder = check_input(args.dir, folder=True)
     if not (folder / RESULTS_NAME).is_file():
         raise UsageError(f"{folder}: no {RESULTS_NAME} here (run costaware bench paper --out {folder} first)")
     try:
@@ -152,12 +165,13 @@ def cmd_bench_report(args: argparse.Namespace) -> int:
 
 def cmd_bench_anytime(args: argparse.Namespace) -> int:
     from planner.model.scenario import builtin_scenarios, scenario_sets
-    from planner.planners import planner_names
     from sim.app.bench.anytime import BUDGETS, DEFAULT_PLANNERS, bench_anytime, make_report
 
     if args.report_only:
+        check_input(args.out, "--out", folder=True)
         if not (Path(args.out) / "results.jsonl").is_file():
             raise UsageError(f"--out {args.out}: no results.jsonl to report")
+        check_folder(args.out, "--out")
         made = make_report(args.out)
         print(f"wrote {made['table']} and {len(made['plots'])} plots ({made['rows']} rows)")
         return 0
@@ -175,19 +189,15 @@ def cmd_bench_anytime(args: argparse.Namespace) -> int:
         scenarios = list(builtin_scenarios())
     for name in scenarios:
         load_scenario(name)  # a bad name or file: one line, exit 2
-    known = set(planner_names())
-    planners = comma_list(args.planners, "--planners") or [p for p in DEFAULT_PLANNERS if p in known]
-    unknown = [p for p in planners if p not in known]
-    if unknown:
-        raise UsageError(f"--planners: unknown planner {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    planners = planner_list(args.planners, "--planners", DEFAULT_PLANNERS)
     try:
         summary = bench_anytime(
             args.out,
             scenarios,
             planners,
             budgets,
-            range(args.seed, args.seed + args.seeds),
-            workers=args.workers,
+            range(args.seed or 0, (args.seed or 0) + (args.seeds or 5)),
+            workers=args.workers or 1,
             resume=args.resume,
             progress=lambda msg: print(msg, file=sys.stderr, flush=True),
         )

@@ -1,59 +1,47 @@
-"""The command line's outputs: each is checked before any work (its folder exists and is writable, its name
-is not a folder), then written whole or not at all; a problem is one line naming the flag and the path."""
+"""The command line's files: every path a user gives is checked before any work
+(:mod:`planner.util.files`: the name's encoding and length, a readable regular file or folder for an
+input; for an output, not a folder, in an existing writable folder, or a folder that exists or can be
+made), then outputs are written whole or not at all; a problem is one line naming the flag and the path."""
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from planner.util.files import atomic_output
+from planner.util import files
+from planner.util.files import PathError, atomic_output
 from sim.app.cli.errors import UsageError
 
-__all__ = ["atomic_write", "check_folder", "check_output", "record"]
+__all__ = ["atomic_write", "check_folder", "check_input", "check_output", "record"]
 
 
-def check_output(path: str | Path, flag: str) -> Path:
-    """Check, before any work, that ``path`` can be written: not a directory, in an existing writable folder.
-
+def check_output(path: str | os.PathLike, flag: str) -> Path:
+    """Check, before any work, that the file ``path`` can be written (:func:`planner.util.files.check_output`).
     Raises UsageError (one line naming the flag and the path)."""
-    path = Path(path)
-    if path.is_dir():
-        raise UsageError(f"{flag} {path}: is a directory; give a file name")
-    if path.exists() and not path.is_file():
-        raise UsageError(f"{flag} {path}: exists and is not a regular file")
-    folder = path.parent if str(path.parent) else Path(".")
-    check_folder(folder, flag, create=False, label=str(path))
-    return path
+    try:
+        return files.check_output(path, flag)
+    except PathError as exc:
+        raise UsageError(str(exc)) from None
 
 
-def check_folder(folder: str | Path, flag: str, create: bool = True, label: str | None = None) -> Path:
-    """Check that ``folder`` is a writable folder, or (if ``create``) that it can be made (its nearest
-    existing parent is a writable folder; it is made when written to). Raises UsageError naming ``flag``
-    and ``label`` (default: the folder)."""
-    folder = Path(folder)
-    flag = f"{flag} {label or folder}"
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"{flag}: {folder} is not a folder")
-    probe_in = folder
-    if not folder.exists():
-        if not create:
-            raise UsageError(f"{flag}: the folder {folder} does not exist")
-        probe_in = folder.absolute().parent
-        while not probe_in.exists():
-            probe_in = probe_in.parent
-        if not probe_in.is_dir():
-            raise UsageError(f"{flag}: cannot create the folder: {probe_in} is not a folder")
-    try:  # the real test (permissions, read-only file systems, root): create and remove a file
-        fd, probe = tempfile.mkstemp(dir=probe_in, prefix=".costaware-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        what = f"write in the folder {folder}" if probe_in == folder else f"create the folder in {probe_in}"
-        raise UsageError(f"{flag}: cannot {what}: {exc.strerror}") from None
-    return folder
+def check_folder(folder: str | os.PathLike, flag: str, create: bool = True) -> Path:
+    """Check, before any work, that files can be written in ``folder``: it is a writable folder, or (if
+    ``create``) it can be made (it is made when written to). Raises UsageError naming ``flag``."""
+    try:
+        return files.check_output(folder, flag, folder=True, create=create)
+    except PathError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def check_input(path: str | os.PathLike, flag: str = "", folder: bool = False) -> Path:
+    """Check that ``path`` can be read as a regular file (``folder``: a folder) without opening it (a FIFO
+    never blocks). Raises UsageError naming ``flag`` (if any) and the path."""
+    try:
+        return files.check_input(path, flag, folder)
+    except PathError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def atomic_write(path: str | Path, write: Callable[[Any], None], mode: str = "w", flag: str = "--out") -> Path:

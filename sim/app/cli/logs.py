@@ -9,7 +9,7 @@ from pathlib import Path
 
 from sim.app.cli.args import Parser
 from sim.app.cli.errors import UsageError
-from sim.app.cli.files import atomic_write
+from sim.app.cli.files import atomic_write, check_input, check_output
 
 __all__ = ["cmd_logs_list", "cmd_logs_plot", "cmd_logs_show", "register"]
 
@@ -34,21 +34,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_logs_list(args: argparse.Namespace) -> int:
     from sim.recording.logs import format_list, list_recordings
 
-    folder = Path(args.dir)
-    if not folder.is_dir():
-        raise UsageError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}")
+    folder = check_input(args.dir, folder=True)
     rows = list_recordings(folder)
     print(json.dumps(rows) if args.json else format_list(rows))
     return 0
 
 
 def cmd_logs_show(args: argparse.Namespace) -> int:
-    from planner.model.scenario import file_problem
     from sim.recording.logs import RecordingReadError, format_show, show_recording
 
-    problem = file_problem(args.file)
-    if problem:
-        raise UsageError(f"{args.file}: {problem}")
+    check_input(args.file)
     try:
         info = show_recording(args.file)
     except RecordingReadError as exc:
@@ -67,8 +62,8 @@ def cmd_logs_plot(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--out {out}: unknown picture format {out.suffix or '(none)'!r} (use .{', .'.join(PLOT_FORMATS)})"
         )
-    if out.is_dir():
-        raise UsageError(f"--out {out}: is a folder, expected a file name")
+    check_output(out, "--out")
+    check_input(args.file)
     try:
         fig = plot_recording(args.file)
         atomic_write(out, lambda fh: fig.savefig(fh, format=fmt), mode="wb")

@@ -24,6 +24,7 @@ def add_plan_options(a: argparse.ArgumentParser) -> None:
     a.add_argument("--runs", type=pos_int, help="reproducible budget: exactly this many runs")
     a.add_argument("--seed", type=nonneg_int, help="trial seed, an integer >= 0 (default: the scenario's, else 0)")
     a.add_argument("--param", action="append", metavar="KEY=VALUE", help="planner parameter override")
+    a.exclusive("--deadline", "--runs", why="give one budget")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,8 +44,6 @@ def plan_setup(args: argparse.Namespace, sc):
     from planner.planners.base import ParamError
 
     params = assignments(args.param, "--param")
-    if args.deadline is not None and args.runs is not None:
-        raise UsageError("--deadline and --runs are exclusive: give one budget")
     try:
         return setup(sc, args.planner, deadline=args.deadline, runs=args.runs, seed=args.seed, params=params)
     except ParamError as exc:

@@ -17,6 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("scenario")
     a.add_argument("--json", action="store_true")
     a.add_argument("--verbose", action="store_true", help="with --json: include the controls and search counters")
+    a.needs("--verbose", "--json", why="it adds to the JSON")
     a.set_defaults(func=cmd_reference)
 
 

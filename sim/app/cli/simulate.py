@@ -20,6 +20,9 @@ from sim.app.cli.plan import add_plan_options, plan_setup
 
 __all__ = ["cmd_sim", "cmd_sim_model", "model_parser", "register"]
 
+LOGS_DIR = "logs"  # where recordings with generated names go
+ALL_SET = "paper"  # the scenario set --all runs
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     text = (
@@ -55,9 +58,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--json", action="store_true", help="print the summary as JSON")
     a.add_argument("--rrd", help="recording path (with --all: the folder for the recordings)")
     a.add_argument("--no-rrd", action="store_true", help="do not write a recording")
-    a.add_argument("--logs-dir", default="logs", help="folder for recordings with default names (default: logs)")
+    a.add_argument("--logs-dir", help=f"folder for recordings with generated names (default: {LOGS_DIR})")
     a.add_argument("--all", action="store_true", help="run every scenario of --set in sequence")
-    a.add_argument("--set", default="paper", help="scenario set for --all (default: paper)")
+    a.add_argument("--set", help=f"scenario set for --all (default: {ALL_SET})")
+    a.exclusive(
+        "--plan", "--planner", "--deadline", "--runs", "--seed", "--param", why="the plan file is executed as it is"
+    )
+    a.exclusive("--no-rrd", "--rrd", "--logs-dir", why="--no-rrd writes no recording")
+    a.exclusive("--rrd", "--logs-dir", why="--rrd says where the recording goes")
+    a.exclusive("--all", "scenario", "--plan", why="--all plans every scenario of --set")
+    a.needs("--set", "--all", why="the set is what --all runs")
     a.set_defaults(func=cmd_sim)
 
 
@@ -104,6 +114,8 @@ def _sensing(mode: str | None, items: list[str] | None, seed: int):
     from sim.execution.sensing import Sensing
 
     values = assignments(items, "--sense")
+    if values and mode == "ideal":
+        raise UsageError(f"--sense {next(iter(values))}: has no effect with --sensing ideal (the true pose)")
     fields = {f.name for f in dataclasses.fields(Sensing) if f.name != "mode"}
     for key, value in values.items():
         if key not in fields:
@@ -168,10 +180,18 @@ def _sim_outputs(args: argparse.Namespace) -> None:
         return
     if args.rrd and not args.all:
         check_output(args.rrd, "--rrd")
-    elif args.rrd:
-        check_folder(args.rrd, "--rrd")
-    else:
-        check_folder(args.logs_dir, "--logs-dir")
+        return
+    from planner.util.files import name_max
+    from sim.recording.record import RECORDING_NAME_BYTES
+
+    flag, folder = ("--rrd", args.rrd) if args.rrd else ("--logs-dir", args.logs_dir)
+    check_folder(folder, flag)
+    longest = name_max(folder)
+    if longest < RECORDING_NAME_BYTES + 4:  # a generated name, and "-999" if it collides
+        raise UsageError(
+            f"{flag} {folder}: its file system allows names of {longest} bytes; recordings need "
+            f"{RECORDING_NAME_BYTES + 4}"
+        )
 
 
 def _sim_one(args: argparse.Namespace, scenario_name: str) -> dict[str, Any]:
@@ -256,11 +276,9 @@ def _sim_table(rows: list[dict[str, Any]]) -> str:
 def cmd_sim(args: argparse.Namespace) -> int:
     from planner.model.scenario import DEFAULT_SCENARIO, scenario_sets
 
+    args.logs_dir = args.logs_dir or LOGS_DIR
     if args.all:
-        if args.scenario:
-            raise UsageError("sim --all runs a whole set: give --set, not a scenario")
-        if args.plan:
-            raise UsageError("sim --all plans every scenario itself: --plan does not apply")
+        args.set = args.set or ALL_SET
         sets = scenario_sets()
         if args.set not in sets:
             raise UsageError(f"--set: no built-in set named {args.set!r} (known: {', '.join(sets)})")

@@ -14,6 +14,9 @@ from sim.app.cli.errors import NoPlanError, UsageError
 
 __all__ = ["cmd_validate", "register"]
 
+CONFIRM_RUNS = 20  # re-runs of each worst condition (sim.validation.validate.CONFIRM_RUNS)
+LEVEL = 0.01  # the margin's failure probability
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     text = "Monte Carlo validation of a plan on the MuJoCo robot under varied conditions"
@@ -47,12 +50,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument(
         "--confirm",
         type=nonneg_int,
-        default=20,
         metavar="N",
-        help="with --falsify: re-run both worst conditions on N shared noise seeds (default 20; 0: none)",
+        help=f"with --falsify: re-run both worst conditions on N shared noise seeds (default {CONFIRM_RUNS}; 0: none)",
     )
     a.add_argument("--margin", metavar="KEY", help="margin to failure in this varied key")
-    a.add_argument("--level", type=float, default=0.01, help="failure probability level for --margin (0.01)")
+    a.add_argument("--level", type=float, help=f"failure probability level for --margin ({LEVEL})")
+    a.exclusive("--workers", "--scheduler", why="the trials run on local processes or on the cluster")
+    a.exclusive("--deadline", "--runs", why="give one budget")
+    a.exclusive(
+        "--plan",
+        "--planner",
+        "--runs",
+        "--deadline",
+        "--param",
+        "--plan-seed",
+        why="the plan file is validated as it is",
+    )
+    a.needs("--confirm", "--falsify", why="it re-runs the falsifier's worst condition")
+    a.needs("--level", "--margin", why="it is the failure level of the margin")
     a.set_defaults(func=cmd_validate)
 
 
@@ -66,10 +81,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from sim.validation.outputs import check_out
     from sim.validation.validate import check_request, check_start, validate
 
-    if args.workers is not None and args.scheduler is not None:
-        raise UsageError("--workers and --scheduler are exclusive")
-    if args.plan and (args.planner or args.runs or args.deadline or args.param or args.plan_seed is not None):
-        raise UsageError("--plan: the plan file is validated as it is; --planner and its budget do not apply")
+    args.confirm = CONFIRM_RUNS if args.confirm is None else args.confirm
+    args.level = LEVEL if args.level is None else args.level
     try:
         specs = parse_vary(args.vary)
         check_request(specs, args.trials, args.falsify, args.margin, args.level, args.sensing, args.confirm)
