@@ -1,6 +1,9 @@
 """The on-disk cache of built cost maps, keyed by the spec, the workspace and the data files' bytes.
 
-The directory is ``$COSTAWARE_CACHE_DIR`` or ``~/.cache/costaware``. A map whose entry would exceed
+The directory comes only from what the user set (:func:`cache_dir`): ``$COSTAWARE_CACHE_DIR``, else
+``$XDG_CACHE_HOME/costaware``, else ``$HOME/.cache/costaware``; with none of them set there is no cache
+(maps are built every time, with one :class:`CacheWarning`), never a folder guessed from the account
+database or a shared temporary folder, which may belong to another user. A map whose entry would exceed
 ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` (default 256) is not cached; after each write the least recently used
 entries are removed until the cache holds at most ``$COSTAWARE_CACHE_MAX_MB`` (default 2048; a load counts
 as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
@@ -54,15 +57,33 @@ class CacheConfigError(ValueError):
 
 
 class CacheWarning(UserWarning):
-    """A damaged cache entry was removed and its map is rebuilt; the message is one line naming the file."""
+    """A cache problem that does not stop the command: a damaged entry was removed and its map is rebuilt, or
+    no cache folder can be derived from the environment (maps are built every time); one line."""
 
 
 # what reading a damaged .npz raises: a cut zip, a bad member header, a missing array, a cut deflate stream
 _DAMAGED = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("COSTAWARE_CACHE_DIR", Path.home() / ".cache" / "costaware"))
+NO_CACHE = "no cost-map cache: none of COSTAWARE_CACHE_DIR, XDG_CACHE_HOME or HOME is set"
+
+
+def cache_dir() -> Path | None:
+    """The cache folder: ``$COSTAWARE_CACHE_DIR`` (as given), else ``$XDG_CACHE_HOME/costaware``, else
+    ``$HOME/.cache/costaware`` (each if set and not empty; the last two only if absolute, as the XDG
+    specification asks); None if none is set. Never ``pwd``'s home nor a shared folder: a process whose
+    HOME is unset (a service, ``env -i``, ``sudo`` without ``-H``) would otherwise read and write a folder
+    it does not own, e.g. another user's."""
+    own = os.environ.get("COSTAWARE_CACHE_DIR", "")
+    if own:
+        return Path(own)
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "costaware"
+    home = os.environ.get("HOME", "")
+    if home and os.path.isabs(home):
+        return Path(home) / ".cache" / "costaware"
+    return None
 
 
 def cache_policy() -> tuple[float, float]:
@@ -89,7 +110,7 @@ def cache_entries() -> list[dict[str, Any]]:
     the map's description (source, resolution, workspace) when the entry records it."""
     folder = cache_dir()
     rows = []
-    for path in folder.glob(_ENTRY_GLOB) if folder.is_dir() else []:
+    for path in folder.glob(_ENTRY_GLOB) if folder is not None and folder.is_dir() else []:
         try:
             st = path.stat()
         except OSError:
@@ -117,7 +138,8 @@ def clear_cache() -> tuple[int, int]:
     """Remove every cached map (and leftover temporary files); returns (files removed, bytes freed)."""
     folder = cache_dir()
     n = freed = 0
-    for path in [*folder.glob(_ENTRY_GLOB), *folder.glob("*.tmp.npz")] if folder.is_dir() else []:
+    present = folder is not None and folder.is_dir()
+    for path in [*folder.glob(_ENTRY_GLOB), *folder.glob("*.tmp.npz")] if present else []:
         try:
             size = path.stat().st_size
             path.unlink()

@@ -25,9 +25,11 @@ read by :mod:`planner.maps.readers`.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from planner.maps.cache import cache_dir, cache_key, cache_policy, load_cached, save_entry
+from planner.maps.cache import NO_CACHE, CacheWarning, cache_dir, cache_key, cache_policy, load_cached, save_entry
 from planner.maps.costmap import CostMap
 from planner.maps.gp import (
     EXACT_MAX_SITES,
@@ -51,8 +53,11 @@ __all__ = ["build_costmap"]
 def build_costmap(spec: CostMapSpec, workspace: tuple[float, float, float, float], use_cache: bool = True) -> CostMap:
     """Build (or load from the cache) the cost map of ``spec`` over ``workspace`` (xmin, xmax, ymin, ymax)."""
     policy = cache_policy() if use_cache else None  # a bad setting is reported before any work
-    key = cache_key(spec, tuple(workspace)) if use_cache else None
-    path = cache_dir() / f"costmap-{key}.npz" if key else None
+    folder = cache_dir() if use_cache else None
+    if use_cache and folder is None:
+        warnings.warn(CacheWarning(f"{NO_CACHE}; cost maps are built every time"), stacklevel=2)
+    key = cache_key(spec, tuple(workspace)) if folder is not None else None
+    path = folder / f"costmap-{key}.npz" if key else None
     cached = load_cached(path) if path is not None else None  # a damaged entry: None, with a warning
     if cached is not None:
         return cached

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from sim.app.cli.args import Parser
+from sim.app.cli.errors import UsageError
 
 __all__ = ["cmd_cache_clear", "cmd_cache_list", "register"]
 
@@ -23,21 +24,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.set_defaults(func=cmd_cache_clear)
 
 
-def cmd_cache_list(args: argparse.Namespace) -> int:
-    from planner.maps.cache import cache_dir, cache_entries, cache_policy
+def _folder() -> Path:
+    """The cache folder (:func:`planner.maps.cache.cache_dir`); a UsageError when the environment gives none."""
+    from planner.maps.cache import NO_CACHE, cache_dir
 
+    folder = cache_dir()
+    if folder is None:
+        raise UsageError(f"cache: {NO_CACHE} (set one to choose the cache folder)")
+    return folder
+
+
+def cmd_cache_list(args: argparse.Namespace) -> int:
+    from planner.maps.cache import cache_entries, cache_policy
+
+    folder = _folder()
     rows = cache_entries()
     max_entry, max_total = cache_policy()
     if args.json:
         print(
             json.dumps(
-                {"dir": str(cache_dir()), "max_entry_bytes": max_entry, "max_total_bytes": max_total, "entries": rows}
+                {"dir": str(folder), "max_entry_bytes": max_entry, "max_total_bytes": max_total, "entries": rows}
             )
         )
         return 0
     total = sum(r["size_bytes"] for r in rows)
     print(
-        f"{cache_dir()}: {len(rows)} cost maps, {total / 1e6:.1f} MB (limits: {max_entry / 1e6:g} MB per map, "
+        f"{folder}: {len(rows)} cost maps, {total / 1e6:.1f} MB (limits: {max_entry / 1e6:g} MB per map, "
         f"{max_total / 1e6:g} MB in all)"
     )
     for r in rows:
@@ -47,8 +59,9 @@ def cmd_cache_list(args: argparse.Namespace) -> int:
 
 
 def cmd_cache_clear(args: argparse.Namespace) -> int:
-    from planner.maps.cache import cache_dir, clear_cache
+    from planner.maps.cache import clear_cache
 
+    folder = _folder()
     n, freed = clear_cache()
-    print(f"{cache_dir()}: removed {n} files, {freed / 1e6:.1f} MB")
+    print(f"{folder}: removed {n} files, {freed / 1e6:.1f} MB")
     return 0

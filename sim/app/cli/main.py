@@ -48,6 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     console = argv is None  # run as the costaware command, not called from Python
     if console:  # rerun's Rust logger would add its own lines for failures reported here in one (RUST_LOG=warn)
         os.environ.setdefault("RUST_LOG", "off")
+        warnings.showwarning = _warning_line
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if console and threading.current_thread() is threading.main_thread():
