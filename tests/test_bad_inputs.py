@@ -585,3 +585,353 @@ def test_a_diverged_validation_trial_fails(monkeypatch, files):
     sc, plan = load_scenario("smooth-1"), load_plan(files["plan"])
     row = run_trial(make_tasks(sc, plan.u, plan.cost, (), 0, [0], sensing="ideal")[0], sc)
     assert row["diverged"] and not row["success"] and not row["reached_goal"]
+
+
+# ------------------------------------------------------------------------ commands, flags and the Python API
+LONG = "l" * 300  # a file name over NAME_MAX (255 bytes)
+
+
+@pytest.fixture(scope="module")
+def more(files) -> dict[str, str]:
+    """The files fixture plus paths with names too long, a tiny scenario with a long name, and its plan."""
+    root = Path(files["root"])
+    f = dict(files, long=str(root / LONG), long_dir=str(root / LONG / "logs"))
+    f["sc_cm_long"] = _scenario(root, "cm_long", costmap={"source": "raster", "file": str(root / f"{LONG}.npy")})
+    (root / "long_name.toml").write_text(_toml(scenario_dict(name="n" * 240)))
+    f["sc_long_name"] = str(root / "long_name.toml")
+    return f
+
+
+# (id, argv, texts the one line must contain): contradictory flags, flags that need another, paths that
+# cannot be used, checked before any work
+COMMANDS = [
+    (
+        "sim --rrd --no-rrd",
+        ["sim", "smooth-1", "--plan", "{plan}", "--rrd", "{root}/x.rrd", "--no-rrd"],
+        ["--no-rrd", "--rrd"],
+    ),
+    (
+        "sim --no-rrd --logs-dir",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--logs-dir", "{root}/lg"],
+        ["--no-rrd", "--logs-dir"],
+    ),
+    (
+        "sim --rrd --logs-dir",
+        ["sim", "smooth-1", "--plan", "{plan}", "--rrd", "{root}/x.rrd", "--logs-dir", "{root}/lg"],
+        ["--rrd", "--logs-dir"],
+    ),
+    ("sim --plan --seed", ["sim", "smooth-1", "--plan", "{plan}", "--seed", "3", "--no-rrd"], ["--plan", "--seed"]),
+    (
+        "sim --plan --planner",
+        ["sim", "smooth-1", "--plan", "{plan}", "--planner", "b-rrt", "--no-rrd"],
+        ["--plan", "--planner"],
+    ),
+    (
+        "sim --set without --all",
+        ["sim", "smooth-1", "--plan", "{plan}", "--set", "smooth", "--no-rrd"],
+        ["--set needs --all"],
+    ),
+    (
+        "sim --sense with ideal sensing",
+        ["sim", "smooth-1", "--plan", "{plan}", "--no-rrd", "--sensing", "ideal", "--sense", "latency_s=0.1"],
+        ["--sense latency_s", "--sensing ideal"],
+    ),
+    ("reference --verbose without --json", ["reference", "smooth-1", "--verbose"], ["--verbose needs --json"]),
+    (
+        "validate --confirm without --falsify",
+        ["validate", "smooth-1", "--plan", "{plan}", "--trials", "1", "--confirm", "3", "--out", "{root}/v"],
+        ["--confirm needs --falsify"],
+    ),
+    (
+        "validate --level without --margin",
+        ["validate", "smooth-1", "--plan", "{plan}", "--trials", "1", "--level", "0.1", "--out", "{root}/v"],
+        ["--level needs --margin"],
+    ),
+    ("bench paper --set --scenarios", [*_SWEEP, "--set", "smooth", "--out", "{root}/b"], ["--set", "--scenarios"]),
+    (
+        "bench anytime --set --scenarios",
+        [
+            "bench",
+            "anytime",
+            "--set",
+            "smooth",
+            "--scenarios",
+            "smooth-1",
+            "--planners",
+            "b-rrt",
+            "--budgets",
+            "0.1",
+            "--seeds",
+            "1",
+            "--out",
+            "{root}/a",
+        ],
+        ["--set", "--scenarios"],
+    ),
+    (
+        "bench anytime --report-only --seeds",
+        ["bench", "anytime", "--report-only", "--seeds", "3", "--out", "{root}"],
+        ["--report-only", "--seeds"],
+    ),
+    # outputs: names over NAME_MAX, refused before any planning
+    ("plan --out too long", ["plan", "smooth-1", "--runs", "1", "--out", "{long}.json"], ["--out", "305 bytes", "255"]),
+    ("plan --rrd too long", ["plan", "smooth-1", "--runs", "1", "--rrd", "{long}.rrd"], ["--rrd", "bytes long"]),
+    (
+        "sim --logs-dir too long",
+        ["sim", "smooth-1", "--plan", "{plan}", "--logs-dir", "{long_dir}"],
+        ["--logs-dir", "bytes long"],
+    ),
+    ("export --out too long", ["scenario", "export", "smooth-1", "--out", "{long}.npz"], ["--out", "bytes long"]),
+    ("sim model --out too long", ["sim", "model", "smooth-1", "--out", "{long}.xml"], ["--out", "bytes long"]),
+    (
+        "validate --out too long",
+        ["validate", "smooth-1", "--plan", "{plan}", "--out", "{long}"],
+        ["--out", "bytes long"],
+    ),
+    ("bench --out too long", [*_SWEEP, "--out", "{long}"], ["--out", "bytes long"]),
+    ("logs plot --out too long", ["logs", "plot", "{plan}", "--out", "{long}.png"], ["--out", "bytes long"]),
+    # inputs: what each command says of a FIFO (never opened), a folder, a broken link, a name too long
+    ("logs plot FIFO", ["logs", "plot", "{fifo}", "--out", "{root}/p.png"], ["fifo.json", "FIFO"]),
+    ("logs plot directory", ["logs", "plot", "{dir}", "--out", "{root}/p.png"], ["adir", "directory"]),
+    (
+        "logs plot broken link",
+        ["logs", "plot", "{broken}", "--out", "{root}/p.png"],
+        ["broken.json", "broken symbolic"],
+    ),
+    ("logs show broken link", ["logs", "show", "{broken}"], ["broken.json", "broken symbolic"]),
+    ("logs show too long", ["logs", "show", "{long}.rrd"], ["bytes long"]),
+    ("logs list FIFO", ["logs", "list", "{fifo}"], ["fifo.json", "not a folder"]),
+    ("bench report FIFO", ["bench", "report", "{fifo}"], ["fifo.json", "not a folder"]),
+    ("scenario too long", ["plan", "{long}.toml"], ["scenario", "bytes long"]),
+    ("sim --plan too long", ["sim", "smooth-1", "--plan", "{long}.json", "--no-rrd"], ["file", "bytes long"]),
+    ("costmap.file too long", ["scenario", "validate", "{sc_cm_long}"], ["costmap.file", "bytes long"]),
+]
+
+
+@pytest.mark.parametrize("label, argv, texts", COMMANDS, ids=[c[0] for c in COMMANDS])
+def test_command_refuses_in_one_line(label, argv, texts, more, capsys):
+    test_bad_input_is_one_line_exit_2(label, argv, texts, more, capsys)
+
+
+def test_generated_recording_name_fits_the_file_system(more, tmp_path, capsys):
+    """A scenario name of 240 characters gives a recording name of at most 128 bytes, the same each time."""
+    from sim.recording.record import RECORDING_NAME_BYTES, default_recording_path
+
+    logs_dir = tmp_path / "logs"
+    argv = ["sim", more["sc_long_name"], "--runs", "1", "--planner", "b-rrt", "--seed", "0", "--json"]
+    assert main([*argv, "--logs-dir", str(logs_dir)]) == 0
+    (rec,) = logs_dir.glob("*.rrd")
+    assert len(rec.name.encode()) <= RECORDING_NAME_BYTES and rec.name.startswith("n" * 40)
+    assert json.loads(capsys.readouterr().out)["recording"] == str(rec)
+    head = rec.name.split("__seed0__")[0]
+    assert str(default_recording_path("n" * 240, "b-rrt", 0).name).startswith(head + "__seed0__")
+
+
+_OMPL_PROBE = """
+import contextlib, io, json, sys
+{setup}
+from planner.planners import planner_names
+from sim.app.bench.anytime import DEFAULT_PLANNERS
+from sim.app.cli import main
+from sim.app.cli.args import planner_list
+out = {{}}
+for key, argv in {argvs!r}.items():
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(argv)
+    out[key] = [code, err.getvalue()]
+err = io.StringIO()
+with contextlib.redirect_stderr(err):
+    chosen = planner_list(None, "--planners", DEFAULT_PLANNERS)
+out["default"] = [chosen, err.getvalue()]
+out["names"] = planner_names()
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.parametrize("how", ["missing", "broken"])
+def test_ompl_peers_are_known_names_and_say_what_is_missing(how, more, tmp_path):
+    """Without ompl (or with one whose import fails) every command that takes a planner name says so in one
+    line with the install hint (and the import error's message); the default campaign leaves them out in
+    one line."""
+    import subprocess
+    import sys
+
+    if how == "missing":
+        setup = "sys.modules['ompl'] = None"
+    else:
+        (tmp_path / "ompl").mkdir()
+        (tmp_path / "ompl" / "__init__.py").write_text(
+            "raise ImportError('libompl.so.18: cannot open shared object file')\n"
+        )
+        setup = f"sys.path.insert(0, {str(tmp_path)!r})"
+    scenario = _scenario(tmp_path, "peer", planner={"name": "ompl-bitstar"})
+    argvs = {
+        "--planner": ["plan", "smooth-1", "--planner", "ompl-bitstar", "--runs", "1"],
+        "planner.name": ["plan", scenario, "--runs", "1"],
+        "bench paper": [*_SWEEP[:4], "--planners", "ompl-bitstar", "--out", str(tmp_path / "b")],
+        "bench anytime": [
+            "bench",
+            "anytime",
+            "--scenarios",
+            "smooth-1",
+            "--planners",
+            "ompl-fmt",
+            "--out",
+            str(tmp_path / "a"),
+        ],
+    }
+    code = _OMPL_PROBE.format(setup=setup, argvs=argvs)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    hint = 'pip install "costaware[peers]"'
+    reason = "not installed" if how == "missing" else "cannot be imported: libompl.so.18: cannot open shared object"
+    for key in argvs:
+        code, err = out[key]
+        assert code == 2 and err.count("\n") == 1 and err.startswith("costaware: error: "), (key, err)
+        assert "ompl-" in err and hint in err and reason in err and "unknown planner" not in err, (key, err)
+    chosen, note = out["default"]
+    assert chosen and not [p for p in chosen if p.startswith("ompl-")]
+    assert note.count("\n") == 1 and "ompl-bitstar" in note and hint in note
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+# The Python API: every public callable refuses a wrong type for each argument in one line naming it, before
+# any work. What the API returns (results, the scenario) is built by it, not by its callers.
+RETURNED = {"PlanResult", "ProtocolResult", "Scenario", "SimResult", "ValidationResult"}
+CONSTANTS = {"DEFAULT_PLANNER"}
+
+
+class _Wrong:
+    """A value of a type no argument of the API takes."""
+
+    def __repr__(self) -> str:
+        return "<wrong>"
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory) -> dict:
+    import costaware as ca
+
+    folder = tmp_path_factory.mktemp("api")
+    toml = _scenario(folder, "api")
+    sc = ca.load_scenario(toml)
+    return {"toml": toml, "sc": sc, "result": ca.plan(sc, "b-rrt", runs=1, seed=0), "folder": folder}
+
+
+def _valid(name: str, api: dict) -> dict:
+    sc, result = api["sc"], api["result"]
+    return {
+        "load_scenario": {"name_or_path": "smooth-1"},
+        "plan": {"scenario": sc, "planner": "b-rrt", "runs": 1, "seed": 0},
+        "planner_names": {},
+        "scenario_sets": {},
+        "simulate": {"scenario": sc, "plan": result},
+        "record": {"path": api["folder"] / "r.rrd", "scenario": sc, "plan": result},
+        "validate": {"scenario": sc, "plan": result, "trials": 1},
+        "Perturbation": {},
+        "Sensing": {},
+    }[name]
+
+
+def _public():
+    import costaware as ca
+
+    return sorted(ca.__all__)
+
+
+@pytest.mark.parametrize("name", _public())
+def test_api_contract_every_argument_is_checked(name, api):
+    import inspect
+
+    import costaware as ca
+
+    obj = getattr(ca, name)
+    if name in CONSTANTS:
+        assert not callable(obj)
+        return
+    if name in RETURNED:
+        assert isinstance(obj, type)
+        return
+    base = _valid(name, api)  # a new public name needs a row here (and in RETURNED or CONSTANTS otherwise)
+    for param in inspect.signature(obj).parameters:
+        with pytest.raises((TypeError, ValueError)) as err:
+            obj(**{**base, param: _Wrong()})
+        message = str(err.value)
+        assert "\n" not in message and param in message, (name, param, message)
+    assert not (api["folder"] / "r.rrd").exists()
+
+
+def test_api_refuses_what_it_used_to_misread(api):
+    """seed 1.5 is not seed 1; a string is not a number; None is not a scenario; a list is not a mapping."""
+    import costaware as ca
+
+    sc, result = api["sc"], api["result"]
+    for kwargs, words in (
+        ({"seed": 1.5}, ["seed", "integer"]),
+        ({"seed": -1}, ["seed", ">= 0"]),
+        ({"deadline": "1"}, ["deadline"]),
+        ({"params": [1, 2]}, ["params", "mapping"]),
+    ):
+        with pytest.raises((TypeError, ValueError)) as err:
+            ca.plan(sc, "b-rrt", runs=None if "deadline" in kwargs else 1, **kwargs)
+        assert all(w in str(err.value) for w in words) and "\n" not in str(err.value), str(err.value)
+    with pytest.raises(TypeError, match="load_scenario: name_or_path"):
+        ca.load_scenario(None)
+    with pytest.raises(TypeError, match="record: sim"):
+        ca.record(api["folder"] / "x.rrd", sc, result, sim="abc")
+    with pytest.raises(ValueError, match="record: path .*is a directory"):
+        ca.record(api["folder"], sc, result)
+    assert sorted(p.name for p in api["folder"].iterdir()) == ["api.toml"]  # nothing written, no temporary
+
+
+def test_api_takes_a_scenario_name_or_path_and_mappings(api):
+    """simulate takes the scenario as a TOML path (or a built-in name), and the perturbation as a mapping."""
+    import costaware as ca
+
+    run = ca.simulate(api["toml"], api["result"].best.controls, perturbation={"payload_kg": 0.5})
+    assert isinstance(run, ca.SimResult) and len(run.time_s) > 1
+    with pytest.raises(ValueError, match="simulate: perturbation: unknown field 'payload'"):
+        ca.simulate(api["sc"], api["result"], perturbation={"payload": 0.5})
+    with pytest.raises(ValueError, match="simulate: perturbation.payload_kg"):
+        ca.simulate(api["sc"], api["result"], perturbation={"payload_kg": -1.0})
+
+
+# The cost-map cache folder comes only from what the user set.
+def test_cache_folder_only_from_the_environment(monkeypatch, tmp_path):
+    from planner.maps import cache
+
+    for var in ("COSTAWARE_CACHE_DIR", "XDG_CACHE_HOME", "HOME"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(Path, "home", lambda: pytest.fail("the account database's home was consulted"))
+    assert cache.cache_dir() is None and cache.cache_entries() == [] and cache.clear_cache() == (0, 0)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache.cache_dir() == tmp_path / "home" / ".cache" / "costaware"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")  # the XDG specification: a relative value is ignored
+    assert cache.cache_dir() == tmp_path / "home" / ".cache" / "costaware"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache.cache_dir() == tmp_path / "xdg" / "costaware"
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "own"))
+    assert cache.cache_dir() == tmp_path / "own"
+
+
+def test_no_cache_folder_runs_with_one_warning_line(tmp_path, monkeypatch, capsys):
+    """With neither COSTAWARE_CACHE_DIR, XDG_CACHE_HOME nor HOME, a command builds its map without a cache,
+    says so in one line and writes nothing; ``cache list`` refuses in one line."""
+    import subprocess
+    import sys
+
+    scenario = _scenario(tmp_path, "tiny")
+    env = {k: v for k, v in os.environ.items() if k not in ("COSTAWARE_CACHE_DIR", "XDG_CACHE_HOME", "HOME")}
+    before = _listing(tmp_path)
+    argv = [sys.executable, "-m", "sim.app.cli", "scenario", "validate", scenario]
+    run = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    assert run.returncode == 0 and "ok" in run.stdout, run.stderr
+    assert run.stderr.count("\n") == 1 and run.stderr.startswith("costaware: warning: no cost-map cache"), run.stderr
+    assert _listing(tmp_path) == before
+    for var in ("COSTAWARE_CACHE_DIR", "XDG_CACHE_HOME", "HOME"):
+        monkeypatch.delenv(var, raising=False)
+    assert main(["cache", "list"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "HOME" in err, err
