@@ -916,6 +916,24 @@ def test_cache_folder_only_from_the_environment(monkeypatch, tmp_path):
     assert cache.cache_dir() == tmp_path / "own"
 
 
+def test_cache_folder_of_another_user_is_not_used(monkeypatch, tmp_path):
+    """HOME pointing at another user's folder (sudo without -H): no cache, and the reason names the uid."""
+    from planner.maps import cache
+
+    if not hasattr(os, "geteuid"):
+        pytest.skip("no user ids on this platform")
+    for var in ("COSTAWARE_CACHE_DIR", "XDG_CACHE_HOME"):
+        monkeypatch.delenv(var, raising=False)
+    (tmp_path / "home").mkdir()
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    owner = (tmp_path / "home").stat().st_uid
+    monkeypatch.setattr(os, "geteuid", lambda: owner + 1)  # this process runs as someone else
+    folder, why = cache.cache_choice()
+    assert folder is None and f"uid {owner}" in why and "HOME" in why
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "home" / "shared"))  # an explicit choice is kept
+    assert cache.cache_dir() == tmp_path / "home" / "shared"
+
+
 def test_no_cache_folder_runs_with_one_warning_line(tmp_path, monkeypatch, capsys):
     """With neither COSTAWARE_CACHE_DIR, XDG_CACHE_HOME nor HOME, a command builds its map without a cache,
     says so in one line and writes nothing; ``cache list`` refuses in one line."""

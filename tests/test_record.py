@@ -518,7 +518,7 @@ def test_logs_plot_bad_input_is_one_line_and_exit_2(run, tmp_path, capsys):
         ([str(junk), "--out", str(tmp_path / "a.png")], "junk.rrd"),
         ([str(foreign), "--out", str(tmp_path / "a.png")], "not a costaware recording"),
         ([good, "--out", str(tmp_path / "nofolder" / "a.png")], "does not exist"),
-        ([good, "--out", str(tmp_path / "adir.png")], "is a folder"),
+        ([good, "--out", str(tmp_path / "adir.png")], "is a directory"),
         ([good, "--out", str(tmp_path / "a.jpeg")], "unknown picture format"),
     ]
     for argv, text in cases:

@@ -3,7 +3,8 @@
 The directory comes only from what the user set (:func:`cache_dir`): ``$COSTAWARE_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/costaware``, else ``$HOME/.cache/costaware``; with none of them set there is no cache
 (maps are built every time, with one :class:`CacheWarning`), never a folder guessed from the account
-database or a shared temporary folder, which may belong to another user. A map whose entry would exceed
+database or a shared temporary folder; a folder these lead to that belongs to another user is not used
+either (the same warning says so). A map whose entry would exceed
 ``$COSTAWARE_CACHE_MAX_ENTRY_MB`` (default 256) is not cached; after each write the least recently used
 entries are removed until the cache holds at most ``$COSTAWARE_CACHE_MAX_MB`` (default 2048; a load counts
 as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
@@ -36,6 +37,7 @@ from planner.util.files import atomic_output
 __all__ = [
     "CacheConfigError",
     "CacheWarning",
+    "cache_choice",
     "cache_dir",
     "cache_entries",
     "cache_key",
@@ -68,22 +70,49 @@ _DAMAGED = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.er
 NO_CACHE = "no cost-map cache: none of COSTAWARE_CACHE_DIR, XDG_CACHE_HOME or HOME is set"
 
 
+def _foreign_owner(folder: Path, base: Path) -> int | None:
+    """The uid owning the first existing of ``folder`` and its parents up to ``base``, if that is not this
+    process's user; else None (also where the platform has no uids)."""
+    if not hasattr(os, "geteuid"):
+        return None
+    for p in (folder, *folder.parents):
+        try:
+            owner = p.stat().st_uid
+        except OSError:
+            if p == base:
+                return None
+            continue
+        return owner if owner != os.geteuid() else None
+    return None
+
+
+def cache_choice() -> tuple[Path | None, str | None]:
+    """(the cache folder, None), or (None, why there is none) -- see :func:`cache_dir`."""
+    own = os.environ.get("COSTAWARE_CACHE_DIR", "")
+    if own:
+        return Path(own), None
+    for var, sub in (("XDG_CACHE_HOME", ("costaware",)), ("HOME", (".cache", "costaware"))):
+        value = os.environ.get(var, "")
+        if value and os.path.isabs(value):
+            folder = Path(value, *sub)
+            owner = _foreign_owner(folder, Path(value))
+            if owner is not None:
+                return None, (
+                    f"no cost-map cache: {var}={value} leads to a folder of another user (uid {owner}; this process "
+                    f"runs as uid {os.geteuid()}); set COSTAWARE_CACHE_DIR to use one anyway"
+                )
+            return folder, None
+    return None, NO_CACHE
+
+
 def cache_dir() -> Path | None:
     """The cache folder: ``$COSTAWARE_CACHE_DIR`` (as given), else ``$XDG_CACHE_HOME/costaware``, else
     ``$HOME/.cache/costaware`` (each if set and not empty; the last two only if absolute, as the XDG
-    specification asks); None if none is set. Never ``pwd``'s home nor a shared folder: a process whose
-    HOME is unset (a service, ``env -i``, ``sudo`` without ``-H``) would otherwise read and write a folder
-    it does not own, e.g. another user's."""
-    own = os.environ.get("COSTAWARE_CACHE_DIR", "")
-    if own:
-        return Path(own)
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    if xdg and os.path.isabs(xdg):
-        return Path(xdg) / "costaware"
-    home = os.environ.get("HOME", "")
-    if home and os.path.isabs(home):
-        return Path(home) / ".cache" / "costaware"
-    return None
+    specification asks, and only if the folder, or its nearest existing parent up to that variable's
+    folder, belongs to this process's user); None otherwise (:func:`cache_choice` says why). Never
+    ``pwd``'s home nor a shared folder: a process whose HOME is unset (a service, ``env -i``) or another
+    user's (``sudo`` without ``-H``) would otherwise read and write a folder it does not own."""
+    return cache_choice()[0]
 
 
 def cache_policy() -> tuple[float, float]:

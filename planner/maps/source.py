@@ -29,7 +29,7 @@ import warnings
 
 import numpy as np
 
-from planner.maps.cache import NO_CACHE, CacheWarning, cache_dir, cache_key, cache_policy, load_cached, save_entry
+from planner.maps.cache import CacheWarning, cache_choice, cache_key, cache_policy, load_cached, save_entry
 from planner.maps.costmap import CostMap
 from planner.maps.gp import (
     EXACT_MAX_SITES,
@@ -53,9 +53,9 @@ __all__ = ["build_costmap"]
 def build_costmap(spec: CostMapSpec, workspace: tuple[float, float, float, float], use_cache: bool = True) -> CostMap:
     """Build (or load from the cache) the cost map of ``spec`` over ``workspace`` (xmin, xmax, ymin, ymax)."""
     policy = cache_policy() if use_cache else None  # a bad setting is reported before any work
-    folder = cache_dir() if use_cache else None
-    if use_cache and folder is None:
-        warnings.warn(CacheWarning(f"{NO_CACHE}; cost maps are built every time"), stacklevel=2)
+    folder, why = cache_choice() if use_cache else (None, None)
+    if why:
+        warnings.warn(CacheWarning(f"{why}; cost maps are built every time"), stacklevel=2)
     key = cache_key(spec, tuple(workspace)) if folder is not None else None
     path = folder / f"costmap-{key}.npz" if key else None
     cached = load_cached(path) if path is not None else None  # a damaged entry: None, with a warning

@@ -26,11 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _folder() -> Path:
     """The cache folder (:func:`planner.maps.cache.cache_dir`); a UsageError when the environment gives none."""
-    from planner.maps.cache import NO_CACHE, cache_dir
+    from planner.maps.cache import cache_choice
 
-    folder = cache_dir()
+    folder, why = cache_choice()
     if folder is None:
-        raise UsageError(f"cache: {NO_CACHE} (set one to choose the cache folder)")
+        raise UsageError(f"cache: {why}")
     return folder
 
 
