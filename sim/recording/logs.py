@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from planner.util.files import input_problem
+
 __all__ = [
     "RecordingReadError",
     "format_list",
@@ -50,8 +52,9 @@ def open_store(path: str | Path):
     import rerun as rr
 
     path = Path(path)
-    if not path.is_file():
-        raise RecordingReadError(f"{path}: no such file")
+    problem = input_problem(path)  # a FIFO, a folder, a broken link: said, never opened
+    if problem:
+        raise RecordingReadError(f"{path}: {problem}")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "no footer" warning: reported as an error below
@@ -355,8 +358,9 @@ def list_recordings(directory: str | Path = "logs") -> list[dict[str, Any]]:
     :class:`RecordingReadError` if ``directory`` is not a folder.
     """
     directory = Path(directory)
-    if not directory.is_dir():
-        raise RecordingReadError(f"{directory}: no such folder")
+    problem = input_problem(directory, folder=True)
+    if problem:
+        raise RecordingReadError(f"{directory}: {problem}")
     files = [p for p in directory.glob("*.rrd") if p.is_file() and not p.name.startswith(".")]
     files.sort(key=lambda p: (p.stat().st_mtime, p.name), reverse=True)
     rows = []

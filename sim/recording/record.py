@@ -26,7 +26,7 @@ import rerun as rr
 from planner.model.result import PlanResult
 from planner.model.scenario import Scenario
 from planner.protocol import ProtocolResult
-from planner.util.files import atomic_output, fit_name
+from planner.util.files import atomic_output, fit_name, output_problem
 from sim.execution.execute import RunningCost, SimResult
 from sim.recording.blueprint import blueprint
 from sim.recording.geometry import layout
@@ -135,8 +135,9 @@ def write_rrd(path: str | os.PathLike[str], log: Callable[[rr.RecordingStream], 
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise RecordingWriteError(f"{path}: cannot write the recording: the folder {folder} does not exist")
+    problem = output_problem(path)  # the one output check of every command (planner.util.files)
+    if problem:
+        raise RecordingWriteError(f"{path}: cannot write the recording: {problem}")
     try:
         with atomic_output(path, exclusive=exclusive) as out:
             rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
