@@ -44,7 +44,7 @@ def record(
     left out. ``path`` is checked before anything is written (a file name in an existing writable folder,
     :func:`planner.util.files.check_output`); the file appears whole or not at all."""
     check_path(path, "record: path")
-    check_type(plan, "record: plan", PlanResult | ProtocolResult, "a PlanResult or a ProtocolResult", none=True)
+    check_type(plan, "record: plan", (PlanResult, ProtocolResult), "a PlanResult or a ProtocolResult", none=True)
     check_type(sim, "record: sim", SimResult, "a SimResult (from simulate)", none=True)
     seed = check_int(seed, "record: seed", low=0, none=True)
     scenario = resolve_scenario(scenario, "record: scenario")

@@ -122,7 +122,7 @@ def input_problem(path: str | os.PathLike, folder: bool = False) -> str | None:
     except FileNotFoundError:
         try:
             if stat.S_ISLNK(os.lstat(path).st_mode):
-                return f"a broken symbolic link (to {os.readlink(path)})"
+                return f"a broken symbolic link (to {os.readlink(os.fspath(path))})"
         except OSError:
             pass
         return f"no such {what}"
