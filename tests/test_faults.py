@@ -46,6 +46,15 @@ from sim.recording.record import write_recording
 CLI = [sys.executable, "-m", "sim.app.cli"]
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_acts():
+    """Ctrl-C must act in this process and in the commands it starts: a shell starts a background job
+    (``pytest &``) with SIGINT ignored, which the commands would inherit (and keep ignoring, as they should)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 def _env(**extra) -> dict[str, str]:
     return {**os.environ, **extra}
 
