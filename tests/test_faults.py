@@ -530,8 +530,8 @@ def thread_pool(workers: int, initializer=None):
 
 
 def test_a_recording_that_cannot_be_written_ends_at_once(tmp_path):
-    """Rerun's own file sink stopped at the first failed write and its flush then waited for ever (deaf to
-    Ctrl-C); now the write's error ends the call at once, as one line, and no file (nor .part) is left."""
+    """A recording that cannot be written (a file size limit, as a full disk) ends the call at once with one
+    line, and no file (nor a temporary one) is left; the write must never wait for ever."""
     out = tmp_path / "logs"
     out.mkdir()
     try:
@@ -603,8 +603,8 @@ with process_pool(1) as pool:
 
 def test_children_die_with_a_killed_parent(tmp_path):
     """A pool's worker and an interruptible computation's fork end when their parent is killed with SIGKILL
-    (which runs no cleanup): they used to compute on under PID 1, with hundreds of MB each. A worker takes
-    Ctrl-C's default action (it ends silently; its parent reports the interrupt in one line)."""
+    (which runs no cleanup), rather than compute on under PID 1. A worker takes Ctrl-C's default action (it
+    ends silently; its parent reports the interrupt in one line)."""
     pid_file = tmp_path / "fork.pid"
     parent = subprocess.Popen(
         [sys.executable, "-c", _PARENT, str(pid_file)], stdout=subprocess.PIPE, text=True, env=_pythonpath()
@@ -634,7 +634,7 @@ def test_children_die_with_a_killed_parent(tmp_path):
 
 def test_one_command_at_a_time_writes_a_folder(plan_file, tmp_path, capsys):
     """While a sweep, a campaign or a validation writes a folder, another one into it is refused at once with
-    one line (it crashed on a UNIQUE constraint, or mixed its files with the first one's) and writes nothing."""
+    one line and writes nothing (no crash on the results' constraints, no files mixed with the first one's)."""
     from planner.util.files import folder_lock
 
     tiny = str(_tiny_toml(tmp_path))
@@ -654,8 +654,9 @@ def test_one_command_at_a_time_writes_a_folder(plan_file, tmp_path, capsys):
 
 
 def test_appended_lines_are_whole(tmp_path, monkeypatch):
-    """A JSON-lines file torn by a killed writer loses only its torn line: the next append cuts it (it used to
-    append onto it, losing that row on every later resume), and a failed append leaves no part of its lines."""
+    """A JSON-lines file torn by a killed writer loses only its torn line: the next append cuts it (rather
+    than append onto it and lose that row on every later resume), and a failed append leaves no part of its
+    lines."""
     import planner.util.files as files
 
     path = tmp_path / "rows.jsonl"
@@ -680,9 +681,9 @@ def test_appended_lines_are_whole(tmp_path, monkeypatch):
 
 def test_full_disk_then_a_torn_line_in_a_campaign(tmp_path, monkeypatch, capsys):
     """A campaign whose results.jsonl cannot grow ends with one line naming it, exit 2, and whole lines only
-    (it ended in an OSError traceback with a row cut mid-line). A line torn later (the file's last 150 bytes
-    lost, as a killed campaign leaves it) is cut by the resume (it appended onto it, losing that task on
-    every later resume); ``--resume`` then completes the campaign, every task in whole lines."""
+    (no traceback, no row cut mid-line). A line torn later (the file's last 150 bytes lost, as a killed
+    campaign leaves it) is cut by the resume; ``--resume`` then completes the campaign, every task in whole
+    lines."""
     out = tmp_path / "any"
     argv = ["bench", "anytime", "--scenarios", str(_tiny_toml(tmp_path)), "--planners", "ce-rrt"]
     argv += ["--budgets", "0.1,0.2", "--seeds", "4", "--out", str(out)]
@@ -706,8 +707,8 @@ def test_full_disk_then_a_torn_line_in_a_campaign(tmp_path, monkeypatch, capsys)
 
 
 def test_full_disk_during_a_sweep(tmp_path, capsys):
-    """A sweep whose results.sqlite cannot grow ends with one line naming it, exit 2 (it was a
-    ``database or disk is full`` traceback); the file holds the finished trials and ``--resume`` completes."""
+    """A sweep whose results.sqlite cannot grow ends with one line naming it, exit 2 (not a ``database or
+    disk is full`` traceback); the file holds the finished trials and ``--resume`` completes."""
     out = tmp_path / "sweep"
     argv = ["bench", "paper", "--scenarios", str(_tiny_toml(tmp_path)), "--planners", "b-rrt", "--runs", "1"]
     argv += ["--trials", "30", "--no-sim", "--no-reference", "--workers", "1", "--out", str(out)]
@@ -721,8 +722,8 @@ def test_full_disk_during_a_sweep(tmp_path, capsys):
 
 
 def test_a_damaged_cache_entry_is_rebuilt(tmp_path, monkeypatch, capsys):
-    """A cache entry cut short (a full disk, a broken copy) broke every command on its map with a BadZipFile
-    traceback until ``cache clear``; now it is listed as damaged, and the next use warns once and rebuilds it."""
+    """A cache entry cut short (a full disk, a broken copy) is listed as damaged, and the next use of its map
+    warns once, removes it and rebuilds it (no BadZipFile traceback, no ``cache clear`` needed)."""
     monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "cache"))
     good = _map(1)
     (entry,) = cache_entries()
@@ -787,9 +788,9 @@ def _within(seconds: float, fn, *args):
 
 
 def test_a_cluster_that_does_not_answer(plan_file, tmp_path, monkeypatch, capsys):
-    """``--scheduler`` with nothing listening (a traceback after 30 s), a listener that never speaks (a hang)
-    or a wrong scheme (a line without the flag, and an empty results.sqlite that refused the corrected run):
-    one line naming the flag within the stated time, and nothing written; likewise without dask installed."""
+    """``--scheduler`` with nothing listening, a listener that never speaks or a wrong scheme: one line naming
+    the flag within the stated time, and nothing written (so the corrected run is not refused); likewise
+    without dask installed."""
     pytest.importorskip("distributed", reason="dask[distributed] not installed (the bench extra)")
     import socket
 
@@ -836,9 +837,8 @@ sys.meta_path.insert(0, _InterruptAtNumpy())
 
 
 def test_ctrl_c_while_the_command_starts(tmp_path):
-    """Ctrl-C during the imports (before ``main`` runs) printed a KeyboardInterrupt traceback of 9-58 lines
-    (once an ImportError); now it is the command's one line and exit code 130, run as ``python -m`` or as
-    the ``costaware`` script."""
+    """Ctrl-C during the imports (before ``main`` runs) gives the command's one line and exit code 130, not a
+    KeyboardInterrupt traceback, run as ``python -m`` or as the ``costaware`` script."""
     hook = tmp_path / "hook"
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(_SIGINT_AT_NUMPY)

@@ -22,7 +22,7 @@ from sim.execution.simulate import simulate
 SCENARIOS = [n for n in scenario_sets()["paper"] if n.endswith("-obstacles")] + [DEFAULT_SCENARIO]
 # With the default sensing (EKF, 20 ms latency; the tracking error against the true pose), measured over 10 sensing
 # seeds of each ce-rrt plan on paper-1..5-obstacles and smooth-1: max error <= 0.0454 m (smooth-1), RMS <= 0.0112 m,
-# dJ <= 1.5e-3; the max bound is 0.06 m (1.32x the worst seed; it was 0.05 m with the true pose, measured 1-2 cm).
+# dJ <= 1.5e-3; the max bound is 0.06 m (1.32x the worst seed; with ideal sensing these plans track to 1-2 cm).
 MAX_ERR_M, RMS_ERR_M, REL_J = 0.06, 0.02, 0.02
 # Open loop the robot drifts (turn rate lags every change of command); over a 60-90 s plan on these
 # maps it was measured at 1-6 m. The bound only guards against a broken feed-forward path.
