@@ -27,6 +27,7 @@ from planner.methods.budget import Budget
 from planner.methods.fields import CostToGo, cost_to_go, fmm_estimate
 from planner.model.scenario import load_scenario
 from planner.planners.lattice import LatticeAStar, LatticeParams
+from planner.util.progress import task
 from planner.util.sizes import SizeEstimate
 
 __all__ = [
@@ -129,30 +130,37 @@ def reference_report(
     if isinstance(scenario, str) or hasattr(scenario, "__fspath__"):
         scenario = load_scenario(scenario)
     t0 = time.perf_counter()
-    est, fields = lower_bound_estimate(scenario, resolutions)
-    bound_time = time.perf_counter() - t0
-    params = lattice_params if lattice_params is not None else LatticeParams()
-    planner = LatticeAStar(params, heuristic=fields.get(params.heuristic_resolution))
-    t1 = time.perf_counter()
-    result = planner.plan(scenario, np.random.default_rng(0), Budget(None))
-    lattice_time = time.perf_counter() - t1
-    gap = 100.0 * (result.cost - est.chosen) / est.chosen if result.success else None
-    heading_free = None
-    if diagnose_heading and result.success:
-        # The same lattice with the start heading free: what the heading costs, as part of the gap.
-        t2 = time.perf_counter()
-        field = planner.heuristic or cost_to_go(scenario, params.heuristic_resolution)
-        u_free, st_free = planner.search(scenario, field, Budget(None), free_start_heading=True)
-        if u_free is not None:
-            start_free = np.array([scenario.start[0], scenario.start[1], st_free["start_heading"]])
-            j_free = scenario.objective.plan_metrics(start_free, u_free).cost
-            heading_free = {
-                "cost": j_free,
-                "start_heading": st_free["start_heading"],
-                "gap_percent": 100.0 * (j_free - est.chosen) / est.chosen,
-                "heading_share_percent": 100.0 * (result.cost - j_free) / est.chosen,
-                "wall_time_s": time.perf_counter() - t2,
-            }
+    with task("reference", 3 if diagnose_heading else 2, "stages") as bar:
+        bar.describe(f"fast-marching lower bound at {' and '.join(f'{r:g}' for r in resolutions)} m")
+        est, fields = lower_bound_estimate(scenario, resolutions)
+        bound_time = time.perf_counter() - t0
+        bar.update()
+        bar.describe("lattice A*")
+        params = lattice_params if lattice_params is not None else LatticeParams()
+        planner = LatticeAStar(params, heuristic=fields.get(params.heuristic_resolution))
+        t1 = time.perf_counter()
+        result = planner.plan(scenario, np.random.default_rng(0), Budget(None))
+        lattice_time = time.perf_counter() - t1
+        bar.update()
+        gap = 100.0 * (result.cost - est.chosen) / est.chosen if result.success else None
+        heading_free = None
+        if diagnose_heading and result.success:
+            # The same lattice with the start heading free: what the heading costs, as part of the gap.
+            bar.describe("lattice A* with the start heading free")
+            t2 = time.perf_counter()
+            field = planner.heuristic or cost_to_go(scenario, params.heuristic_resolution)
+            u_free, st_free = planner.search(scenario, field, Budget(None), free_start_heading=True)
+            if u_free is not None:
+                start_free = np.array([scenario.start[0], scenario.start[1], st_free["start_heading"]])
+                j_free = scenario.objective.plan_metrics(start_free, u_free).cost
+                heading_free = {
+                    "cost": j_free,
+                    "start_heading": st_free["start_heading"],
+                    "gap_percent": 100.0 * (j_free - est.chosen) / est.chosen,
+                    "heading_share_percent": 100.0 * (result.cost - j_free) / est.chosen,
+                    "wall_time_s": time.perf_counter() - t2,
+                }
+            bar.update()
     report: dict[str, Any] = {
         "scenario": scenario.name,
         "lower_bound": {

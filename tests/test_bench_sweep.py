@@ -51,7 +51,7 @@ def test_tiny_sweep_end_to_end_and_report(tmp_path):
     from sim.app.bench.report import bench_report
 
     out = tmp_path / "sweep"
-    summary = bench_paper(out, scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, progress=False)
+    summary = bench_paper(out, scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1)
     assert summary["ran"] == 2 + 4 and not summary["errors"]
     db = out / RESULTS_NAME
     assert _rows(db, "SELECT count(*) FROM trials")[0][0] == 4
@@ -96,9 +96,7 @@ def test_tiny_sweep_end_to_end_and_report(tmp_path):
 
 def test_resume_skips_finished_trials(tmp_path):
     out = tmp_path / "r"
-    kw = dict(
-        scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, progress=False, simulate=False, reference=False
-    )
+    kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=1, workers=1, simulate=False, reference=False)
     first = bench_paper(out, max_tasks=2, **kw)  # an "interrupted" sweep: 2 of 4 trials done
     assert first["ran"] == 2
     before = _rows(out / RESULTS_NAME, "SELECT scenario, planner, trial, finished_at, wall_s FROM trials")
@@ -124,7 +122,7 @@ def test_dask_matches_local(tmp_path):
     pytest.importorskip("distributed", reason="dask[distributed] not installed (the bench extra)")
     from distributed import LocalCluster
 
-    kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=2, progress=False, simulate=False, reference=False)
+    kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=2, simulate=False, reference=False)
     bench_paper(tmp_path / "local", workers=1, **kw)
     with LocalCluster(
         n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None

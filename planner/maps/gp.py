@@ -34,6 +34,8 @@ import numpy as np
 from scipy import linalg, optimize
 from scipy.spatial import cKDTree
 
+from planner.util.progress import task
+
 __all__ = [
     "EXACT_MAX_SITES",
     "GaussianProcess",
@@ -329,10 +331,14 @@ def fit_hyperparameters(
     for _ in range(restarts):
         starts.append(np.array([rng.uniform(lo, hi) for lo, hi in log_bounds]))
     best: optimize.OptimizeResult | None = None
-    for x0 in starts:
-        res = optimize.minimize(neg_lml, x0, method="L-BFGS-B", jac=jac, bounds=log_bounds)
-        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
-            best = res
+    with task("cost map: hyperparameter fit", len(starts), "starts") as bar:
+        for x0 in starts:
+            res = optimize.minimize(neg_lml, x0, method="L-BFGS-B", jac=jac, bounds=log_bounds)
+            if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+                best = res
+            bar.update()
+            if best is not None:
+                bar.describe(f"best log likelihood {-best.fun:.6g}")
     if best is None:
         raise ValueError("hyperparameter fit failed: the log marginal likelihood is not finite anywhere")
     return Hyperparameters.from_log_vector(best.x)

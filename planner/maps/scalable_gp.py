@@ -53,6 +53,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from planner.maps.gp import Hyperparameters, as_points, se_kernel_1d, sym_eig
+from planner.util.progress import task
 
 __all__ = [
     "FIT_POINTS",
@@ -246,17 +247,20 @@ class SKIGaussianProcess:
         norm_rhs = float(np.linalg.norm(rhs)) or 1.0
         it = 0
         res = float(np.linalg.norm(r)) / norm_rhs
-        while res > tol and it < max_iterations:
-            ap = apply(p)
-            step = ry / float(np.vdot(p, ap))
-            z += step * p
-            r -= step * ap
-            y = precond * r
-            ry_new = float(np.vdot(r, y))
-            p = y + (ry_new / ry) * p
-            ry = ry_new
-            it += 1
-            res = float(np.linalg.norm(r)) / norm_rhs
+        with task("cost map: SKI solve", None, "iterations") as bar:  # the count to convergence is not known
+            while res > tol and it < max_iterations:
+                ap = apply(p)
+                step = ry / float(np.vdot(p, ap))
+                z += step * p
+                r -= step * ap
+                y = precond * r
+                ry_new = float(np.vdot(r, y))
+                p = y + (ry_new / ry) * p
+                ry = ry_new
+                it += 1
+                res = float(np.linalg.norm(r)) / norm_rhs
+                bar.update()
+                bar.describe(f"relative residual {res:.1e} (to {tol:.0e})")
         # K_UU^1/2 z = K_UU W^T alpha: the centred SKI mean at the lattice nodes
         return qy @ (root * z) @ qx.T, it, res
 
@@ -301,13 +305,15 @@ def local_variance(
     sf2, l2, noise = hyper.sigma_f2, hyper.length_scale2, hyper.noise_var
     out = np.empty(len(p))
     eye = np.eye(k)
-    for a in range(0, len(p), chunk):
-        nb = sites[idx[a : a + chunk]]  # (c, k, 2)
-        d2 = np.sum((nb[:, :, None, :] - nb[:, None, :, :]) ** 2, axis=-1)
-        gram = sf2 * np.exp(-d2 / (2 * l2)) + noise * eye
-        ks = sf2 * np.exp(-np.sum((nb - p[a : a + chunk, None, :]) ** 2, axis=-1) / (2 * l2))  # (c, k)
-        sol = np.linalg.solve(gram, ks[..., None])[..., 0]
-        out[a : a + chunk] = sf2 - np.einsum("ck,ck->c", ks, sol)
+    with task("cost map: local variance", len(p), "points") as bar:
+        for a in range(0, len(p), chunk):
+            nb = sites[idx[a : a + chunk]]  # (c, k, 2)
+            d2 = np.sum((nb[:, :, None, :] - nb[:, None, :, :]) ** 2, axis=-1)
+            gram = sf2 * np.exp(-d2 / (2 * l2)) + noise * eye
+            ks = sf2 * np.exp(-np.sum((nb - p[a : a + chunk, None, :]) ** 2, axis=-1) / (2 * l2))  # (c, k)
+            sol = np.linalg.solve(gram, ks[..., None])[..., 0]
+            out[a : a + chunk] = sf2 - np.einsum("ck,ck->c", ks, sol)
+            bar.update(len(sol))
     return np.clip(out, 0.0, None)
 
 
@@ -511,7 +517,14 @@ def fit_hyperparameters_vecchia(
     grid_l = np.linspace(lo_l, hi_l, 10)
     grid_r = np.clip(np.log(np.logspace(-6, 0, 6)), lo_r, hi_r)
     blocks = max(1, _GRID_POINTS // VECCHIA_BLOCK)
-    table = np.array([[vec.profile(np.array([a, c]), blocks)[0] for c in grid_r] for a in grid_l])
+    with task("cost map: likelihood grid", len(grid_l) * len(grid_r), "evaluations") as bar:
+
+        def on_grid(a: float, c: float) -> float:
+            value = vec.profile(np.array([a, c]), blocks)[0]
+            bar.update()
+            return value
+
+        table = np.array([[on_grid(a, c) for c in grid_r] for a in grid_l])
     starts = []
     for i, j in sorted(np.ndindex(table.shape), key=lambda ij: table[ij]):
         if not np.isfinite(table[i, j]) or len(starts) > restarts:
@@ -519,12 +532,21 @@ def fit_hyperparameters_vecchia(
         if table[i, j] <= table[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2].min():  # a local minimum
             starts.append(np.array([grid_l[i], grid_r[j]]))
     best: optimize.OptimizeResult | None = None
-    for x0 in starts:
-        res = optimize.minimize(
-            lambda th: vec.profile(th)[0], x0, method="L-BFGS-B", bounds=[(lo_l, hi_l), (lo_r, hi_r)]
-        )
-        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
-            best = res
+    evaluations = 0
+    # L-BFGS-B from each start on all the blocks: the bulk of the fit, its evaluations counted as they run
+    with task("cost map: hyperparameter fit", len(starts), "starts") as bar:
+
+        def objective(th: np.ndarray) -> float:
+            nonlocal evaluations
+            evaluations += 1
+            bar.describe(f"{evaluations} likelihood evaluations")
+            return vec.profile(th)[0]
+
+        for x0 in starts:
+            res = optimize.minimize(objective, x0, method="L-BFGS-B", bounds=[(lo_l, hi_l), (lo_r, hi_r)])
+            if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+                best = res
+            bar.update()
     if best is None:
         raise ValueError("hyperparameter fit failed: the Vecchia likelihood is not finite anywhere")
     sf2 = float(np.clip(vec.profile(best.x)[1], *b["sigma_f2"]))

@@ -26,6 +26,7 @@ from planner.util.checks import (
     check_type,
 )
 from planner.util.files import folder_lock
+from planner.util.progress import task
 from sim.execution.execute import Perturbation, start_problem
 from sim.execution.sensing import MODES
 from sim.execution.simulate import check_plan
@@ -128,7 +129,9 @@ def validate(
     ``sensing`` "ekf" (the default sensing, its fields varied by ``vary``) or "ideal" (the true pose: the
     sensing keys then have no effect and are refused). With
     ``out`` a folder, writes validation.sqlite, report.md (+ figures/) and ensemble.rrd there. ``scenario``
-    may be a built-in name or a TOML path. Every argument is checked before any trial (:func:`_check_args`)."""
+    may be a built-in name or a TOML path. Every argument is checked before any trial (:func:`_check_args`).
+    Each stage (the Monte Carlo, the falsifier, the confirmation, the margin search) counts its finished
+    simulations as progress (:mod:`planner.util.progress`), in this process whatever runs them."""
     t0 = time.perf_counter()
     _check_args(plan, trials, vary, seed, workers, scheduler, falsify, margin, level, margin_steps, confirm_runs)
     check_choice(sensing, "validate: sensing", MODES)
@@ -190,7 +193,14 @@ def _check_args(
 
 
 def _montecarlo(scenario, specs, planner, seed, tasks, runner, on_row) -> ValidationResult:
-    rows = runner(tasks, on_row)
+    with task("Monte Carlo", len(tasks), "trials") as bar:
+
+        def counted(row: dict[str, Any]) -> None:
+            if on_row is not None:
+                on_row(row)
+            bar.update()
+
+        rows = runner(tasks, counted)
     intervals, summary = summarise(rows, MEASURES)
     return ValidationResult(
         scenario=scenario.name,
@@ -214,17 +224,25 @@ def _falsify(result, specs, controls, plan_cost, measure, budget, run) -> dict[s
     searched, lo, hi, fixed = search_box(specs)
     sc = run["scenario"]
     seen: list[dict[str, Any]] = []
+    sign = FALSIFY_MEASURES[measure]
 
-    def f(x: np.ndarray) -> np.ndarray:
-        values = [fixed | {s.key: s.cast(v) for s, v in zip(searched, row, strict=True)} for row in x]
-        first = FALSIFY_TRIAL_BASE + len(seen)
-        trials = range(first, first + len(x))
-        tasks = make_tasks(sc, controls, plan_cost, specs, result.seed, trials, values=values, sensing=run["sensing"])
-        rows = run["runner"](tasks)
-        seen.extend({k: v for k, v in r.items() if k != "path"} for r in rows)
-        return np.array([r[measure] for r in rows])
+    with task(f"falsify {measure}", budget, "simulations") as bar:
 
-    found = cross_entropy_search(f, lo, hi, budget, seed=result.seed, maximize=FALSIFY_MEASURES[measure] > 0)
+        def f(x: np.ndarray) -> np.ndarray:
+            values = [fixed | {s.key: s.cast(v) for s, v in zip(searched, row, strict=True)} for row in x]
+            first = FALSIFY_TRIAL_BASE + len(seen)
+            trials = range(first, first + len(x))
+            tasks = make_tasks(
+                sc, controls, plan_cost, specs, result.seed, trials, values=values, sensing=run["sensing"]
+            )
+            rows = run["runner"](tasks, lambda _row: bar.update())
+            seen.extend({k: v for k, v in r.items() if k != "path"} for r in rows)
+            finite = [r[measure] for r in seen if math.isfinite(r[measure])]
+            if finite:
+                bar.describe(f"worst {measure} {max(finite, key=lambda v: sign * v):.4g}")
+            return np.array([r[measure] for r in rows])
+
+        found = cross_entropy_search(f, lo, hi, budget, seed=result.seed, maximize=sign > 0)
     mc = _worst(result.trials, measure)
     ce = seen[found["index"]]
     out = {
@@ -273,11 +291,13 @@ def _confirm(ce_params, mc_params, measure, controls, plan_cost, specs, seed, ru
     n = run["confirm"]
     trials = range(CONFIRM_TRIAL_BASE, CONFIRM_TRIAL_BASE + n)
     values = {}
-    for name, params in (("falsifier", ce_params), ("montecarlo", mc_params)):
-        tasks = make_tasks(
-            run["scenario"], controls, plan_cost, specs, seed, trials, values=[params] * n, sensing=run["sensing"]
-        )
-        values[name] = np.array([r[measure] for r in run["runner"](tasks)], dtype=float)
+    with task("confirm worst conditions", 2 * n, "simulations") as bar:
+        for name, params in (("falsifier", ce_params), ("montecarlo", mc_params)):
+            tasks = make_tasks(
+                run["scenario"], controls, plan_cost, specs, seed, trials, values=[params] * n, sensing=run["sensing"]
+            )
+            rows = run["runner"](tasks, lambda _row: bar.update())
+            values[name] = np.array([r[measure] for r in rows], dtype=float)
     sign = FALSIFY_MEASURES[measure]
     diff = sign * (values["falsifier"] - values["montecarlo"])
     half = 1.96 * float(diff.std(ddof=1)) / math.sqrt(n) if n > 1 else math.inf
@@ -294,11 +314,17 @@ def _margin(sc, specs, controls, plan_cost, seed, n, key, level, steps, run) -> 
     spec = next(s for s in specs if s.key == key)
     lo, hi = spec.bounds
 
-    def failures_at(x: float) -> tuple[int, int]:
-        fixed = {key: spec.cast(x)}
-        tasks = make_tasks(sc, controls, plan_cost, specs, seed, range(n), fixed=fixed, sensing=run["sensing"])
-        rows = run["runner"](tasks)
-        return sum(not r["success"] for r in rows), n
+    # at most 2 + steps values of the key (both ends, then each bisection step), n trials each: the search
+    # ends after the first two when the margin lies outside the range
+    with task(f"margin {key}", (2 + steps) * n, "trials") as bar:
 
-    out = margin_bisection(failures_at, lo, hi, level, steps)
+        def failures_at(x: float) -> tuple[int, int]:
+            fixed = {key: spec.cast(x)}
+            tasks = make_tasks(sc, controls, plan_cost, specs, seed, range(n), fixed=fixed, sensing=run["sensing"])
+            rows = run["runner"](tasks, lambda _row: bar.update())
+            k = sum(not r["success"] for r in rows)
+            bar.describe(f"{key} = {x:.4g}: {k}/{n} failed")
+            return k, n
+
+        out = margin_bisection(failures_at, lo, hi, level, steps)
     return {"key": key, "level": level, "rule": "point estimate failures/N > level", "trials": n} | out

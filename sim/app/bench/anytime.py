@@ -41,7 +41,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +55,7 @@ from planner.model.scenario import load_scenario
 from planner.planners import Budget, make_planner
 from planner.planners.base import budget_use
 from planner.protocol import run_generator, run_until
+from planner.util import progress
 from planner.util.files import append_lines, atomic_output, folder_lock, read_lines
 from sim.app.bench.common import as_finished, process_pool
 
@@ -305,9 +306,11 @@ def bench_anytime(
     seeds: Iterable[int] = range(SEEDS),
     workers: int = 1,
     resume: bool = False,
-    progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Run the campaign into the folder ``out`` (see the module docstring) and write its report.
+
+    Progress (:mod:`planner.util.progress`): the lower bounds and the tasks are counted in this process as
+    each comes back from its worker, with a note of the estimated time and of each result.
 
     Raises FileExistsError when ``out`` already holds results and ``resume`` is False, ValueError for an
     unknown planner, :class:`~planner.util.files.FolderBusyError` while another campaign writes ``out``, and
@@ -332,13 +335,12 @@ def bench_anytime(
         _write_json(out / CONFIG, [*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}])
         have = {(row["task"], float(row["budget_s"])) for row in _read_jsonl(results)}
         todo = [t for t in tasks if not all((t.key, b) in have for b in t.budgets)]  # a torn task runs again
-        say = progress or (lambda _msg: None)
         for var in PINNED:  # inherited by the worker processes (and theirs)
             os.environ.setdefault(var, "1")
         bounds_path = out / BOUNDS
         bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
         missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
-        say(
+        progress.note(
             f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
             f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
             + (f" after {len(missing)} lower bounds" if missing else "")
@@ -346,30 +348,35 @@ def bench_anytime(
         t0 = time.perf_counter()
         errors: list[str] = []
         with process_pool(workers, initializer=_init_worker) as pool:
-            for info in pool.map(_bound, missing):
-                bounds[info["scenario"]] = info
-                _write_json(bounds_path, bounds)
-                say(
-                    f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
-                    f"{info['wall_time_s']:.1f} s)"
-                )
+            with progress.task("lower bounds", len(missing), "scenarios") as bar:
+                for info in pool.map(_bound, missing):
+                    bounds[info["scenario"]] = info
+                    _write_json(bounds_path, bounds)
+                    bar.update()
+                    progress.note(
+                        f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
+                        f"{info['wall_time_s']:.1f} s)"
+                    )
 
             def submit(task: Task) -> Future:
                 return pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])
 
-            for task, fut in as_finished(submit, todo, workers):
-                try:
-                    rows = fut.result()
-                except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
-                    errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
-                    continue
-                append_lines(results, [json.dumps(row) for row in rows])  # the task's rows whole, or none
-                best = [r["ratio"] for r in rows if r["ratio"] is not None]
-                say(
-                    f"{task.key}: "
-                    + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
-                    + f" ({rows[0]['wall_time_s']:.1f} s)"
-                )
+            with progress.task("bench anytime", len(todo), "tasks") as bar:
+                for task, fut in as_finished(submit, todo, workers):
+                    bar.update()
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
+                        errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
+                        progress.note(f"{task.key}: error: {type(exc).__name__}: {exc}")
+                        continue
+                    append_lines(results, [json.dumps(row) for row in rows])  # the task's rows whole, or none
+                    best = [r["ratio"] for r in rows if r["ratio"] is not None]
+                    progress.note(
+                        f"{task.key}: "
+                        + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
+                        + f" ({rows[0]['wall_time_s']:.1f} s)"
+                    )
         report = make_report(out)
     return {
         "tasks": len(tasks),

@@ -63,7 +63,8 @@ from planner.planners import make_planner, planner_problem
 from planner.planners.sizes import planner_estimates
 from planner.protocol import run_generator, run_until
 from planner.util.files import FolderBusyError, folder_lock
-from sim.app.bench.common import Progress, as_finished, process_pool
+from planner.util.progress import task
+from sim.app.bench.common import as_finished, process_pool
 from sim.execution.pool import dask_as_finished, scheduler_client
 from sim.execution.simulate import simulate
 
@@ -676,14 +677,14 @@ def bench_paper(
     base_seed: int = 0,
     simulate: bool = True,
     reference: bool = True,
-    progress: bool = True,
     max_tasks: int | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the paper sweep into ``out/results.sqlite`` and return a summary dict.
 
     ``scenarios`` (names or TOML paths) overrides ``scenario_set``; ``runs`` replaces ``deadlines``;
     ``workers`` local processes (default: CPU count), or ``scheduler`` a Dask address ``tcp://HOST:PORT`` (or a
-    ``distributed.Client``). ``max_tasks`` stops after that many tasks (for tests of ``resume``).
+    ``distributed.Client``). ``max_tasks`` stops after that many tasks (for tests of ``resume``). The
+    finished tasks are counted as progress (:mod:`planner.util.progress`), in this process whatever runs them.
 
     Before anything is written the cluster must answer (:func:`sim.execution.pool.scheduler_client`) and the
     folder must be free: a second sweep on ``out`` raises :class:`~planner.util.files.FolderBusyError`. A
@@ -750,20 +751,21 @@ def bench_paper(
                 skipped = len(all_tasks) - len(todo)
                 if max_tasks is not None:
                     todo = todo[:max_tasks]
-                bar = Progress(len(todo), progress)
                 errors: list[str] = []
+                with task("bench paper", len(todo), "tasks") as bar:
 
-                def on_result(row: dict[str, Any]) -> None:
-                    store_task(conn, row, config)
-                    if row.get("error"):
-                        errors.append(f"{_label(row)}: {row['error']}")
-                    bar.step(_label(row))
+                    def on_result(row: dict[str, Any]) -> None:
+                        store_task(conn, row, config)
+                        if row.get("error"):
+                            errors.append(f"{_label(row)}: {row['error']}")
+                        bar.update()
+                        bar.describe(_label(row))
 
-                if client is not None:
-                    for _, row in dask_as_finished(run_task, todo, client, "bench paper"):
-                        on_result(row)
-                else:
-                    _execute_local(todo, workers or os.cpu_count() or 1, on_result)
+                    if client is not None:
+                        for _, row in dask_as_finished(run_task, todo, client, "bench paper"):
+                            on_result(row)
+                    else:
+                        _execute_local(todo, workers or os.cpu_count() or 1, on_result)
                 with conn:
                     conn.execute(
                         "INSERT OR REPLACE INTO meta VALUES ('wall_s_last', ?)", (str(time.perf_counter() - t0),)

@@ -14,6 +14,7 @@ from sim.app.cli.errors import UsageError
 
 __all__ = [
     "Parser",
+    "add_quiet",
     "assignments",
     "comma_list",
     "int_at_least",
@@ -76,6 +77,14 @@ def _label(action: argparse.Action) -> str:
     """How a message names a flag: its long option, or a positional's name in capitals."""
     longs = [o for o in action.option_strings if o.startswith("--")]
     return (longs or action.option_strings or [str(action.metavar or action.dest).upper()])[0]
+
+
+def add_quiet(a: argparse.ArgumentParser) -> None:
+    """The ``--quiet`` flag of a command that shows progress bars on stderr (:mod:`sim.app.progress`): none
+    are shown with it, nor with ``--json``, nor when stderr is not a terminal."""
+    a.add_argument(
+        "--quiet", action="store_true", help="no progress bars on stderr (none either with --json or off a terminal)"
+    )
 
 
 def int_at_least(low: int) -> Callable[[str], int]:

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sim.app.cli.args import Parser, comma_list, load_scenario, nonneg_int, planner_list, pos_int, seconds
+from sim.app.cli.args import Parser, add_quiet, comma_list, load_scenario, nonneg_int, planner_list, pos_int, seconds
 from sim.app.cli.errors import UsageError
 from sim.app.cli.files import check_folder, check_input
 
@@ -41,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--resume", action="store_true", help="skip what the results file already holds")
     a.add_argument("--no-sim", action="store_true", help="do not execute the best plans in MuJoCo")
     a.add_argument("--no-reference", action="store_true", help="do not compute the lower bound and lattice")
+    add_quiet(a)
     a.exclusive("--deadlines", "--runs", why="give one budget")
     a.exclusive("--workers", "--scheduler", why="the tasks run on local processes or on the cluster")
     a.exclusive("--set", "--scenarios", why="give a set or a list of scenarios")
@@ -62,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--out", default="results/anytime", help="results folder (default: results/anytime)")
     a.add_argument("--resume", action="store_true", help="skip the tasks the results file already holds")
     a.add_argument("--report-only", action="store_true", help="only rewrite the table and plots from --out")
+    add_quiet(a)
     a.exclusive("--set", "--scenarios", why="give a set or a list of scenarios")
     a.exclusive(
         "--report-only",
@@ -73,6 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--seed",
         "--workers",
         "--resume",
+        "--quiet",
         why="--report-only runs nothing",
     )
     a.set_defaults(func=cmd_bench_anytime)
@@ -107,7 +110,6 @@ def cmd_bench_paper(args: argparse.Namespace) -> int:
             base_seed=args.seed,
             simulate=not args.no_sim,
             reference=not args.no_reference,
-            progress=sys.stderr.isatty(),
         )
     except (ValueError, FileExistsError, ResultsFileError) as exc:
         raise UsageError(str(exc)) from None
@@ -199,7 +201,6 @@ def cmd_bench_anytime(args: argparse.Namespace) -> int:
             range(args.seed or 0, (args.seed or 0) + (args.seeds or 5)),
             workers=args.workers or 1,
             resume=args.resume,
-            progress=lambda msg: print(msg, file=sys.stderr, flush=True),
         )
     except (ValueError, FileExistsError) as exc:
         raise UsageError(str(exc)) from None

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate, validate
 from sim.app.cli.args import Parser
 from sim.app.cli.errors import EXIT_USAGE, NoPlanError, UsageError
+from sim.app.progress import progress_for
 
 __all__ = ["build_parser", "main"]
 
@@ -63,7 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args = simulate.model_parser().parse_args(argv[2:])
             else:
                 args = build_parser().parse_args(argv)
-            return args.func(args)
+            with progress_for(args):
+                return args.func(args)
     except (UsageError, ScenarioError, CacheConfigError) as exc:
         print(f"costaware: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

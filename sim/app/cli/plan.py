@@ -10,7 +10,7 @@ import json
 from typing import Any
 
 from planner import DEFAULT_PLANNER
-from sim.app.cli.args import assignments, jsonable, load_scenario, nonblank, nonneg_int, pos_int, seconds
+from sim.app.cli.args import add_quiet, assignments, jsonable, load_scenario, nonblank, nonneg_int, pos_int, seconds
 from sim.app.cli.errors import NoPlanError, UsageError
 from sim.app.cli.files import atomic_write, check_output, record
 
@@ -34,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--out", help="plan file to write (JSON)")
     a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     a.add_argument("--rrd", help="also write a Rerun recording of the planning run to this path")
+    add_quiet(a)
     a.set_defaults(func=cmd_plan)
 
 

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
-from sim.app.cli.args import load_scenario
+from sim.app.cli.args import add_quiet, load_scenario
 
 __all__ = ["cmd_reference", "register"]
 
@@ -17,6 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("scenario")
     a.add_argument("--json", action="store_true")
     a.add_argument("--verbose", action="store_true", help="with --json: include the controls and search counters")
+    add_quiet(a)
     a.needs("--verbose", "--json", why="it adds to the JSON")
     a.set_defaults(func=cmd_reference)
 
@@ -26,8 +26,6 @@ def cmd_reference(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     sc.check_sizes(reference_estimates(sc.workspace.extent))
-    if not args.json and sys.stderr.isatty():
-        sys.stderr.write(f"{sc.name}: fast-marching lower bound at 0.1 and 0.05 m, then the lattice A* reference ...\n")
     rep = reference_report(sc, quiet=not args.verbose)
     if args.json:
         print(json.dumps(rep))

@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from sim.app.cli.args import Parser, load_scenario
+from sim.app.cli.args import Parser, add_quiet, load_scenario
 from sim.app.cli.errors import UsageError
 from sim.app.cli.files import atomic_write, check_output
 
@@ -26,10 +26,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.set_defaults(func=cmd_scenario_show)
     a = scs.add_parser("validate", help="validate a scenario file (and build its cost map)")
     a.add_argument("file")
+    add_quiet(a)
     a.set_defaults(func=cmd_scenario_validate)
     a = scs.add_parser("export", help="export the raster form (.npz) other planners can read")
     a.add_argument("name")
     a.add_argument("--out", required=True)
+    add_quiet(a)
     a.set_defaults(func=cmd_scenario_export)
 
 

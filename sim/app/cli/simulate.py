@@ -6,14 +6,15 @@ before any planning."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from sim.app.bench.common import Progress
-from sim.app.cli.args import Parser, assignments, jsonable, load_scenario
+from planner.util.progress import SILENT, task
+from sim.app.cli.args import Parser, add_quiet, assignments, jsonable, load_scenario
 from sim.app.cli.errors import NoPlanError, UsageError
 from sim.app.cli.files import atomic_write, check_folder, check_output, record
 from sim.app.cli.plan import add_plan_options, plan_setup
@@ -58,6 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--json", action="store_true", help="print the summary as JSON")
     a.add_argument("--rrd", help="recording path (with --all: the folder for the recordings)")
     a.add_argument("--no-rrd", action="store_true", help="do not write a recording")
+    add_quiet(a)
     a.add_argument("--logs-dir", help=f"folder for recordings with generated names (default: {LOGS_DIR})")
     a.add_argument("--all", action="store_true", help="run every scenario of --set in sequence")
     a.add_argument("--set", help=f"scenario set for --all (default: {ALL_SET})")
@@ -287,17 +289,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
         names = [args.scenario or DEFAULT_SCENARIO]
     _sim_outputs(args)
     rows = []
-    progress = Progress(len(names), enabled=args.all and not args.json, unit="scenarios")
-    for i, name in enumerate(names):
-        progress.show(i, name)
-        try:
-            rows.append(_sim_one(args, name))
-        except NoPlanError as exc:
-            if not args.all:
-                print(f"costaware: {exc}", file=sys.stderr)
-                return 1
-            rows.append({"scenario": name, "error": str(exc)})
-    progress.show(len(names), "done")
+    # one bar for a set of scenarios; one scenario shows only the bars of its own work (a long map build)
+    with task("sim --all", len(names), "scenarios") if args.all else contextlib.nullcontext(SILENT) as bar:
+        for name in names:
+            bar.describe(name)
+            try:
+                rows.append(_sim_one(args, name))
+            except NoPlanError as exc:
+                if not args.all:
+                    print(f"costaware: {exc}", file=sys.stderr)
+                    return 1
+                rows.append({"scenario": name, "error": str(exc)})
+            bar.update()
     if args.json:
         print(json.dumps(rows if args.all else rows[0]))
     elif args.all:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from sim.app.cli.args import assignments, load_scenario, nonblank, nonneg_int, pos_int, seconds
+from sim.app.cli.args import add_quiet, assignments, load_scenario, nonblank, nonneg_int, pos_int, seconds
 from sim.app.cli.errors import NoPlanError, UsageError
 
 __all__ = ["cmd_validate", "register"]
@@ -55,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     a.add_argument("--margin", metavar="KEY", help="margin to failure in this varied key")
     a.add_argument("--level", type=float, help=f"failure probability level for --margin ({LEVEL})")
+    add_quiet(a)
     a.exclusive("--workers", "--scheduler", why="the trials run on local processes or on the cluster")
     a.exclusive("--deadline", "--runs", why="give one budget")
     a.exclusive(
@@ -76,7 +77,6 @@ def _fmt(x: float) -> str:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from sim.app.bench.common import Progress
     from sim.validation.conditions import ConditionError, parse_vary
     from sim.validation.outputs import check_out
     from sim.validation.validate import check_request, check_start, validate
@@ -113,7 +113,6 @@ def cmd_validate(args: argparse.Namespace) -> int:
         if proto.best is None:
             raise NoPlanError(f"{sc.name}: {proto.planner} found no successful run; nothing to validate")
         plan = proto.best
-    bar = Progress(args.trials)
     res = validate(
         sc,
         plan,
@@ -128,7 +127,6 @@ def cmd_validate(args: argparse.Namespace) -> int:
         sensing=args.sensing,
         confirm_runs=args.confirm,
         out=args.out,
-        on_row=lambda r: bar.step(f"trial {r['trial']}"),
     )
     iv = res.intervals
     print(
