@@ -5,7 +5,8 @@ command whose stderr is a file or a pipe, run with ``--json`` or ``--quiet``, sh
 (:func:`wanted`). Each bar shows the count done out of the total, the rate, the elapsed time and the
 remaining time; a task without a known total shows its count, rate and elapsed time. Tasks open inside
 other tasks are drawn below them and removed when they end; the outermost one stays, with its final count
-and time. A bar appears only once its task has run for :data:`DELAY_S`, so quick work shows nothing.
+and time. A bar appears only once its task has run for :data:`DELAY_S`, so quick work shows nothing
+(tqdm's ``TQDM_DELAY`` environment variable sets another delay).
 """
 
 from __future__ import annotations
@@ -29,6 +30,24 @@ MIN_INTERVAL_S = 0.2  # at most five redraws a second
 FALLBACK_SIZE = (100, 24)  # columns and lines assumed of a terminal that reports no size
 
 
+class _Tqdm(tqdm):
+    """tqdm, with a space between a number and its unit ("2.41 trials/s", "12.30 s/tasks", "71 iterations"),
+    which tqdm writes together ("2.41trials/s")."""
+
+    @staticmethod
+    def format_meter(n: float, total: float | None, elapsed: float, **kwargs: Any) -> str:
+        text = tqdm.format_meter(n, total, elapsed, **kwargs)
+        unit = kwargs.get("unit") or "it"
+        head, sep, stats = text.rpartition("[")
+        if not sep:
+            return text
+        stats = stats.replace(f"s/{unit}", f" s/{unit}", 1) if f"s/{unit}" in stats else stats
+        stats = stats.replace(f"{unit}/s", f" {unit}/s", 1)
+        if not total and head.endswith(f"{unit} "):  # a count without a total: "12 iterations ["
+            head = head[: -len(unit) - 1] + f" {unit} "
+        return head + sep + stats
+
+
 class _Bar:
     def __init__(self, bar: tqdm) -> None:
         self.bar = bar
@@ -41,7 +60,7 @@ class _Bar:
         is showing and was not redrawn within the last :data:`MIN_INTERVAL_S`."""
         self.bar.set_postfix_str(text, refresh=False)
         now = time.time()  # tqdm's clock
-        if now - self.bar.start_t >= DELAY_S and now - self.bar.last_print_t >= MIN_INTERVAL_S:
+        if now - self.bar.start_t >= self.bar.delay and now - self.bar.last_print_t >= self.bar.mininterval:
             self.bar.refresh()
 
 
@@ -55,15 +74,14 @@ class TerminalReporter:
 
     @contextlib.contextmanager
     def __call__(self, description: str, total: int | None, unit: str) -> Iterator[Task]:
-        bar = tqdm(
+        bar = _Tqdm(
             total=total,
             desc=description,
-            unit=f" {unit}",
+            unit=unit,
             file=self.file,
             leave=self.depth == 0,
             position=self.depth,
-            delay=DELAY_S,
-            mininterval=MIN_INTERVAL_S,
+            **_timing(),
             **_size(self.file),
         )
         self.depth += 1
@@ -75,6 +93,20 @@ class TerminalReporter:
 
     def note(self, text: str) -> None:
         tqdm.write(text, file=self.file)
+
+
+def _timing() -> dict[str, float]:
+    """The delay before a bar shows and the least interval between redraws (s): :data:`DELAY_S` and
+    :data:`MIN_INTERVAL_S`, or the seconds the user set in tqdm's own ``TQDM_DELAY`` and
+    ``TQDM_MININTERVAL`` (read when the bar opens; a value that is not a number >= 0 is ignored)."""
+    out = {}
+    for key, default in (("delay", DELAY_S), ("mininterval", MIN_INTERVAL_S)):
+        try:
+            value = float(os.environ.get(f"TQDM_{key.upper()}", default))
+        except ValueError:
+            value = default
+        out[key] = value if value >= 0 else default
+    return out
 
 
 def _size(file: IO[str]) -> dict[str, Any]:
