@@ -9,6 +9,8 @@ re-exports their API, so either spelling works:
     result = ca.plan(scenario, "ce-rrt", runs=3, seed=0)
     run = ca.simulate(scenario, result)
     ca.record("logs/field.rrd", scenario, plan=result, sim=run)
+
+``costaware.__version__`` is the installed distribution's version; ``python -m costaware`` is the command.
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ __all__ = sorted(_API)
 
 
 def __getattr__(name: str) -> Any:
+    if name == "__version__":  # the installed distribution's (importlib.metadata), read on first use
+        from planner.util.distribution import version
+
+        return version()
     if name in _API:
         return getattr(importlib.import_module(_API[name]), name)
     raise AttributeError(f"module 'costaware' has no attribute {name!r}")

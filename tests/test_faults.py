@@ -838,13 +838,15 @@ sys.meta_path.insert(0, _InterruptAtNumpy())
 
 def test_ctrl_c_while_the_command_starts(tmp_path):
     """Ctrl-C during the imports (before ``main`` runs) gives the command's one line and exit code 130, not a
-    KeyboardInterrupt traceback, run as ``python -m`` or as the ``costaware`` script."""
+    KeyboardInterrupt traceback, run as ``python -m sim.app.cli``, ``python -m costaware`` or as the ``costaware``
+    script."""
     hook = tmp_path / "hook"
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(_SIGINT_AT_NUMPY)
     script = tmp_path / "bin" / "costaware"  # what pip writes for the console entry point
     script.parent.mkdir()
     script.write_text("import sys\nfrom sim.app.cli import main\nif __name__ == '__main__':\n    sys.exit(main())\n")
-    for argv in ([*CLI, "scenario", "list"], [sys.executable, str(script), "scenario", "list"]):
+    python_m_costaware = [sys.executable, "-m", "costaware", "scenario", "list"]
+    for argv in ([*CLI, "scenario", "list"], python_m_costaware, [sys.executable, str(script), "scenario", "list"]):
         done = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=_pythonpath(hook))
         assert (done.returncode, done.stderr) == (130, "costaware: interrupted\n"), (argv, done.stderr[-2000:])

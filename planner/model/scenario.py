@@ -38,6 +38,7 @@ from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terra
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from planner.util import sizes as size_limits
 from planner.util.checks import check_type
+from planner.util.distribution import package_path
 from planner.util.files import input_problem
 from planner.util.inputs import TextFileError, number_problem, read_text
 
@@ -51,7 +52,7 @@ __all__ = [
     "DEFAULT_SCENARIO",
 ]
 
-BUILTIN_DIR = Path(__file__).parents[1] / "scenarios"
+BUILTIN_DIR = package_path("planner", "scenarios")  # <set>/<name>.toml and their data files (package data)
 DEFAULT_SCENARIO = "smooth-1"
 
 

@@ -20,7 +20,7 @@ The arena contains
   obstacles then reach from the lowest elevation to ``WALL_HEIGHT_M`` / ``OBSTACLE_HEIGHT_M`` above the
   highest, and the two ball casters are compliant (``TERRAIN_CASTER_SOLREF``). Without a terrain the arena is
   unchanged;
-* the robot of ``models/diffdrive.xml``, attached with ``MjSpec.attach`` through the
+* the robot of ``models/diffdrive.xml`` (:func:`robot_model_path`), attached with ``MjSpec.attach`` through the
   frame ``robot_mount`` with the name prefix ``robot/``.
 
 The world object is duck-typed: ``world.workspace.{xmin,xmax,ymin,ymax}`` (m),
@@ -32,6 +32,7 @@ a plan that respects the zone could still put the robot body into an obstacle.
 
 from __future__ import annotations
 
+import errno
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +41,23 @@ from typing import Any
 import mujoco
 import numpy as np
 
-ROBOT_XML_PATH: Path = Path(__file__).resolve().parents[2] / "models" / "diffdrive.xml"
+from planner.util.distribution import checkout_root, package_path
+
+ROBOT_XML_NAME: str = "diffdrive.xml"
+
+
+def robot_model_path() -> Path:
+    """The built-in robot's MJCF file: ``costaware/models/diffdrive.xml`` of an installed distribution (a wheel,
+    ``pip install .``: the repository's ``models/`` folder is shipped as that package's data), else
+    ``models/diffdrive.xml`` at the root of the source checkout imported (an editable install, ``PYTHONPATH``).
+    The path is returned whether the file exists or not; :func:`robot_spec` says which is missing."""
+    installed = package_path("costaware", "models", ROBOT_XML_NAME)  # package costaware.models (setup.py)
+    if installed.is_file():
+        return installed
+    return checkout_root() / "models" / ROBOT_XML_NAME
+
+
+ROBOT_XML_PATH: Path = robot_model_path()  # the file robot_spec loads
 ROBOT_PREFIX: str = "robot/"
 
 PHYSICS_TIMESTEP_S: float = 0.002
@@ -163,6 +180,8 @@ def robot_spec(*, wheel_radius_scale: float = 1.0, payload_kg: float = 0.0) -> m
         payload_kg: add a rigid payload (solid box 0.20 x 0.14 x 0.05 m) on top of the
             chassis, centred over the axle (kg).
     """
+    if not ROBOT_XML_PATH.is_file():  # an installation without its package data: said so, not a MuJoCo parse error
+        raise FileNotFoundError(errno.ENOENT, "robot model not found (installed without data?)", str(ROBOT_XML_PATH))
     spec = mujoco.MjSpec.from_file(str(ROBOT_XML_PATH))
     if wheel_radius_scale != 1.0:
         r_nom = float(spec.geom("wheel_left_collision").size[0])

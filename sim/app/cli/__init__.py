@@ -7,10 +7,11 @@ Every failure of the user's input is one line on stderr and exit code 2; nothing
 to a temporary name and are renamed), and every output is checked (its folder exists and is writable, the
 name is not a directory) before any planning. Files the command writes get the user's umask.
 
-Run as the command (the ``costaware`` script or ``python -m sim.app.cli``), this package first makes Ctrl-C
-and SIGTERM end the process at once with the command's one line and exit code while the commands' modules
-(numpy, numba, MuJoCo, ...) are imported: nothing has been written yet, and a KeyboardInterrupt raised
-inside an extension module's initialisation would print a traceback (or an ImportError).
+Run as the command (the ``costaware`` script, ``python -m costaware`` or ``python -m sim.app.cli``), this
+package first makes Ctrl-C and SIGTERM end the process at once with the command's one line and exit code while
+the commands' modules (numpy, numba, MuJoCo, ...) are imported: nothing has been written yet, and a
+KeyboardInterrupt raised inside an extension module's initialisation would print a traceback (or an
+ImportError).
 :func:`~sim.app.cli.main.main` then hands both signals to its own handling, which cleans up.
 """
 
@@ -26,7 +27,10 @@ def _is_the_command() -> bool:
     if sys.argv[:1] == ["-m"]:  # python -m sim.app.cli, while the package is imported
         orig = list(getattr(sys, "orig_argv", []))
         return f"-m{__name__}" in orig or any(orig[i : i + 2] == ["-m", __name__] for i in range(len(orig)))
-    script = getattr(sys.modules.get("__main__"), "__file__", None) or ""
+    main = sys.modules.get("__main__")
+    if getattr(getattr(main, "__spec__", None), "name", None) == "costaware.__main__":  # python -m costaware
+        return True
+    script = getattr(main, "__file__", None) or ""
     return os.path.basename(script).removesuffix(".exe") == "costaware"
 
 

@@ -13,6 +13,7 @@ import threading
 import warnings
 from collections.abc import Sequence
 
+from planner.util.distribution import DISTRIBUTION, version
 from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate, validate
 from sim.app.cli.args import Parser
 from sim.app.cli.errors import EXIT_USAGE, NoPlanError, UsageError
@@ -35,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="costaware", description="Cost-aware motion planning (Suh & Oh), MuJoCo execution, Rerun recordings."
     )
+    p.add_argument("--version", action="version", version=f"{DISTRIBUTION} {version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     for group in GROUPS:
         group.register(sub)

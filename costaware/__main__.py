@@ -1,0 +1,7 @@
+"""``python -m costaware`` is the ``costaware`` command."""
+
+import sys
+
+from sim.app.cli import main
+
+sys.exit(main())
