@@ -72,18 +72,21 @@ def _run_from(site: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300, cwd=cwd, env=env)
 
 
+def _source_files(folder: Path) -> set[Path]:
+    return {p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+
+
 def test_wheel_holds_the_code_and_its_data(wheel):
-    """Every module of the three packages, the robot model as costaware/models/, and every file of the built-in
-    scenario sets (the TOML files and the terrain and survey arrays they name) are in the wheel, and nothing
-    lands outside the three packages and the metadata (no top-level ``models/`` in site-packages)."""
+    """Every file of the three packages (the modules, the built-in scenarios and the terrain and survey arrays
+    they name) and every file of models/ (as costaware/models/) is in the wheel, and nothing lands outside the
+    three packages and the metadata (no top-level ``models/`` in site-packages)."""
     names = set(zipfile.ZipFile(wheel).namelist())
-    modules = {p.relative_to(ROOT).as_posix() for top in PACKAGES for p in (ROOT / top).rglob("*.py")}
-    assert modules - names == set()
-    data = {p.relative_to(ROOT).as_posix() for p in BUILTIN_DIR.rglob("*") if p.is_file() and p.suffix != ".pyc"}
-    assert {"planner/scenarios/terrain/slope.npy", "planner/scenarios/terrain/survey-500.npz"} <= data
+    shipped = {p.relative_to(ROOT).as_posix() for top in PACKAGES for p in _source_files(ROOT / top)}
+    shipped |= {f"costaware/{p.relative_to(ROOT).as_posix()}" for p in _source_files(ROOT / "models")}
+    data = [n for n in shipped if not n.endswith(".py")]
+    assert {"costaware/models/diffdrive.xml", "planner/scenarios/terrain/slope.npy"} <= set(data)
     assert len([n for n in data if n.endswith(".toml")]) == len(builtin_scenarios())
-    assert data - names == set()
-    assert "costaware/models/diffdrive.xml" in names
+    assert shipped - names == set()
     dist_info = f"{PROJECT['name']}-{PROJECT['version']}.dist-info/"
     assert {n.split("/")[0] for n in names} == {*PACKAGES, dist_info.rstrip("/")}
     entry_points = zipfile.ZipFile(wheel).read(dist_info + "entry_points.txt").decode()
