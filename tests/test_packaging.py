@@ -25,7 +25,7 @@ import pytest
 from planner.model.scenario import BUILTIN_DIR, builtin_scenarios
 from planner.util import distribution
 from sim.app.cli import main
-from sim.execution.arena import ROBOT_XML_PATH, robot_model_path
+from planner.model.robot import MODELS_DIR, robot_model_path
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
@@ -97,15 +97,17 @@ _INSTALLED_CHECK = """
 import json, sys
 import mujoco
 import planner, sim.execution.arena as arena
+from planner.model.robot import MODELS_DIR, robot_model_path
 from planner.model.scenario import builtin_scenarios, load_scenario
 from planner.util.distribution import version
 
-model = mujoco.MjModel.from_xml_path(str(arena.robot_model_path()))
+model = mujoco.MjModel.from_xml_path(str(robot_model_path(None)))
 scenarios = {name: load_scenario(name) for name in builtin_scenarios()}
 print(json.dumps({
     "planner": planner.__file__,
-    "robot": str(arena.ROBOT_XML_PATH),
-    "accessor": str(arena.robot_model_path()),
+    "robot": str(MODELS_DIR / "diffdrive.xml"),
+    "accessor": str(robot_model_path(None)),
+    "heavy": str(robot_model_path("heavy")),
     "nbody": model.nbody,
     "wheel_radius_m": arena.nominal_robot_params().wheel_radius_m,
     "scenarios": {name: str(sc.terrain.file) if sc.terrain else None for name, sc in scenarios.items()},
@@ -125,6 +127,7 @@ def test_installed_package_reads_its_data_from_any_folder(site, tmp_path):
     got = json.loads(done.stdout)
     assert Path(got["planner"]).is_relative_to(site)
     assert got["robot"] == got["accessor"] == str(site / "costaware" / "models" / "diffdrive.xml")
+    assert got["heavy"] == str(site / "costaware" / "models" / "heavy.xml")
     assert got["nbody"] >= 4 and got["wheel_radius_m"] == pytest.approx(0.065)
     assert list(got["scenarios"]) == list(builtin_scenarios())
     terrains = [Path(f) for f in got["scenarios"].values() if f is not None]
@@ -143,7 +146,7 @@ def test_installed_command_answers_version_and_help(site, tmp_path):
 
 def test_source_checkout_reads_the_root_models_folder():
     """In the checkout (PYTHONPATH or an editable install) the robot model is the repository's models/ file."""
-    assert robot_model_path() == ROBOT_XML_PATH == ROOT / "models" / "diffdrive.xml"
+    assert robot_model_path(None) == MODELS_DIR / "diffdrive.xml" == ROOT / "models" / "diffdrive.xml"
     assert BUILTIN_DIR == ROOT / "planner" / "scenarios"
 
 

@@ -33,6 +33,7 @@ from planner.maps.source import build_costmap
 from planner.maps.spec import CostMapSpec, MapSourceError
 from planner.model.dubins import DubinsCar
 from planner.model.objective import Objective
+from planner.model.robot import RobotModelSpec, builtin_robots, robot_model_path
 from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estimates
 from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terrain_estimates
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
@@ -94,6 +95,7 @@ class Scenario:
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     limits: dict[str, float] = field(default_factory=dict)  # the [limits] table given (planner.util.sizes)
     terrain: TerrainSpec | None = None  # the [terrain] table: elevation for the simulated robot (planner.model.terrain)
+    robot: RobotModelSpec | None = None  # the [robot] model and its part names (None: models/diffdrive.xml)
 
     @cached_property
     def costmap(self) -> CostMap:
@@ -149,7 +151,17 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     "start": {"x": (_NUM, REQUIRED), "y": (_NUM, REQUIRED), "theta": (_NUM, REQUIRED)},
     "goal": {"x": (_NUM, REQUIRED), "y": (_NUM, REQUIRED), "radius": (_NUM, REQUIRED)},
     "objective": {"alpha": (_NUM, 0.1), "beta": (_NUM, 1.0), "phi_weight": (_NUM, 0.0)},
-    "robot": {"speed": (_NUM, 2.0), "max_turn_rate": (_NUM, math.pi / 2 - 0.01), "ts": (_NUM, 0.1)},
+    "robot": {
+        "speed": (_NUM, 2.0),
+        "max_turn_rate": (_NUM, math.pi / 2 - 0.01),
+        "ts": (_NUM, 0.1),
+        "model": (str, None),
+        "chassis": (str, None),
+        "left_wheel": (str, None),
+        "right_wheel": (str, None),
+        "casters": (list, None),
+        "footprint_radius": (_NUM, None),
+    },
     "zone": {"radius": (_NUM, 1.5), "nu": (_NUM, 5.0)},
     "costmap": {
         "source": (str, REQUIRED),
@@ -189,6 +201,7 @@ POSITIVE = {
     "robot.speed",
     "robot.max_turn_rate",
     "robot.ts",
+    "robot.footprint_radius",
     "zone.radius",
     "zone.nu",
     "costmap.resolution",
@@ -298,6 +311,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         raise ScenarioError(
             src,
             "robot.ts",
+    "robot.footprint_radius",
             f"one control period moves the robot v t_s = {car.speed * car.ts:.4g} m, "
             f"more than the workspace diagonal ({diagonal:.4g} m): no plan fits; use t_s <= "
             f"{diagonal / car.speed:.4g} s",
@@ -339,6 +353,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
     if terrain is not None:
         raw["terrain"] = {"file": terrain.file, **({"array": terrain.array} if terrain.array else {})}
         raw["terrain"] |= {"scale": terrain.scale, "extent": list(terrain.extent)}
+    robot_model = _parse_robot_model(src, tables["robot"], base_dir)
+    raw["robot"] = {k: v for k, v in raw["robot"].items() if v is not None}
+    if robot_model is not None and "model" in raw["robot"]:
+        raw["robot"]["model"] = robot_model.file
     sc = Scenario(
         name=top["name"],
         description=top["description"],
@@ -357,6 +375,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         raw=raw,
         limits=limits,
         terrain=terrain,
+        robot=robot_model,
     )
     # sizes the scenario alone implies (the data files' sizes are checked when the map is built)
     sc.check_sizes(
@@ -365,6 +384,38 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         + obstacle_estimates(len(obstacles))
     )
     return sc
+
+
+ROBOT_MODEL_KEYS = ("model", "chassis", "left_wheel", "right_wheel", "casters", "footprint_radius")
+
+
+def _parse_robot_model(src: str, rt: dict[str, Any], base_dir: Path | None) -> RobotModelSpec | None:
+    """The robot model the [robot] table names (None when it names none of its keys: the default robot); the
+    file must exist and be readable here, its MJCF is checked by the simulator (sim.execution.robot)."""
+    if all(rt[k] is None for k in ROBOT_MODEL_KEYS):
+        return None
+    try:
+        path = robot_model_path(rt["model"], base_dir)
+    except KeyError:
+        raise ScenarioError(
+            src,
+            "robot.model",
+            f"no built-in robot {rt['model']!r} (built-in: {', '.join(builtin_robots())}); "
+            "a model file's name ends in .xml",
+        ) from None
+    problem = file_problem(path)
+    if problem:
+        raise ScenarioError(src, "robot.model", f"{path}: {problem}")
+    casters = rt["casters"]
+    if casters is not None:
+        if not all(isinstance(c, str) and c for c in casters):
+            raise ScenarioError(src, "robot.casters", f"expected an array of geom names, got {casters!r}")
+        casters = tuple(casters)
+    names = {k: rt[k] for k in ("chassis", "left_wheel", "right_wheel") if rt[k] is not None}
+    for key, value in names.items():
+        if not value.strip():
+            raise ScenarioError(src, f"robot.{key}", "expected a name in the model, got an empty string")
+    return RobotModelSpec(file=str(path), casters=casters, footprint_radius_m=rt["footprint_radius"], **names)
 
 
 def _parse_terrain(

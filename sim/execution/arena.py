@@ -18,10 +18,11 @@ The arena contains
   plane) centred on the extent at z = min elevation, so that world z is the terrain's elevation at the nodes
   (MuJoCo triangulates each cell; the grid's bilinear surface differs from it inside a cell only). Walls and
   obstacles then reach from the lowest elevation to ``WALL_HEIGHT_M`` / ``OBSTACLE_HEIGHT_M`` above the
-  highest, and the two ball casters are compliant (``TERRAIN_CASTER_SOLREF``). Without a terrain the arena is
+  highest, and the robot's casters are compliant (``TERRAIN_CASTER_SOLREF``). Without a terrain the arena is
   unchanged;
-* the robot of ``models/diffdrive.xml`` (:func:`robot_model_path`), attached with ``MjSpec.attach`` through the
-  frame ``robot_mount`` with the name prefix ``robot/``.
+* the robot (``models/diffdrive.xml``, or the scenario's own model: sim.execution.robot), attached with
+  ``MjSpec.attach`` through the frame ``robot_mount`` with the name prefix ``robot/``. ``attach`` does not
+  carry the robot file's ``<option>``: the arena sets the timestep and integrator itself.
 
 The world object is duck-typed: ``world.workspace.{xmin,xmax,ymin,ymax}`` (m),
 ``world.obstacles`` (objects with ``cx, cy, radius`` or ``cx, cy, half_x, half_y,
@@ -32,32 +33,15 @@ a plan that respects the zone could still put the robot body into an obstacle.
 
 from __future__ import annotations
 
-import errno
 import math
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from planner.util.distribution import checkout_root, package_path
+from planner.model.robot import RobotModelSpec
+from sim.execution.robot import RobotModel, load_robot, nominal_robot_params, robot_params, robot_spec
 
-ROBOT_XML_NAME: str = "diffdrive.xml"
-
-
-def robot_model_path() -> Path:
-    """The built-in robot's MJCF file: ``costaware/models/diffdrive.xml`` of an installed distribution (a wheel,
-    ``pip install .``: the repository's ``models/`` folder is shipped as that package's data), else
-    ``models/diffdrive.xml`` at the root of the source checkout imported (an editable install, ``PYTHONPATH``).
-    The path is returned whether the file exists or not; :func:`robot_spec` says which is missing."""
-    installed = package_path("costaware", "models", ROBOT_XML_NAME)  # package costaware.models (setup.py)
-    if installed.is_file():
-        return installed
-    return checkout_root() / "models" / ROBOT_XML_NAME
-
-
-ROBOT_XML_PATH: Path = robot_model_path()  # the file robot_spec loads
 ROBOT_PREFIX: str = "robot/"
 
 PHYSICS_TIMESTEP_S: float = 0.002
@@ -74,165 +58,6 @@ HFIELD_MIN_RANGE_M: float = 1e-6  # elevation range of a flat terrain (MuJoCo ne
 # contact 23 % of the time). On a terrain they are spring-loaded (soft contact, time constant 0.2 s, critically
 # damped): they still stop the pitch, the wheels keep the load. The flat floor keeps the rigid casters.
 TERRAIN_CASTER_SOLREF: tuple[float, float] = (0.2, 1.0)
-
-_WHEEL_SIDES = ("left", "right")
-
-
-@dataclass(frozen=True)
-class RobotParams:
-    """Physical parameters of the robot, read from a compiled model.
-
-    Attributes:
-        wheel_radius_m: radius of the driven wheels' collision spheres (m).
-        track_width_m: distance between the two wheel centres (m).
-        mass_kg: total robot mass, including any payload (kg).
-        footprint_radius_m: radius of the smallest chassis-centred disc containing the
-            xy projection of every robot collision geom (m).
-        kv_nm_s_per_rad: velocity-servo gain of each wheel actuator (N m s / rad).
-        torque_limit_nm: wheel actuator force range, symmetric (N m).
-        wheel_speed_limit_rad_s: wheel actuator ctrl range, symmetric (rad/s).
-    """
-
-    wheel_radius_m: float
-    track_width_m: float
-    mass_kg: float
-    footprint_radius_m: float
-    kv_nm_s_per_rad: float
-    torque_limit_nm: float
-    wheel_speed_limit_rad_s: float
-
-
-def _name(prefix: str, name: str) -> str:
-    return f"{prefix}{name}"
-
-
-def robot_params(model: mujoco.MjModel, prefix: str = "") -> RobotParams:
-    """Derive the robot parameters from the geometry of a compiled model.
-
-    Works both on the stand-alone robot (``prefix=""``) and on an arena
-    (``prefix=ROBOT_PREFIX``).  Wheel radius is the size of the wheel collision
-    spheres, track width the distance between the wheel bodies, footprint radius is
-    computed at the chassis' home pose from every robot collision geom (sphere and
-    cylinder: centre distance + radius; box: farthest corner; other types:
-    centre distance + bounding radius).  If the model carries the ``wheel_radius`` /
-    ``track_width`` custom numerics of models/diffdrive.xml, they must agree with the
-    geometry to 0.1 mm unless the wheels were deliberately resized.
-    """
-    chassis = model.body(_name(prefix, "chassis"))
-    radii = [float(model.geom(_name(prefix, f"wheel_{s}_collision")).size[0]) for s in _WHEEL_SIDES]
-    wheel_radius_m = 0.5 * (radii[0] + radii[1])
-    y_left = float(model.body(_name(prefix, "wheel_left")).pos[1])
-    y_right = float(model.body(_name(prefix, "wheel_right")).pos[1])
-    track_width_m = abs(y_left - y_right)
-
-    root = chassis.id
-    robot_bodies = [b for b in range(model.nbody) if model.body_rootid[b] == root]
-    mass_kg = float(sum(model.body_mass[b] for b in robot_bodies))
-
-    # Footprint in the chassis frame: robot bodies have no joints other than the free
-    # root and the wheel hinges (axis through the body origin), so body offsets from
-    # the chassis are the compile-time body positions.
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    c_pos = data.xpos[root].copy()
-    c_mat = data.xmat[root].reshape(3, 3)
-    footprint = 0.0
-    for g in range(model.ngeom):
-        if model.geom_bodyid[g] not in robot_bodies:
-            continue
-        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
-            continue
-        centre = c_mat.T @ (data.geom_xpos[g] - c_pos)
-        gtype = model.geom_type[g]
-        size = model.geom_size[g]
-        if gtype == mujoco.mjtGeom.mjGEOM_BOX:
-            rot = c_mat.T @ data.geom_xmat[g].reshape(3, 3)
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * size
-            pts = centre + corners @ rot.T
-            extent = float(np.max(np.hypot(pts[:, 0], pts[:, 1])))
-        elif gtype in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER):
-            extent = float(np.hypot(centre[0], centre[1]) + size[0])
-        else:
-            extent = float(np.hypot(centre[0], centre[1]) + model.geom_rbound[g])
-        footprint = max(footprint, extent)
-
-    act = model.actuator(_name(prefix, "wheel_left"))
-    return RobotParams(
-        wheel_radius_m=wheel_radius_m,
-        track_width_m=track_width_m,
-        mass_kg=mass_kg,
-        footprint_radius_m=footprint,
-        kv_nm_s_per_rad=float(act.gainprm[0]),
-        torque_limit_nm=float(act.forcerange[1]),
-        wheel_speed_limit_rad_s=float(act.ctrlrange[1]),
-    )
-
-
-def robot_spec(*, wheel_radius_scale: float = 1.0, payload_kg: float = 0.0) -> mujoco.MjSpec:
-    """Load models/diffdrive.xml as an ``MjSpec``, optionally modified.
-
-    Args:
-        wheel_radius_scale: multiply the true wheel radius (collision sphere and visual
-            cylinder) by this factor (1.0 = nominal).  The wheel bodies are moved
-            vertically so that the chassis keeps its height and the casters stay on
-            the floor; a controller that uses the nominal radius then sees a
-            wheel-radius mismatch of ``wheel_radius_scale - 1``.
-        payload_kg: add a rigid payload (solid box 0.20 x 0.14 x 0.05 m) on top of the
-            chassis, centred over the axle (kg).
-    """
-    if not ROBOT_XML_PATH.is_file():  # an installation without its package data: said so, not a MuJoCo parse error
-        raise FileNotFoundError(errno.ENOENT, "robot model not found (installed without data?)", str(ROBOT_XML_PATH))
-    spec = mujoco.MjSpec.from_file(str(ROBOT_XML_PATH))
-    if wheel_radius_scale != 1.0:
-        r_nom = float(spec.geom("wheel_left_collision").size[0])
-        r_new = r_nom * wheel_radius_scale
-        for side in _WHEEL_SIDES:
-            spec.geom(f"wheel_{side}_collision").size[0] = r_new
-            spec.geom(f"wheel_{side}_visual").size[0] = r_new
-            body = spec.body(f"wheel_{side}")
-            body.pos = [body.pos[0], body.pos[1], body.pos[2] + (r_new - r_nom)]
-    if payload_kg > 0.0:
-        sx, sy, sz = 0.20, 0.14, 0.05
-        chassis = spec.body("chassis")
-        payload = chassis.add_body(name="payload", pos=[0.0, 0.0, 0.045 + sz / 2])
-        payload.explicitinertial = True
-        payload.mass = payload_kg
-        payload.ipos = [0.0, 0.0, 0.0]
-        payload.inertia = [
-            payload_kg / 12 * (sy**2 + sz**2),
-            payload_kg / 12 * (sx**2 + sz**2),
-            payload_kg / 12 * (sx**2 + sy**2),
-        ]
-        payload.add_geom(
-            name="payload_visual",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[sx / 2, sy / 2, sz / 2],
-            contype=0,
-            conaffinity=0,
-            group=1,
-            density=0.0,
-            rgba=[0.8, 0.6, 0.2, 1.0],
-        )
-    return spec
-
-
-_NOMINAL_PARAMS: RobotParams | None = None
-
-
-def nominal_robot_params() -> RobotParams:
-    """Parameters of the unmodified models/diffdrive.xml (cached)."""
-    global _NOMINAL_PARAMS
-    if _NOMINAL_PARAMS is None:
-        spec = robot_spec()
-        model = spec.compile()
-        params = robot_params(model)
-        numeric = {spec.numerics[i].name: spec.numerics[i].data[0] for i in range(len(spec.numerics))}
-        for key, value in (("wheel_radius", params.wheel_radius_m), ("track_width", params.track_width_m)):
-            if key in numeric and abs(numeric[key] - value) > 1e-4:
-                raise ValueError(f"models/diffdrive.xml: numeric {key}={numeric[key]} disagrees with geometry {value}")
-        _NOMINAL_PARAMS = params
-    return _NOMINAL_PARAMS
-
 
 def _is_circle(obstacle: Any) -> bool:
     if hasattr(obstacle, "radius"):
@@ -262,6 +87,7 @@ def arena_spec(
     wheel_radius_scale: float = 1.0,
     payload_kg: float = 0.0,
     terrain: Any = None,
+    robot: RobotModel | RobotModelSpec | None = None,
 ) -> mujoco.MjSpec:
     """Build the arena ``MjSpec`` for ``world`` with the robot attached at the origin.
 
@@ -275,16 +101,18 @@ def arena_spec(
         payload_kg: payload mass on the chassis (kg, see ``robot_spec``).
         terrain: None (flat floor at z = 0) or a Terrain whose extent covers the workspace: the ground is
             then its heightfield (see the module docstring).
+        robot: the robot model (sim.execution.robot.load_robot; None: models/diffdrive.xml).
 
     Raises:
         ValueError: if the robot's collision footprint radius exceeds
             ``world.zone_radius`` (robot geometry with the modifications applied).
     """
-    robot = robot_spec(wheel_radius_scale=wheel_radius_scale, payload_kg=payload_kg)
+    model = robot if isinstance(robot, RobotModel) else load_robot(robot)
+    child = robot_spec(model, wheel_radius_scale=wheel_radius_scale, payload_kg=payload_kg)
     if terrain is not None:
-        for name in ("caster_front", "caster_back"):
-            robot.geom(name).solref = list(TERRAIN_CASTER_SOLREF)
-    footprint = robot_params(robot.compile()).footprint_radius_m
+        for name in model.casters:
+            child.geom(name).solref = list(TERRAIN_CASTER_SOLREF)
+    footprint = robot_params(child.compile(), "", model).footprint_radius_m
     check_zone_radius(world, footprint)
 
     ws = world.workspace
@@ -350,7 +178,7 @@ def arena_spec(
             )
 
     mount = wb.add_frame(name="robot_mount", pos=[0.0, 0.0, 0.0])
-    spec.attach(robot, prefix=ROBOT_PREFIX, frame=mount)
+    spec.attach(child, prefix=ROBOT_PREFIX, frame=mount)
     return spec
 
 

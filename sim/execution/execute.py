@@ -80,14 +80,9 @@ import mujoco
 import numpy as np
 
 from planner.model.dubins import DubinsCar
-from sim.execution.arena import (
-    ROBOT_PREFIX,
-    RobotParams,
-    arena_spec,
-    nominal_robot_params,
-    obstacle_geom_names,
-    robot_params,
-)
+from planner.model.robot import RobotModelSpec
+from sim.execution.arena import ROBOT_PREFIX, arena_spec, obstacle_geom_names
+from sim.execution.robot import RobotModel, RobotParams, load_robot, nominal_robot_params, robot_params
 from sim.execution.control import (
     DEFAULT_GAINS,
     KanayamaGains,
@@ -407,39 +402,45 @@ class _Robot:
     qvel_adr: int
     wheel_dofs: tuple[int, int]  # left, right
     actuators: tuple[int, int]  # left, right
+    wheels: tuple[str, str]  # the wheel joints' names in the robot model (left, right)
     obstacle_mask: np.ndarray  # (ngeom,) True for obstacle and wall geoms
     substeps: int  # physics steps per control tick
     tick_s: float  # control period (s)
     energy_j: float = 0.0  # wheel motors' positive mechanical work so far (J)
 
 
-def _set_up_robot(world: Any, pert: Perturbation, control_rate_hz: float, terrain: Any = None) -> _Robot:
+def _set_up_robot(
+    world: Any, pert: Perturbation, control_rate_hz: float, terrain: Any = None, robot: RobotModel | None = None
+) -> _Robot:
     """Assemble and compile the arena with the (perturbed) robot; find the handles the loop needs."""
+    robot = robot or load_robot()
     spec = arena_spec(
         world,
         floor_friction_scale=pert.floor_friction_scale,
         wheel_radius_scale=1.0 + pert.wheel_radius_mismatch,
         payload_kg=pert.payload_kg,
         terrain=terrain,
+        robot=robot,
     )
     model = spec.compile()
     dt = float(model.opt.timestep)
     substeps = int(round(1.0 / (control_rate_hz * dt)))
     if substeps < 1 or abs(substeps * dt * control_rate_hz - 1.0) > 1e-9:
         raise ValueError(f"1/control_rate_hz = {1.0 / control_rate_hz} s is not a multiple of {dt} s")
-    root = model.joint(ROBOT_PREFIX + "root")
+    root = model.joint(int(model.body(ROBOT_PREFIX + robot.spec.chassis).jntadr[0]))  # the chassis' free joint
     mask = np.zeros(model.ngeom, dtype=bool)
     for name in obstacle_geom_names(world):
         mask[model.geom(name).id] = True
     return _Robot(
         model=model,
         data=mujoco.MjData(model),
-        true_params=robot_params(model, ROBOT_PREFIX),
-        nominal=nominal_robot_params(),
+        true_params=robot_params(model, ROBOT_PREFIX, robot),
+        nominal=robot.params,
         qpos_adr=int(root.qposadr[0]),
         qvel_adr=int(root.dofadr[0]),
-        wheel_dofs=tuple(int(model.joint(ROBOT_PREFIX + f"wheel_{s}").dofadr[0]) for s in ("left", "right")),
-        actuators=tuple(model.actuator(ROBOT_PREFIX + f"wheel_{s}").id for s in ("left", "right")),
+        wheel_dofs=tuple(int(model.joint(ROBOT_PREFIX + w).dofadr[0]) for w in robot.wheels),
+        actuators=tuple(model.actuator(ROBOT_PREFIX + a).id for a in robot.actuators),
+        wheels=robot.wheels,
         obstacle_mask=mask,
         substeps=substeps,
         tick_s=substeps * dt,
@@ -660,6 +661,7 @@ def execute(
     gains: KanayamaGains = DEFAULT_GAINS,
     terrain: Any = None,
     sensing: Sensing | None = None,
+    robot: RobotModel | RobotModelSpec | None = None,
 ) -> SimResult:
     """Run a plan on the MuJoCo robot and accumulate its cost (see module docstring).
 
@@ -680,6 +682,7 @@ def execute(
             robot starts on it (sim.execution.arena).
         sensing: how the controller knows the pose (sim.execution.sensing); None -> Sensing() (an EKF on
             encoders, gyro and RTK fixes, with latency); Sensing(mode="ideal") reads the true pose.
+        robot: the robot model (sim.execution.robot.load_robot, or its spec); None -> models/diffdrive.xml.
     """
     if sensing is None or not sensing.ideal:
         warm_up_sensing()  # compile or load the EKF's compiled functions before the clock starts (once)
@@ -695,7 +698,9 @@ def execute(
     _MUJOCO_WARNINGS.clear()
 
     # set up
-    robot = _set_up_robot(world, pert, control_rate_hz, terrain)
+    robot = _set_up_robot(
+        world, pert, control_rate_hz, terrain, robot if isinstance(robot, RobotModel) else load_robot(robot)
+    )
     ref = _Reference.at_ticks(start, u_plan, ts, speed, robot, settle_s)
     _place_at_start(robot, start, speed, float(u_plan[0]) if u_plan.size else 0.0, pert, terrain)
     n_ticks = ref.times.size - 1
@@ -705,7 +710,11 @@ def execute(
         noise = (rng.standard_normal((n_ticks + 1, 2)) * pert.actuator_noise_rad_s).tolist()
 
     sense = sensing if sensing is not None else Sensing()
-    estimator = None if sense.ideal else PoseEstimator(sense, robot.model, robot.data, robot.nominal, robot.tick_s)
+    estimator = (
+        None
+        if sense.ideal
+        else PoseEstimator(sense, robot.model, robot.data, robot.nominal, robot.tick_s, wheel_joints=robot.wheels)
+    )
     est = None if estimator is None else np.zeros((n_ticks + 1, 3))
     delayed = deque(ref.ff[: min(sense.latency_ticks(robot.tick_s), n_ticks + 1)]) if mode == "closed" else None
 

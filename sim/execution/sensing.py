@@ -48,7 +48,8 @@ import mujoco
 import numpy as np
 
 from planner.model.kernel import jit
-from sim.execution.arena import ROBOT_PREFIX, RobotParams
+from sim.execution.arena import ROBOT_PREFIX
+from sim.execution.robot import RobotParams
 
 __all__ = ["MODES", "PoseEstimator", "Sensing", "predict_reference", "update_reference", "warm_up"]
 
@@ -178,6 +179,7 @@ class PoseEstimator:
         nominal: RobotParams,
         tick_s: float,
         compiled: bool | None = None,
+        wheel_joints: tuple[str, str] = ("wheel_left", "wheel_right"),
     ) -> None:
         self.s = sensing
         self.data = data
@@ -185,7 +187,7 @@ class PoseEstimator:
         self.use_compiled = self.compiled if compiled is None else bool(compiled)
         if self.use_compiled:
             warm_up()
-        self.wheel_qpos = tuple(int(model.joint(ROBOT_PREFIX + f"wheel_{w}").qposadr[0]) for w in ("left", "right"))
+        self.wheel_qpos = tuple(int(model.joint(ROBOT_PREFIX + w).qposadr[0]) for w in wheel_joints)
         self.m_per_count = 2.0 * math.pi * nominal.wheel_radius_m / sensing.encoder_cpr
         self.count_scale = sensing.encoder_cpr / (2.0 * math.pi)
         self.track_m = nominal.track_width_m

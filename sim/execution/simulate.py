@@ -20,6 +20,7 @@ from planner.model.terrain import load_terrain
 from planner.protocol import ProtocolResult
 from planner.util.checks import ArgumentTypeError, check_choice, check_mapping, check_number
 from sim.execution.execute import Perturbation, SimResult, execute
+from sim.execution.robot import scenario_robot
 from sim.execution.sensing import Sensing
 
 __all__ = ["check_plan", "fields_of", "simulate", "sim_summary"]
@@ -68,7 +69,8 @@ def simulate(
     control_rate_hz: float = 100.0,
     sensing: Sensing | Mapping[str, Any] | None = None,
 ) -> SimResult:
-    """Execute a plan from the scenario's start on the MuJoCo robot and return the run, tick by tick.
+    """Execute a plan from the scenario's start on the scenario's MuJoCo robot (its ``[robot] model``, else
+    models/diffdrive.xml) and return the run, tick by tick.
 
     scenario: a Scenario, a built-in scenario name or a TOML path.
     plan: a :class:`~planner.planners.base.PlanResult`, a :class:`~planner.protocol.ProtocolResult` (its
@@ -94,6 +96,7 @@ def simulate(
     control_rate_hz = check_number(control_rate_hz, "simulate: control_rate_hz", low=0.0, low_open=True, unit="Hz")
     sensing = fields_of(sensing, Sensing, "simulate: sensing")
     scenario = resolve_scenario(scenario, "simulate: scenario")
+    robot = scenario_robot(scenario)  # the scenario's robot model, checked (a ScenarioError otherwise)
     if isinstance(plan, ProtocolResult):
         if plan.best is None:
             raise ValueError(
@@ -121,6 +124,7 @@ def simulate(
         perturbation=perturbation,
         sensing=sensing,
         terrain=load_terrain(scenario.terrain) if scenario.terrain is not None else None,
+        robot=robot,
     )
     return dataclasses.replace(run, plan_cost=plan_cost) if plan_cost is not None else run
 

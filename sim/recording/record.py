@@ -183,7 +183,7 @@ def _log_run(
     log_inputs(rec, scenario, plan, params)
     lay = layout(scenario)
     log_legend(rec, log_scene(rec, scenario, lay))
-    log_robot_info(rec)
+    log_robot_info(rec, scenario.robot)
     log_planning(rec, plan, protocol, sim, reference)
     ranges = log_sim(rec, scenario, sim, running_cost, lay) if sim is not None else {}
     if summary is not None:

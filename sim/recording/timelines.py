@@ -311,7 +311,7 @@ def log_sim(
     )
     t0 = float(t[0]) if len(t) else 0.0
     rec.set_time("sim_time", duration=t0)
-    log_robot(rec, lay)
+    log_robot(rec, lay, scenario.robot)
     rec.log(
         "/world/sim/estimate",
         rr.Arrows3D(

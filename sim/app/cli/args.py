@@ -178,9 +178,12 @@ def jsonable(args: argparse.Namespace) -> dict[str, Any]:
 
 def load_scenario(name: str):
     """The scenario a built-in name or TOML path gives, checked whole: the loader checks every key but the
-    ``[planner] name``, which the planner registry checks (:func:`planner.api.planner_of`)."""
+    ``[planner] name``, which the planner registry checks (:func:`planner.api.planner_of`), and the robot
+    model, which the simulator checks against the scenario (:func:`sim.execution.robot.scenario_robot`)."""
     from planner.api import planner_of, resolve_scenario
+    from sim.execution.robot import scenario_robot
 
     scenario = resolve_scenario(name)
     planner_of(scenario)
+    scenario_robot(scenario)
     return scenario

@@ -134,7 +134,8 @@ def _sensing(mode: str | None, items: list[str] | None, seed: int):
 def _check_robot_fits(sc, perturbation) -> None:
     """The (perturbed) robot must start inside the workspace and fit in the soft-obstacle zone (the arena
     refuses a footprint wider than the zone); checked before planning."""
-    from sim.execution.arena import check_zone_radius, robot_params, robot_spec
+    from sim.execution.arena import check_zone_radius
+    from sim.execution.robot import robot_params, robot_spec, scenario_robot
 
     if perturbation is not None:
         x, y = sc.start[0] + perturbation.offset_x_m, sc.start[1] + perturbation.offset_y_m
@@ -145,7 +146,10 @@ def _check_robot_fits(sc, perturbation) -> None:
             )
     scale = 1.0 + (perturbation.wheel_radius_mismatch if perturbation else 0.0)
     payload = perturbation.payload_kg if perturbation else 0.0
-    footprint = robot_params(robot_spec(wheel_radius_scale=scale, payload_kg=payload).compile()).footprint_radius_m
+    robot = scenario_robot(sc)
+    footprint = robot_params(
+        robot_spec(robot, wheel_radius_scale=scale, payload_kg=payload).compile(), "", robot
+    ).footprint_radius_m
     try:
         check_zone_radius(sc.world, footprint)
     except ValueError as exc:
@@ -331,7 +335,7 @@ def cmd_sim_model(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     check_output(args.out, "--out")
     try:
-        xml = arena_xml(sc.world)
+        xml = arena_xml(sc.world, robot=sc.robot)
     except ValueError as exc:
         raise UsageError(f"{sc.source}: zone.radius: {exc}") from None
     atomic_write(args.out, lambda fh: fh.write(xml))
