@@ -59,6 +59,7 @@ HFIELD_MIN_RANGE_M: float = 1e-6  # elevation range of a flat terrain (MuJoCo ne
 # damped): they still stop the pitch, the wheels keep the load. The flat floor keeps the rigid casters.
 TERRAIN_CASTER_SOLREF: tuple[float, float] = (0.2, 1.0)
 
+
 def _is_circle(obstacle: Any) -> bool:
     if hasattr(obstacle, "radius"):
         return True

@@ -82,7 +82,6 @@ import numpy as np
 from planner.model.dubins import DubinsCar
 from planner.model.robot import RobotModelSpec
 from sim.execution.arena import ROBOT_PREFIX, arena_spec, obstacle_geom_names
-from sim.execution.robot import RobotModel, RobotParams, load_robot, nominal_robot_params, robot_params
 from sim.execution.control import (
     DEFAULT_GAINS,
     KanayamaGains,
@@ -91,6 +90,7 @@ from sim.execution.control import (
     wheel_speeds_from_twist,
     wrap_angle,
 )
+from sim.execution.robot import RobotModel, RobotParams, load_robot, nominal_robot_params, robot_params
 from sim.execution.sensing import PoseEstimator, Sensing
 from sim.execution.sensing import warm_up as warm_up_sensing
 

@@ -166,9 +166,7 @@ def _check(model: mujoco.MjModel, spec: RobotModelSpec) -> RobotModel:
     others = [i for i in range(1, model.nbody) if model.body_parentid[i] == 0 and i != chassis_id]
     world_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == 0]
     if others or world_geoms:
-        what = (
-            f"body {model.body(others[0]).name!r}" if others else f"geom {model.geom(world_geoms[0]).name or '#0'!r}"
-        )
+        what = f"body {model.body(others[0]).name!r}" if others else f"geom {model.geom(world_geoms[0]).name or '#0'!r}"
         raise RobotModelError(
             "robot.model",
             f"{f}: the worldbody holds {what} beside the chassis: the file must hold the robot alone "
@@ -222,7 +220,8 @@ def _check(model: mujoco.MjModel, spec: RobotModelSpec) -> RobotModel:
         raise RobotModelError(
             "robot.right_wheel", f"{f}: the wheels differ in radius ({r_l:.4g} m left, {r_r:.4g} m right)"
         )
-    actuators = tuple(_wheel_actuator(model, j, key, f) for j, key in zip(joints, ("robot.left_wheel", "robot.right_wheel")))
+    keys = ("robot.left_wheel", "robot.right_wheel")
+    actuators = tuple(_wheel_actuator(model, j, key, f) for j, key in zip(joints, keys, strict=True))
     a_l, a_r = (model.actuator(a) for a in actuators)
     same = (
         a_l.gainprm[0] == a_r.gainprm[0]
@@ -233,7 +232,8 @@ def _check(model: mujoco.MjModel, spec: RobotModelSpec) -> RobotModel:
         raise RobotModelError(
             "robot.right_wheel",
             f"{f}: the wheel actuators differ (kv {a_l.gainprm[0]:g} / {a_r.gainprm[0]:g}, ctrlrange "
-            f"{list(a_l.ctrlrange)} / {list(a_r.ctrlrange)}, forcerange {list(a_l.forcerange)} / {list(a_r.forcerange)})",
+            f"{list(a_l.ctrlrange)} / {list(a_r.ctrlrange)}, forcerange {list(a_l.forcerange)} / "
+            f"{list(a_r.forcerange)})",
         )
 
     casters = _casters(model, spec, chassis_id)
@@ -386,7 +386,11 @@ def robot_params(
     wheel_bodies = [int(model.jnt_bodyid[j]) for j in joints]
     radii = [
         max(
-            (float(model.geom_size[g][0]) for g in range(model.ngeom) if model.geom_bodyid[g] == b and _collides(model, g)),
+            (
+                float(model.geom_size[g][0])
+                for g in range(model.ngeom)
+                if model.geom_bodyid[g] == b and _collides(model, g)
+            ),
             default=0.0,
         )
         for b in wheel_bodies
