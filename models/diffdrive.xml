@@ -7,7 +7,7 @@
   with the chassis origin at z = wheel_radius every wheel and caster touches z = 0.
 
   Named parameters (also exposed as <custom><numeric> below and re-derived from the
-  geometry by sim.execution.arena.robot_params, which checks that both agree):
+  geometry by sim.execution.robot, which checks that both agree):
     wheel_radius = 0.065 m   radius of the collision spheres of the driven wheels
     track_width  = 0.26 m    distance between the two wheel contact points (y = +-0.13)
     wheel_width  = 0.03 m    visual only (cylinder half-length 0.015 m)

@@ -11,6 +11,9 @@ full turn (``start.theta`` and ``obstacles[i].angle`` are radians in [-2 pi, 2 p
 the workspace or inside a soft-obstacle zone, a start inside the goal disk (nothing to plan), unusable data
 files, and problems larger than a size limit (:mod:`planner.util.sizes`; the ``[limits]`` table raises them)
 each raise :class:`ScenarioError`, whose message is one line naming the file, the key and the problem.
+The ``[robot]`` table may name the simulated robot's MJCF model and its parts (:mod:`planner.model.robot`):
+here the file must exist; the simulator checks its contents and that the plans' wheel speeds fit it
+(sim.execution.robot.scenario_robot), before any command plans.
 
 Built-in scenarios live in ``planner/scenarios/<set>/<name>.toml``; sets are the folder names.
 """
