@@ -314,7 +314,6 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         raise ScenarioError(
             src,
             "robot.ts",
-            "robot.footprint_radius",
             f"one control period moves the robot v t_s = {car.speed * car.ts:.4g} m, "
             f"more than the workspace diagonal ({diagonal:.4g} m): no plan fits; use t_s <= "
             f"{diagonal / car.speed:.4g} s",
