@@ -40,9 +40,12 @@ __all__ = [
 class Planner(Protocol):
     """What every registered planner provides. ``bit_for_bit`` (default True when absent) is False only for
     peers that search inside an external library under a wall-clock cap (OMPL). ``budget_use`` (see
-    :func:`budget_use`) declares how a run uses its budget. A planner that needs an optional library has a
-    class method ``unavailable(quick=False)``: None when it can run here, else the one-line reason with the
-    install hint (``quick``: only whether the library is installed, without importing it)."""
+    :func:`budget_use`) declares how a run uses its budget; ``budget_clock`` is "wall" for a planner timed
+    by a library's own clock under a budget (the OMPL peers: a budget's injected clock does not reach
+    them), "budget" (the default) for one that reads the time only through its budget. A planner that needs
+    an optional library has a class method ``unavailable(quick=False)``: None when it can run here, else the
+    one-line reason with the install hint (``quick``: only whether the library is installed, without
+    importing it)."""
 
     name: ClassVar[str]
     params: Any
@@ -81,9 +84,14 @@ REGISTRY: dict[str, tuple[type, type]] = {}
 
 def register(name: str, params_cls: type) -> Callable[[type], type]:
     """Class decorator: register a planner class under ``name`` with its parameter dataclass (the class
-    gets ``name`` and ``params_cls`` attributes)."""
+    gets ``name`` and ``params_cls`` attributes). A name another class holds is refused (ValueError): a
+    plug-in cannot replace a built-in planner (:mod:`planner.planners.plugins`)."""
 
     def deco(cls: type) -> type:
+        held = REGISTRY.get(name, (cls,))[0]
+        # the same class again (a reloaded module) replaces itself
+        if (held.__module__, held.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise ValueError(f"planner name {name!r} is taken by {held.__module__}.{held.__qualname__}")
         cls.name = name
         cls.params_cls = params_cls
         REGISTRY[name] = (cls, params_cls)
@@ -233,9 +241,16 @@ def check_params(name: str, params_cls: type, overrides: dict[str, Any]) -> dict
 def planner_problem(name: str, quick: bool = False) -> str | None:
     """Why the planner ``name`` cannot be built here, one phrase, or None: not a registered name, or a
     registered planner whose optional library is not installed or does not import (its ``unavailable``;
-    ``quick``: installed is enough). Every place that takes a planner name asks this."""
-    if name not in REGISTRY:
-        return f"unknown planner {name!r} (known: {', '.join(REGISTRY)})"
+    ``quick``: installed is enough), or a plug-in that cannot be used (:mod:`planner.planners.plugins`,
+    loaded here when ``name`` is not registered yet). Every place that takes a planner name asks this."""
+    from planner.planners import plugins
+
+    if name not in plugins.BUILTIN:
+        problem = plugins.load_plugin(name)  # the entry point of that name, imported on first use
+        if problem is not None:
+            return problem
+        if name not in REGISTRY:
+            return f"unknown planner {name!r} (known: {', '.join(plugins.known_names())})"
     unavailable = getattr(REGISTRY[name][0], "unavailable", None)
     return unavailable(quick) if unavailable is not None else None
 
@@ -245,8 +260,8 @@ def build_planner(name: str, **overrides: Any):
 
     Raises :class:`ParamError` (a ValueError) naming the planner or parameter when either is unknown, the
     planner's library is missing (:func:`planner_problem`), or a value has the wrong type or is out of its
-    range (:func:`check_params`). Only planners already imported are known:
-    :func:`planner.planners.make_planner` imports them all first.
+    range (:func:`check_params`). The built-in planners are known once :mod:`planner.planners` is imported;
+    a plug-in is loaded by its name here.
     """
     problem = planner_problem(name) if isinstance(name, str) else f"expected a planner name (str), got {name!r}"
     if problem:

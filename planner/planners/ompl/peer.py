@@ -201,6 +201,7 @@ class OmplPeer:
     # under a budget it is wall-clock driven, like every planner stopped by its budget.
     bit_for_bit: ClassVar[bool] = True
     budget_use: ClassVar[str] = "anytime"
+    budget_clock: ClassVar[str] = "wall"  # OMPL times the solve itself: a budget's own clock does not reach it
     _child_target = staticmethod(child_main)  # the child's entry point (tests substitute a misbehaving one)
     params: OmplParams
 

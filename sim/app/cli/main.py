@@ -14,14 +14,24 @@ import warnings
 from collections.abc import Sequence
 
 from planner.util.distribution import DISTRIBUTION, version
-from sim.app.cli import bench, cache, logs, plan, reference, scenario, simulate, validate
+from sim.app.cli import bench, cache, logs, plan, planners, reference, scenario, simulate, validate
 from sim.app.cli.args import Parser
 from sim.app.cli.errors import EXIT_USAGE, NoPlanError, UsageError
 from sim.app.progress import progress_for
 
 __all__ = ["build_parser", "main"]
 
-GROUPS = (scenario, plan, simulate, validate, cache, logs, reference, bench)  # in the order ``--help`` lists them
+GROUPS = (
+    scenario,
+    plan,
+    simulate,
+    validate,
+    cache,
+    logs,
+    reference,
+    bench,
+    planners,
+)  # in the order ``--help`` lists them
 
 
 class Terminated(KeyboardInterrupt):

@@ -19,7 +19,12 @@ __all__ = ["add_plan_options", "cmd_plan", "plan_setup", "plan_summary", "regist
 
 def add_plan_options(a: argparse.ArgumentParser) -> None:
     """The flags that choose the planner, its budget, seed and parameters (``plan`` and ``sim``)."""
-    a.add_argument("--planner", type=nonblank, help=f"planner name (default: the scenario's, else {DEFAULT_PLANNER})")
+    a.add_argument(
+        "--planner",
+        type=nonblank,
+        help=f"planner name, built-in or plug-in (costaware planners lists them; default: the scenario's, else "
+        f"{DEFAULT_PLANNER})",
+    )
     a.add_argument("--deadline", type=seconds, help="deadline protocol: restart runs until this many seconds")
     a.add_argument("--runs", type=pos_int, help="reproducible budget: exactly this many runs")
     a.add_argument("--seed", type=nonneg_int, help="trial seed, an integer >= 0 (default: the scenario's, else 0)")
