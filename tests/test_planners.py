@@ -8,6 +8,7 @@ from scenario_helpers import cut_down
 
 from planner.model.scenario import load_scenario
 from planner.planners import make_planner, planner_names
+from planner.planners.contract import result_checks
 
 OURS = {"b-rrt", "ca-rrt", "cepp", "ce-rrt"}
 
@@ -27,51 +28,22 @@ def small():
     )
 
 
-def _edge_controls(states: np.ndarray, ts: float) -> np.ndarray:
-    # headings are not wrapped along a rollout, so the control of each period is its heading change / t_s
-    return np.diff(states[:, 2]) / ts
-
-
 @pytest.mark.parametrize("name", sorted(planner_names()))
 def test_contract(name: str, small) -> None:
+    """The contract's checks of a result (planner.planners.contract, which check-planner runs too) on a
+    29 m trip next to an obstacle, and two runs of one seed agree bit for bit."""
     planner = make_planner(name)
     r1 = planner.plan(small, np.random.default_rng(3))
     r2 = make_planner(name).plan(small, np.random.default_rng(3))
+    failed = [c.line() for c in result_checks(name, small, r1) if not c.passed]
+    assert not failed, failed
     # deterministic per seed, bit for bit (external peers under a wall-clock cap declare they are not)
-    assert r1.controls.dtype == np.float64
     if getattr(planner, "bit_for_bit", True):
         assert np.array_equal(r1.controls, r2.controls)
         assert r1.cost == r2.cost and r1.success == r2.success
-    # controls within the paper's bound
-    assert np.all(np.abs(r1.controls) <= small.car.max_turn_rate + 1e-12)
-    # fields consistent with the objective
-    m = small.objective.plan_metrics(np.array(small.start), r1.controls)
-    assert r1.cost == pytest.approx(m.cost, rel=1e-12, abs=1e-12)
-    assert r1.duration == pytest.approx(len(r1.controls) * small.car.ts)
-    assert r1.length == pytest.approx(r1.duration * small.car.speed)
-    if len(r1.controls):
-        assert r1.mean_cost == pytest.approx(r1.cost / r1.duration)
-    assert r1.states.shape == (len(r1.controls) + 1, 3)
-    assert r1.success == (m.feasible and m.reached_goal and len(r1.controls) > 0)
-    assert r1.feasible, f"{name} returned an infeasible plan"
-    assert "wall_time_s" in r1.stats
     if name in OURS:  # search-based planners of other modules may count other things
         for key in ("extensions", "rollouts"):
             assert key in r1.stats
-    # every edge of the tree is a feasible trajectory
-    if r1.tree is not None:
-        tree = r1.tree
-        assert tree.nodes.shape == (len(tree.parents), 3) and len(tree.edges) == tree.size
-        assert tree.parents[0] == -1 and np.all(tree.parents[1:] < np.arange(1, tree.size))
-        for i in range(1, tree.size):
-            edge = tree.edges[i]
-            assert np.allclose(edge[0], tree.nodes[tree.parents[i]]) and np.allclose(edge[-1], tree.nodes[i])
-            u = _edge_controls(edge, small.car.ts)
-            assert np.all(np.abs(u) <= small.car.max_turn_rate + 1e-9)
-            ev = small.objective.evaluate(
-                edge[0], np.clip(u, -small.car.max_turn_rate, small.car.max_turn_rate)[None, :]
-            )
-            assert ev.feasible[0], f"{name}: tree edge {i} is infeasible"
 
 
 @pytest.mark.parametrize("name", sorted(OURS))

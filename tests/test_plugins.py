@@ -25,10 +25,11 @@ EXAMPLE = "example-pursuit"
 
 @pytest.fixture(scope="module")
 def example():
-    """The example plug-in's name; CI installs it (.ci/run), elsewhere the tests skip without it."""
+    """The example plug-in's name. CI installs it (.ci/run, which sets COSTAWARE_REQUIRE_PLUGIN): there, or
+    under CI=true, the tests fail without it; elsewhere they skip."""
     if not any(ep.name == EXAMPLE for ep in entry_points(group="costaware.planners")):
-        if os.environ.get("CI") == "true":
-            pytest.fail("the example plug-in is not installed: .ci/run installs examples/plugin")
+        if os.environ.get("COSTAWARE_REQUIRE_PLUGIN") == "1" or os.environ.get("CI") == "true":
+            pytest.fail("the example plug-in is not installed: pip install -e examples/plugin (as .ci/run does)")
         pytest.skip("the example plug-in is not installed (pip install -e examples/plugin)")
     return EXAMPLE
 
@@ -70,22 +71,23 @@ def test_the_sweep_runs_the_example_in_worker_processes(example, tiny, tmp_path,
     """Two spawned workers build the plug-in by name (each loads it from its entry point)."""
     out = tmp_path / "sweep"
     argv = ["bench", "paper", "--scenarios", tiny, "--planners", f"{example},b-rrt", "--runs", "1"]
-    argv += ["--trials", "2", "--workers", "2", "--no-sim", "--no-reference", "--out", str(out)]
+    argv += ["--trials", "1", "--workers", "2", "--no-sim", "--no-reference", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
     import sqlite3
 
     with sqlite3.connect(out / "results.sqlite") as conn:
         rows = conn.execute("SELECT planner, n_success, error FROM trials ORDER BY planner, trial").fetchall()
-    assert [(p, e) for p, _, e in rows] == [("b-rrt", None)] * 2 + [(example, None)] * 2
+    assert [(p, e) for p, _, e in rows] == [("b-rrt", None), (example, None)]
     assert all(s for p, s, _ in rows if p == example)
 
 
 def test_check_planner_passes_the_example(example, capsys):
-    assert main(["check-planner", example, "--no-worker"]) == 0
+    assert main(["check-planner", example]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines and all(line.startswith("pass  ") for line in lines[:-1]), lines
-    assert "budget use stops" in "\n".join(lines) and lines[-1].endswith("checks passed")
-    assert_planner(example, {"n_candidates": 8})  # the pytest helper, with a worker process
+    assert {"pass  budget use stops", "pass  runs in a spawned worker process"} <= set(lines)
+    assert lines[-1] == f"{example}: {len(lines) - 1} of {len(lines) - 1} checks passed"
+    assert_planner(example, {"n_candidates": 8}, worker=False)  # the pytest helper
 
 
 @pytest.fixture

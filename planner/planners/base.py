@@ -21,6 +21,7 @@ import numpy as np
 
 from planner.methods.budget import Budget
 from planner.model.result import PlanResult
+from planner.planners.registry import BUDGET_USES, REGISTRY
 
 __all__ = [
     "BUDGET_USES",
@@ -53,19 +54,6 @@ class Planner(Protocol):
     def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult: ...
 
 
-# How a planner uses its budget, which decides how a benchmark may run it honestly at several budgets:
-# "stops": the budget only stops a run, and a stopped run is never a success; under the deadline protocol
-#     run k is the same at any budget, so one trial at the longest budget gives every shorter one
-#     (ProtocolResult.best_at);
-# "anytime": one run improves its plan until the budget and reports its best-so-far curve in
-#     stats["anytime"] ([t_s, J] pairs, t_s the smallest budget with which the run would have returned a plan
-#     of cost J); the plan at time t does not depend on the total budget, so one run at the longest budget
-#     gives every shorter one;
-# "schedules": the run plans its work with the budget (e.g. refinement with the rest of it): one run per
-#     budget. The default for a planner that declares nothing.
-BUDGET_USES = ("stops", "anytime", "schedules")
-
-
 def budget_use(planner) -> str:
     """The planner's declared ``budget_use`` (one of :data:`BUDGET_USES`), "schedules" when undeclared."""
     use = getattr(planner, "budget_use", "schedules")
@@ -75,11 +63,6 @@ def budget_use(planner) -> str:
             f"{', '.join(BUDGET_USES)}, got {use!r}"
         )
     return use
-
-
-# Planner name -> (planner class, parameter class), filled by :func:`register` as planner modules are
-# imported; :mod:`planner.planners` imports them all, and its ``make_planner``/``planner_names`` read it.
-REGISTRY: dict[str, tuple[type, type]] = {}
 
 
 def register(name: str, params_cls: type) -> Callable[[type], type]:
@@ -243,7 +226,7 @@ def planner_problem(name: str, quick: bool = False) -> str | None:
     registered planner whose optional library is not installed or does not import (its ``unavailable``;
     ``quick``: installed is enough), or a plug-in that cannot be used (:mod:`planner.planners.plugins`,
     loaded here when ``name`` is not registered yet). Every place that takes a planner name asks this."""
-    from planner.planners import plugins
+    from planner.planners import plugins  # the plug-in loader (it imports the registry, not this module)
 
     if name not in plugins.BUILTIN:
         problem = plugins.load_plugin(name)  # the entry point of that name, imported on first use

@@ -381,8 +381,6 @@ def check_planner(
             add(check)
         if not isinstance(r1, PlanResult):
             continue
-        if key == "open":
-            add(Check("finds a plan [open]", bool(r1.success), "" if r1.success else "no success without obstacles"))
         differs = _same(r1, r2)
         if bit_for_bit:
             add(

@@ -23,7 +23,7 @@ import inspect
 import warnings
 from typing import Any
 
-from planner.planners.base import BUDGET_USES, REGISTRY
+from planner.planners.registry import BUDGET_USES, REGISTRY
 
 __all__ = ["GROUP", "PluginWarning", "known_names", "load_all", "load_plugin", "plugin_origin", "static_problem"]
 

@@ -326,4 +326,6 @@ _NOT_REPRODUCIBLE = ("ompl-aorrtc",)
 
 for _name in OMPL_PLANNERS:  # known names with or without ompl (building one says what is missing)
     _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
-    register(_name, OmplParams)(type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs))
+    _cls = type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs)
+    globals()[_cls.__name__] = _cls  # a module attribute, so that a planner pickles (a process pool sends it)
+    register(_name, OmplParams)(_cls)
