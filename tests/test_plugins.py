@@ -61,6 +61,10 @@ def test_plan_and_sim_with_the_example(example, tiny, tmp_path, capsys):
     assert main(["sim", tiny, "--planner", example, "--runs", "1", "--json", "--no-rrd"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["planner"] == example, doc
+    named = tmp_path / "named.toml"  # a scenario whose [planner] table names the plug-in
+    named.write_text(parse_scenario({**CONTRACT_SCENARIOS["obstacle"], "planner": {"name": example}}).to_toml())
+    assert main(["plan", str(named), "--runs", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["planner"] == example
     code = main(["plan", tiny, "--planner", example, "--runs", "1", "--param", "n_candidates=0"])
     assert code == 2
     err = capsys.readouterr().err
@@ -200,6 +204,7 @@ run("builtin", ["plan", {tiny!r}, "--planner", "b-rrt", "--runs", "1"])
 out["entry points read"] = plugins._ENTRY_POINTS is not None
 for name in {names!r}:
     run(name, ["plan", {tiny!r}, "--planner", name, "--runs", "1"])
+run("planner.name", ["plan", {named!r}, "--runs", "1"])
 run("list", ["planners"])
 print(json.dumps(out))
 """
@@ -222,11 +227,15 @@ def test_bad_plugins_are_one_line_each_and_do_not_stop_other_planners(tmp_path, 
     (site / "badplug.py").write_text(textwrap.dedent(_BAD_MODULE))
     _dist(site, "badplug", "1.0", {name: value for name, (value, _) in _BAD.items()})
     _dist(site, "otherplug", "2.0", {"twin": "badplug:NotRegistered"})
-    code = _PROBE.format(site=str(site), tiny=tiny, names=[n for n in _BAD if n != "ce-rrt"])
+    named = tmp_path / "named.toml"
+    named.write_text(parse_scenario({**CONTRACT_SCENARIOS["obstacle"], "planner": {"name": "no-plan"}}).to_toml())
+    code = _PROBE.format(site=str(site), tiny=tiny, named=str(named), names=[n for n in _BAD if n != "ce-rrt"])
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)
     assert out.pop("builtin") == [0, ""] and out.pop("entry points read") is False
+    code, err = out.pop("planner.name")  # the scenario's error, naming its key
+    assert code == 2 and err.count("\n") == 1 and "planner.name" in err and "NoPlan has no plan method" in err, err
     code, listing = out.pop("list")
     assert code == 0
     for name, (value, says) in _BAD.items():
