@@ -21,17 +21,8 @@ from sim.app.progress import progress_for
 
 __all__ = ["build_parser", "main"]
 
-GROUPS = (
-    scenario,
-    plan,
-    simulate,
-    validate,
-    cache,
-    logs,
-    reference,
-    bench,
-    planners,
-)  # in the order ``--help`` lists them
+# in the order ``--help`` lists them
+GROUPS = (scenario, plan, simulate, validate, cache, logs, reference, bench, planners)
 
 
 class Terminated(KeyboardInterrupt):
