@@ -117,6 +117,7 @@ def reference_report(
     lattice_params: Any = None,
     resolutions: tuple[float, float] = (0.1, 0.05),
     diagnose_heading: bool = True,
+    heading_resolutions: tuple[float, ...] | None = None,
 ) -> dict[str, Any]:
     """Lower bound and lattice A* reference of one scenario, as a JSON-ready dict (no printing).
 
@@ -126,11 +127,16 @@ def reference_report(
     length, duration, gap (%) of the reference above the chosen bound, and wall times (s).
     ``diagnose_heading`` reruns the lattice with the start heading free (``heading_free``): the part of
     the gap that the start heading forces (the bound ignores the heading), the rest being discretisation.
+    The heading-free bound is an estimate: ``error`` is its Richardson correction (the distance of the
+    finest value from the chosen one). ``heading_resolutions`` (m, coarse to fine) adds the heading-aware
+    reference (:func:`planner.heading.heading_reference`): V(start) of the Dubins car's HJB equation on
+    those grids, extrapolated with its stated error, and the feedback plan's J, an upper bound.
     """
     if isinstance(scenario, str) or hasattr(scenario, "__fspath__"):
         scenario = load_scenario(scenario)
     t0 = time.perf_counter()
-    with task("reference", 3 if diagnose_heading else 2, "stages") as bar:
+    stages = 2 + bool(diagnose_heading) + bool(heading_resolutions)
+    with task("reference", stages, "stages") as bar:
         bar.describe(f"fast-marching lower bound at {' and '.join(f'{r:g}' for r in resolutions)} m")
         est, fields = lower_bound_estimate(scenario, resolutions)
         bound_time = time.perf_counter() - t0
@@ -161,6 +167,18 @@ def reference_report(
                     "wall_time_s": time.perf_counter() - t2,
                 }
             bar.update()
+        heading = None
+        if heading_resolutions:
+            from planner.heading import heading_reference
+
+            bar.describe(f"heading-aware HJB value at {', '.join(f'{r:g}' for r in heading_resolutions)} m")
+            t3 = time.perf_counter()
+            heading = heading_reference(scenario, tuple(heading_resolutions)).as_dict(controls=not quiet)
+            heading["wall_time_s"] = time.perf_counter() - t3
+            ref_j = heading["extrapolated"]
+            heading["lattice_ratio"] = result.cost / ref_j if result.success else None
+            heading["bound_ratio"] = est.chosen / ref_j
+            bar.update()
     report: dict[str, Any] = {
         "scenario": scenario.name,
         "lower_bound": {
@@ -170,6 +188,8 @@ def reference_report(
             "relative_change": est.relative_change,
             "chosen": est.chosen,
             "rule": est.rule,
+            "kind": "estimate",
+            "error": abs(est.values[1] - est.chosen),
             "check_resolution_m": est.check_resolution,
             "check_value": est.check_value,
             "observed_order": est.observed_order,
@@ -190,6 +210,7 @@ def reference_report(
         },
         "gap_percent": gap,
         "heading_free": heading_free,
+        "heading_aware": heading,
         "wall_time_s": time.perf_counter() - t0,
     }
     if not quiet:

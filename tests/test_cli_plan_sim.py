@@ -184,8 +184,9 @@ def test_sim_model_writes_loadable_mjcf(tmp_path, capsys):
 
 
 def test_reference_command_json(capsys):
-    assert main(["reference", "smooth-2", "--json"]) == 0
+    assert main(["reference", "smooth-2", "--json", "--no-heading"]) == 0
     rep = json.loads(capsys.readouterr().out)
     lb = rep["lower_bound"]
+    assert rep["heading_aware"] is None and lb["kind"] == "estimate" and lb["error"] >= 0
     assert len(lb["values"]) == 2 and lb["chosen"] <= rep["reference"]["cost"]
     assert rep["gap_percent"] <= 1.0

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pytest
 
+from planner.model.robot import MODELS_DIR, robot_model_path
 from planner.model.scenario import BUILTIN_DIR, builtin_scenarios
 from planner.util import distribution
 from sim.app.cli import main
-from planner.model.robot import MODELS_DIR, robot_model_path
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]

@@ -196,13 +196,13 @@ def _run(args: list[str], terminal: bool) -> tuple[int, str, str]:
 
 
 def test_reference_shows_its_stages_on_a_terminal_only():
-    code, out, err = _run(["reference", str(SHORT)], terminal=True)
-    assert code == 0 and "lower bound" in out
-    assert "reference: 100%" in err and "3/3" in err and ETA.search(err) and RATE.search(err), err
+    code, out, err = _run(["reference", str(SHORT), "--heading", "0.4,0.2"], terminal=True)
+    assert code == 0 and "lower bound" in out and "heading-aware" in out
+    assert "reference: 100%" in err and "4/4" in err and ETA.search(err) and RATE.search(err), err
     assert "reference:" not in out  # the bars go to stderr, the results to stdout
     for args, terminal in (
-        (["reference", str(SHORT), "--json"], True),
-        (["reference", str(SHORT)], False),
+        (["reference", str(SHORT), "--json", "--no-heading"], True),
+        (["reference", str(SHORT), "--no-heading"], False),
     ):
         code, out, err = _run(args, terminal)
         assert code == 0 and "%|" not in err and "stages" not in err, (args, terminal, err)

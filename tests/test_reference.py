@@ -7,36 +7,17 @@ import math
 
 import numpy as np
 import pytest
+from scenario_helpers import constant_scenario
 
 from planner.bounds import lower_bound, lower_bound_estimate, reference_report
 from planner.methods.budget import Budget
 from planner.methods.fields import cost_to_go
-from planner.model.scenario import load_scenario, parse_scenario
+from planner.model.scenario import load_scenario
 from planner.planners import make_planner, planner_names
 from planner.planners.lattice import LatticeAStar, LatticeParams
 
 PAPER = [f"paper-{i}{suffix}" for suffix in ("", "-obstacles") for i in range(1, 6)]
 COARSE = LatticeParams(heading_bins=32, cell_size=0.25)  # quick lattice for the small scenarios
-
-
-def _constant_scenario(
-    tmp_path, value=0.3, start=(-15.0, -12.0), goal=(17.0, 14.0), theta=None, obstacles=(), half=20.0, alpha=0.1
-):
-    grid = np.full((41, 41), value) if np.isscalar(value) else value
-    path = tmp_path / "constant.npy"
-    np.save(path, grid)
-    if theta is None:
-        theta = math.atan2(goal[1] - start[1], goal[0] - start[0])
-    data = {
-        "name": "constant",
-        "workspace": {"xmin": -half, "xmax": half, "ymin": -half, "ymax": half},
-        "start": {"x": start[0], "y": start[1], "theta": theta},
-        "goal": {"x": goal[0], "y": goal[1], "radius": 1.0},
-        "costmap": {"source": "raster", "file": str(path), "interpolation": "bilinear", "normalize": False},
-        "objective": {"alpha": alpha},
-        "obstacles": [{"type": "circle", "x": x, "y": y, "radius": r} for x, y, r in obstacles],
-    }
-    return parse_scenario(data, "test", tmp_path)
 
 
 def _exact_constant_bound(sc, value):
@@ -46,7 +27,7 @@ def _exact_constant_bound(sc, value):
 
 # ---------------------------------------------------------------------------------------------- bound
 def test_constant_map_bound_is_the_straight_line(tmp_path):
-    sc = _constant_scenario(tmp_path)
+    sc = constant_scenario(tmp_path)
     exact = _exact_constant_bound(sc, 0.3)
     est, fields = lower_bound_estimate(sc)
     field = fields[0.05]
@@ -57,7 +38,7 @@ def test_constant_map_bound_is_the_straight_line(tmp_path):
 
 
 def test_field_is_zero_in_goal_and_finite_beside_zones(tmp_path):
-    sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
+    sc = constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
     field = cost_to_go(sc, 0.1)
     gx, gy = sc.goal
     assert np.all(field.at_xy(np.array([gx, gx + 0.5]), np.array([gy, gy])) == 0.0)
@@ -69,7 +50,7 @@ def test_field_is_zero_in_goal_and_finite_beside_zones(tmp_path):
 
 
 def test_obstacle_bound_uses_first_order_richardson(tmp_path):
-    sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
+    sc = constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
     est, _ = lower_bound_estimate(sc, resolutions=(0.2, 0.1))
     t1, t2 = est.values
     assert est.rule == "richardson-p1"
@@ -82,7 +63,7 @@ def test_obstacle_bound_uses_first_order_richardson(tmp_path):
 
 
 def test_lower_bound_rejects_non_positive_running_cost(tmp_path):
-    sc = _constant_scenario(tmp_path, value=0.0, alpha=0.0)
+    sc = constant_scenario(tmp_path, value=0.0, alpha=0.0)
     with pytest.raises(ValueError, match="positive"):
         lower_bound(sc, 0.2)
 
@@ -103,7 +84,7 @@ def _check_plan(sc, result):
 
 
 def test_constant_map_lattice_within_one_percent(tmp_path):
-    sc = _constant_scenario(tmp_path)
+    sc = constant_scenario(tmp_path)
     result = LatticeAStar(COARSE).plan(sc, np.random.default_rng(0), Budget(None))
     _check_plan(sc, result)
     exact = _exact_constant_bound(sc, 0.3)
@@ -111,7 +92,7 @@ def test_constant_map_lattice_within_one_percent(tmp_path):
 
 
 def test_lattice_around_obstacle_is_feasible_and_bounded(tmp_path):
-    sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0), (8.0, 9.0, 2.0)], theta=-2.0)
+    sc = constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0), (8.0, 9.0, 2.0)], theta=-2.0)
     result = make_planner("lattice-astar", heading_bins=32, cell_size=0.25).plan(
         sc, np.random.default_rng(0), Budget(None)
     )
@@ -141,7 +122,7 @@ def _pursuit_plan(sc, rng, prefix=30, gain=2.0, max_steps=2000):
 def test_random_feasible_plans_are_above_the_bound(tmp_path):
     rng = np.random.default_rng(3)
     raster = rng.uniform(0.0, 1.0, (41, 41))  # a rugged map: 1 m between independent nodes
-    sc = _constant_scenario(tmp_path, value=raster)
+    sc = constant_scenario(tmp_path, value=raster)
     est, _ = lower_bound_estimate(sc)
     obj = sc.objective
     costs = []
@@ -162,7 +143,7 @@ def test_random_feasible_plans_are_above_the_bound(tmp_path):
 
 def test_lattice_is_deterministic_and_registered(tmp_path):
     assert "lattice-astar" in planner_names()
-    sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
+    sc = constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
     a = LatticeAStar(COARSE).plan(sc, np.random.default_rng(0))
     b = LatticeAStar(COARSE).plan(sc, np.random.default_rng(5))
     assert np.array_equal(a.controls, b.controls) and a.cost == b.cost
@@ -174,7 +155,7 @@ def test_lattice_is_deterministic_and_registered(tmp_path):
 
 
 def test_lattice_budget_expired_returns_unsuccessful(tmp_path):
-    sc = _constant_scenario(tmp_path)
+    sc = constant_scenario(tmp_path)
     result = LatticeAStar(COARSE).plan(sc, np.random.default_rng(0), Budget(0.0))
     assert not result.success
     assert result.stats["status"] == "budget expired"
@@ -182,7 +163,7 @@ def test_lattice_budget_expired_returns_unsuccessful(tmp_path):
 
 def test_free_start_heading_diagnostic(tmp_path):
     # Start facing away from the goal: the heading-free lattice avoids the U-turn, so it is cheaper.
-    sc = _constant_scenario(tmp_path, theta=math.atan2(-26.0, -32.0))
+    sc = constant_scenario(tmp_path, theta=math.atan2(-26.0, -32.0))
     planner = LatticeAStar(COARSE)
     field = cost_to_go(sc, COARSE.heuristic_resolution)
     u_fixed, _ = planner.search(sc, field)
@@ -195,7 +176,7 @@ def test_free_start_heading_diagnostic(tmp_path):
 
 
 def test_reference_report_is_json_ready(tmp_path):
-    sc = _constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
+    sc = constant_scenario(tmp_path, obstacles=[(0.0, 0.0, 3.0)])
     quiet = reference_report(sc, quiet=True, lattice_params=COARSE, resolutions=(0.2, 0.1))
     full = reference_report(sc, quiet=False, lattice_params=COARSE, resolutions=(0.2, 0.1), diagnose_heading=False)
     json.dumps(quiet)
@@ -235,7 +216,7 @@ def test_refinement_gradient_and_acceptance(tmp_path):
         value, grad, _ = fun.value_and_grad(np.asarray(u, dtype=float), 1.0)
         return value, grad
 
-    sc = _constant_scenario(
+    sc = constant_scenario(
         tmp_path, value=np.random.default_rng(4).uniform(0, 1, (41, 41)), obstacles=[(0.0, 0.0, 3.0)]
     )
     u = np.random.default_rng(0).uniform(-0.5, 0.5, 40)

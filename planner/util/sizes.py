@@ -44,6 +44,7 @@ DEFAULT_LIMITS: dict[str, float] = {
     "batch_nodes": 1e8,  # cost nodes of one batch of rollouts a planner evaluates at once
     "obstacles": 1e3,  # obstacles: every exact distance query loops over them
     "plan_bytes": 5e7,  # bytes of a plan file: its JSON is parsed in memory (up to ~20 bytes of objects a byte)
+    "heading_states": 4e8,  # (x, y, theta) states of the heading-aware reference's finest value grid (3.2 GB)
 }
 LIMIT_DOCS: dict[str, str] = {
     "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance grid",
@@ -58,6 +59,7 @@ LIMIT_DOCS: dict[str, str] = {
     "lattice primitives)",
     "obstacles": "obstacles of a scenario (each distance query and the distance grid loop over them)",
     "plan_bytes": "bytes of a plan file (sim --plan, validate --plan), checked before it is read",
+    "heading_states": "(x, y, theta) states of the heading-aware reference's finest value grid",
 }
 
 DISTANCE_GRID_M = 0.1  # planner.model.world's signed-distance grid spacing (m)
@@ -140,6 +142,7 @@ LONG_PHASE: dict[str, float] = {
     "obstacles": math.inf,
     "batch_nodes": math.inf,
     "plan_bytes": math.inf,
+    "heading_states": 1e6,
 }
 
 

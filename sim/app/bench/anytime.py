@@ -266,7 +266,11 @@ def _bound(name: str) -> dict[str, Any]:
     return {
         "scenario": name,
         "lower_bound": float(est.chosen),
+        "kind": "estimate",  # heading-free, extrapolated: not a strict bound (docs/design/lower-bound.md)
         "rule": est.rule,
+        "resolutions_m": list(est.resolutions),
+        "values": [float(v) for v in est.values],
+        "correction": float(est.chosen - est.values[1]),
         "wall_time_s": time.perf_counter() - t0,
     }
 

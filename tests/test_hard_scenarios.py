@@ -1,0 +1,36 @@
+"""The ``hard`` scenario set: problems where the turning limit binds. Every scenario loads, its cost map builds,
+its obstacles leave the start and the goal free, and the lattice A* reference finds a plan the objective
+accepts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.methods.budget import Budget
+from planner.model.scenario import load_scenario, scenario_sets
+from planner.planners import make_planner
+
+HARD = scenario_sets()["hard"]
+
+
+def test_the_hard_set_has_every_kind_of_problem():
+    assert len(HARD) >= 8
+    kinds = ("forest", "pocket", "slalom", "corridor", "maze", "behind-wall", "rotated", "terrain")
+    assert all(any(kind in name for name in HARD) for kind in kinds)
+    forests = [load_scenario(n) for n in HARD if "forest" in n]
+    assert (
+        max(len(sc.world.obstacles) for sc in forests) >= 150 and min(len(sc.world.obstacles) for sc in forests) >= 40
+    )
+
+
+@pytest.mark.parametrize("name", HARD)
+def test_every_hard_scenario_has_a_feasible_lattice_plan(name):
+    sc = load_scenario(name)
+    start = np.asarray(sc.start)
+    assert sc.world.is_free_xy(start[:1], start[1:2])[0]
+    assert sc.world.is_free_xy(np.array([sc.goal[0]]), np.array([sc.goal[1]]))[0]
+    result = make_planner("lattice-astar").plan(sc, np.random.default_rng(0), Budget(None))
+    assert result.success
+    m = sc.objective.plan_metrics(start, result.controls)
+    assert m.feasible and m.reached_goal and m.cost == pytest.approx(result.cost, rel=1e-9)
