@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-pytest_plugins = ["sim_fixtures"]  # its `world` fixture serves the MuJoCo tests
+# `world` serves the MuJoCo tests; viewer_checks the viewers' recording and screenshots
+pytest_plugins = ["sim_fixtures", "viewer_checks"]
 
 _CACHE = tempfile.mkdtemp(prefix="costaware-test-cache-")
 os.environ.setdefault("COSTAWARE_CACHE_DIR", _CACHE)
