@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scenario_helpers import scenario_dict
 
-# `world` serves the MuJoCo tests; viewer_checks the viewers' recording and screenshots
-pytest_plugins = ["sim_fixtures", "viewer_checks"]
+# `world` serves the MuJoCo tests; viewer_checks the viewers' recording and screenshots; dask_fixtures a
+# Dask cluster on the loopback
+pytest_plugins = ["sim_fixtures", "viewer_checks", "dask_fixtures"]
 
 _CACHE = tempfile.mkdtemp(prefix="costaware-test-cache-")
 os.environ.setdefault("COSTAWARE_CACHE_DIR", _CACHE)

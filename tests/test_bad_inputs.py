@@ -669,6 +669,11 @@ COMMANDS = [
         ["--set", "--scenarios"],
     ),
     (
+        "bench anytime --workers --scheduler",
+        ["bench", "anytime", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1", "--out", "{root}/a"],
+        ["--workers", "--scheduler"],
+    ),
+    (
         "bench anytime --report-only --seeds",
         ["bench", "anytime", "--report-only", "--seeds", "3", "--out", "{root}"],
         ["--report-only", "--seeds"],

@@ -1,6 +1,6 @@
 """The anytime benchmark: how tasks follow each planner's declared budget use, the shortcut for planners
 whose budget only stops them (checked against separate trials on a deterministic clock), the report, and
-the command line (bad input, resume)."""
+the command line (bad input, resume), and a campaign on a Dask cluster against the same campaign run here."""
 
 from __future__ import annotations
 
@@ -160,9 +160,56 @@ def test_cli_campaign_resume_and_bad_input(tiny_toml, tmp_path, capsys):
         (["--planners", "nope"], "--planners"),
         (["--budgets", "0,-1"], "--budgets"),
         (["--seeds", "0"], "--seeds"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
         ([], "already holds"),
     ):
         capsys.readouterr()
         assert main([*args, *bad]) == 2
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1
+
+
+# Fields of a row that do not depend on how long anything took; for a planner whose every run returns the same
+# plan (lattice-astar: a deterministic search, which the budget only stops), the plan's too, where both found it.
+IDENTITY = ("task", "scenario", "planner", "seed", "budget_s", "budget_use", "lower_bound")
+PLAN_FIELDS = ("cost", "ratio", "route")
+
+
+def _campaign(folder) -> tuple[dict, dict]:
+    lines = (folder / "results.jsonl").read_text().splitlines()
+    bounds = json.loads((folder / "bounds.json").read_text())
+    return {(r["task"], r["budget_s"]): r for r in map(json.loads, lines)}, bounds
+
+
+def test_dask_campaign_matches_the_local_one(tiny_toml, dask_scheduler, tmp_path, monkeypatch, capsys):
+    """``bench anytime --scheduler`` on a real cluster (tests/dask_fixtures.py) runs the local campaign's tasks
+    and writes the same rows and bounds. The budgets are wall-clock deadlines (the command has no run-count
+    budget), so what is compared is what does not depend on timing: the task list, the lower bound, each
+    row's identity, and the plan of lattice-astar (every run the same search) wherever both campaigns had
+    found it by the budget. The scenario is named by a path relative to this folder, which the worker (in a
+    folder of its own) cannot read as given."""
+    from pathlib import Path
+
+    monkeypatch.chdir(Path(tiny_toml).parent)
+    args = ["bench", "anytime", "--scenarios", "tiny.toml", "--planners", "lattice-astar", "--budgets", "1,3"]
+    args += ["--seeds", "2"]
+    assert main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert main([*args, "--scheduler", dask_scheduler, "--out", str(tmp_path / "dask")]) == 0
+    assert "2 tasks run, 0 already done, 0 errors" in capsys.readouterr().out
+    (local, local_bounds), (dask, dask_bounds) = _campaign(tmp_path / "local"), _campaign(tmp_path / "dask")
+    assert len(local) == 4 and local.keys() == dask.keys()
+    assert local_bounds.keys() == dask_bounds.keys() == {"tiny.toml"}
+    assert local_bounds["tiny.toml"]["lower_bound"] == dask_bounds["tiny.toml"]["lower_bound"]
+    assert local_bounds["tiny.toml"]["rule"] == dask_bounds["tiny.toml"]["rule"]
+    for key, row in local.items():
+        other = dask[key]
+        assert [row[f] for f in IDENTITY] == [other[f] for f in IDENTITY], key
+        assert row["runs"] >= row["successes"] and other["runs"] >= other["successes"]
+        if row["success"] and other["success"]:
+            assert [row[f] for f in PLAN_FIELDS] == [other[f] for f in PLAN_FIELDS], key
+    config = json.loads((tmp_path / "dask" / "config.json").read_text())[-1]
+    assert config["scheduler"] == dask_scheduler and config["workers"] == 1
+    assert f"of the Dask cluster {dask_scheduler}" in (tmp_path / "dask" / "table.md").read_text()
+    capsys.readouterr()
+    assert main([*args, "--scheduler", dask_scheduler, "--out", str(tmp_path / "dask"), "--resume"]) == 0
+    assert "0 tasks run, 2 already done" in capsys.readouterr().out

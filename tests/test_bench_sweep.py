@@ -118,17 +118,12 @@ def _results(path):
     )
 
 
-def test_dask_matches_local(tmp_path):
-    pytest.importorskip("distributed", reason="dask[distributed] not installed (the bench extra)")
-    from distributed import LocalCluster
-
+def test_dask_matches_local(tmp_path, dask_scheduler):
+    """The sweep on a real cluster (tests/dask_fixtures.py: dask scheduler and dask worker processes on the
+    loopback) stores what the local run stores, for fixed seeds and a fixed number of runs."""
     kw = dict(scenarios=SCEN, planners=PLAN, runs=1, trials=2, simulate=False, reference=False)
     bench_paper(tmp_path / "local", workers=1, **kw)
-    with LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
-    ) as cluster:
-        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        bench_paper(tmp_path / "dask", scheduler=cluster.scheduler_address, **kw)  # as --scheduler tcp://...
+    bench_paper(tmp_path / "dask", scheduler=dask_scheduler, **kw)  # as --scheduler tcp://...
     local, dask = _results(tmp_path / "local" / RESULTS_NAME), _results(tmp_path / "dask" / RESULTS_NAME)
     assert len(local) == 8 and local == dask
 

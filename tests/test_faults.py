@@ -803,6 +803,8 @@ def test_a_cluster_that_does_not_answer(plan_file, tmp_path, monkeypatch, capsys
         "bench paper": ["bench", "paper", "--scenarios", tiny, "--planners", "b-rrt", "--runs", "1", "--trials", "1"]
         + ["--no-sim", "--no-reference"],
         "validate": ["validate", "smooth-1", "--plan", str(plan_file), "--trials", "2"],
+        "bench anytime": ["bench", "anytime", "--scenarios", tiny, "--planners", "b-rrt", "--budgets", "0.5"]
+        + ["--seeds", "1"],
     }
     out = tmp_path / "out"
     silent = _SilentListener()

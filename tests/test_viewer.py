@@ -11,7 +11,6 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +18,7 @@ from viewer_checks import (
     WINDOW,
     find_map,
     load,
+    rerun_executable,
     test_cost_map_is_cheap_and_expensive_where_the_scenario_says,
     test_map_is_square_and_framed,
     test_nothing_at_the_map_centre_before_the_first_extension,
@@ -51,14 +51,9 @@ _NO_VIEWER = (
 )
 
 
-def _rerun_executable() -> str | None:
-    local = Path(sys.executable).with_name("rerun")
-    return str(local) if local.exists() else shutil.which("rerun")
-
-
 def _screenshot(rrd: Path, out: Path) -> None:
     """Render ``rrd`` in the native viewer under Xvfb; skip if it cannot start."""
-    xvfb, viewer = shutil.which("xvfb-run"), _rerun_executable()
+    xvfb, viewer = shutil.which("xvfb-run"), rerun_executable()
     if xvfb is None:
         pytest.skip("the viewer cannot start: xvfb-run is not installed (apt-get install xvfb)")
     if viewer is None:

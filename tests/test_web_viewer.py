@@ -22,7 +22,6 @@ import select
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ from viewer_checks import (
     WINDOW,
     find_map,
     load,
+    rerun_executable,
     test_cost_map_is_cheap_and_expensive_where_the_scenario_says,
     test_map_is_square_and_framed,
     test_nothing_at_the_map_centre_before_the_first_extension,
@@ -161,15 +161,10 @@ class _Browser:
         self._stderr.close()
 
 
-def _rerun_executable() -> str | None:
-    local = Path(sys.executable).with_name("rerun")
-    return str(local) if local.exists() else shutil.which("rerun")
-
-
 def _serve(rrd: Path) -> tuple[subprocess.Popen, str]:
     """``rerun --serve-web rrd`` on free loopback ports; the process and the viewer URL it prints (the web
     viewer's page with ``?url=`` of the gRPC proxy that serves the recording)."""
-    exe = _rerun_executable()
+    exe = rerun_executable()
     if exe is None:
         pytest.skip("the web viewer cannot start: no rerun executable next to the interpreter or on PATH")
     cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", "0", "--port", "0", str(rrd)]

@@ -21,6 +21,8 @@ a callable ``(rrd, png)`` that renders the recording ``rrd`` in its viewer and w
 from __future__ import annotations
 
 import math
+import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +59,12 @@ x = {ox}
 y = {oy}
 radius = {orad}
 """
+
+
+def rerun_executable() -> str | None:
+    """The ``rerun`` of this interpreter's environment (rerun-sdk's), else the one on PATH, else None."""
+    local = Path(sys.executable).with_name("rerun")
+    return str(local) if local.exists() else shutil.which("rerun")
 
 
 def rewrite(recorded: dict, path: Path, timeline: str, play_state: str) -> Path:

@@ -143,15 +143,29 @@ def _first_line(exc: BaseException) -> str:
     return (str(exc).splitlines() or [type(exc).__name__])[0]
 
 
-def dask_as_finished(fn: Callable[[T], R], jobs: list[T], scheduler: Any, what: str) -> Iterator[tuple[int, R]]:
+def dask_as_finished(
+    fn: Callable[[T], R],
+    jobs: list[T],
+    scheduler: Any,
+    what: str,
+    lost: Callable[[int, Exception], None] | None = None,
+) -> Iterator[tuple[int, R]]:
     """Run ``fn`` on every job on the Dask cluster ``scheduler`` (an address ``tcp://HOST:PORT`` or a
     ``distributed.Client``, as ``bench paper --scheduler``; see :func:`scheduler_client`) and yield
-    ``(index, result)`` as each finishes."""
+    ``(index, result)`` as each finishes. A job that raised (or whose workers died: ``KilledWorker``) raises
+    here, or, given ``lost``, is handed to it as ``(index, exception)`` and the others go on."""
     from distributed import as_completed
 
     with scheduler_client(scheduler, what) as client:
         futures = [client.submit(fn, job, pure=False) for job in jobs]  # pure=False: every task runs
         index = {f.key: j for j, f in enumerate(futures)}
         for fut in as_completed(futures):
-            yield index[fut.key], fut.result()
+            try:
+                result = fut.result()
+            except Exception as exc:
+                if lost is None:
+                    raise
+                lost(index[fut.key], exc)
+            else:
+                yield index[fut.key], result
             fut.release()

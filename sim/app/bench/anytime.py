@@ -15,10 +15,12 @@ BUDGET_USES`), never a guess from its name:
 
 The test suite checks both shortcuts against separate runs where they are claimed. Every task is one
 (scenario, planner, seed) run or trial -- one per budget for "schedules" -- and is timed at normal
-priority in its own worker process (BLAS and numba threads pinned to 1). The lower bound
-(:func:`planner.bounds.lower_bound_estimate`) is computed once per scenario, before any task, cached in
-the output folder, and counted in no planner's budget; so are warm-ups that are not part of planning (the
-cost map and distance caches of the scenario, the OMPL peers' forkserver).
+priority in its own worker process (BLAS and numba threads pinned to 1), a local one or one of a Dask
+cluster (``scheduler``: the tasks and the lower bounds run there, the results are written here; its
+workers should run one thread each, with those variables set to 1, so that no two tasks share a process).
+The lower bound (:func:`planner.bounds.lower_bound_estimate`) is computed once per scenario, before any
+task, cached in the output folder, and counted in no planner's budget; so are warm-ups that are not part
+of planning (the cost map and distance caches of the scenario, the OMPL peers' forkserver).
 
 Output folder: ``config.json`` (each invocation's settings), ``bounds.json`` (lower bounds),
 ``results.jsonl`` (one line per finished task, written as it finishes, so an interrupted campaign resumes
@@ -42,7 +44,7 @@ import math
 import os
 import time
 from collections.abc import Iterable
-from concurrent.futures import Future
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +60,7 @@ from planner.protocol import run_generator, run_until
 from planner.util import progress
 from planner.util.files import append_lines, atomic_output, folder_lock, read_lines
 from sim.app.bench.common import as_finished, process_pool
+from sim.execution.pool import dask_as_finished, scheduler_client
 
 __all__ = [
     "BUDGETS",
@@ -168,11 +171,13 @@ def _route(scenario, states) -> str | None:
     return None if states is None else str(route_signature(scenario, states))
 
 
-def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
+def run_task(task: Task, bound: float, source: str | None = None) -> list[dict[str, Any]]:
     """Run one task and return its rows, one per budget: J (cost x s), J / ``bound``, success, runs and
-    successes by then, wall time (s), the route of the reported plan and the load average at the start."""
+    successes by then, wall time (s), the route of the reported plan and the load average at the start.
+    ``source``: where the worker loads the scenario from (default: ``task.scenario``; a cluster's worker,
+    in a folder of its own, needs the absolute path of a TOML file named relative to this process's)."""
 
-    sc = _scenario(task.scenario)
+    sc = _scenario(source or task.scenario)
     planner = make_planner(task.planner)
     warm_up = getattr(planner, "warm_up", None)
     if warm_up is not None:
@@ -258,9 +263,9 @@ def run_task(task: Task, bound: float) -> list[dict[str, Any]]:
     return rows
 
 
-def _bound(name: str) -> dict[str, Any]:
-
-    sc = _scenario(name)
+def _bound(name: str, source: str | None = None) -> dict[str, Any]:
+    """The lower bound of scenario ``name`` (loaded from ``source``, default ``name``) and its wall time (s)."""
+    sc = _scenario(source or name)
     t0 = time.perf_counter()
     est = lower_bound_estimate(sc, check=False)[0]
     return {
@@ -302,6 +307,29 @@ def _write_json(path: Path, data: Any) -> None:
         out.tmp.write_text(json.dumps(data, indent=1))
 
 
+def _run_job(job: tuple[Task, float, str]) -> list[dict[str, Any]]:
+    """:func:`run_task` of a (task, lower bound, scenario source) job: what a cluster's worker is sent."""
+    return run_task(*job)
+
+
+def _bound_job(job: tuple[str, str]) -> dict[str, Any]:
+    """:func:`_bound` of a (scenario, source) job: what a cluster's worker is sent."""
+    return _bound(*job)
+
+
+def _cluster_slots(client: Any) -> int:
+    """The number of worker threads of the cluster (at least 1: tasks wait for a worker to join); a worker
+    with more than one thread is said, because its tasks share one process and time each other."""
+    threads = client.nthreads()
+    shared = sorted(addr for addr, n in threads.items() if n > 1)
+    if shared:
+        progress.note(
+            f"warning: {len(shared)} Dask worker(s) run more than one thread ({shared[0]}, ...): tasks in one "
+            "process share it and their budgets; start the workers with --nthreads 1"
+        )
+    return max(1, sum(threads.values()))
+
+
 def bench_anytime(
     out: str | Path,
     scenarios: list[str],
@@ -310,31 +338,43 @@ def bench_anytime(
     seeds: Iterable[int] = range(SEEDS),
     workers: int = 1,
     resume: bool = False,
+    scheduler: Any = None,
 ) -> dict[str, Any]:
     """Run the campaign into the folder ``out`` (see the module docstring) and write its report.
 
     Progress (:mod:`planner.util.progress`): the lower bounds and the tasks are counted in this process as
-    each comes back from its worker, with a note of the estimated time and of each result.
+    each comes back from its worker or the cluster, with a note of the estimated time and of each result.
+
+    The tasks and lower bounds run on ``workers`` local processes, or on the Dask cluster ``scheduler`` (an
+    address ``tcp://HOST:PORT`` or a ``distributed.Client``, as ``bench paper --scheduler``), which must
+    answer before anything is written (:func:`sim.execution.pool.scheduler_client`).
 
     Raises FileExistsError when ``out`` already holds results and ``resume`` is False, ValueError for an
-    unknown planner, :class:`~planner.util.files.FolderBusyError` while another campaign writes ``out``, and
-    OSError for a failed write (a full disk; the rows written stay, ``resume`` continues).
+    unknown planner, :class:`~planner.util.files.FolderBusyError` while another campaign writes ``out``,
+    :class:`~sim.execution.pool.SchedulerError` when the cluster does not answer, and OSError for a failed
+    write (a full disk; the rows written stay, ``resume`` continues).
     """
     out = Path(out)
     results = out / RESULTS
     seeds = [int(x) for x in seeds]
     budgets = sorted(float(b) for b in budgets)
     tasks = plan_tasks(scenarios, planners, budgets, seeds)
-    with folder_lock(out, "campaign"):  # before anything is read or written: one campaign per folder
+    with ExitStack() as held:
+        # the cluster answers, and no other campaign writes the folder, before anything is read or written
+        client = held.enter_context(scheduler_client(scheduler, "bench anytime")) if scheduler is not None else None
+        held.enter_context(folder_lock(out, "campaign"))
         if results.exists() and not resume:
             raise FileExistsError(f"{out}: already holds {RESULTS} (use --resume to continue, or another --out)")
-        config = {
+        slots = workers if client is None else _cluster_slots(client)
+        config: dict[str, Any] = {
             "scenarios": list(scenarios),
             "planners": list(planners),
             "budgets_s": budgets,
             "seeds": seeds,
-            "workers": workers,
+            "workers": slots,
         }
+        if client is not None:
+            config["scheduler"] = scheduler if isinstance(scheduler, str) else client.scheduler.address
         runs = json.loads((out / CONFIG).read_text()) if (out / CONFIG).is_file() else []
         _write_json(out / CONFIG, [*runs, {**config, "started": time.strftime("%Y-%m-%d %H:%M:%S")}])
         have = {(row["task"], float(row["budget_s"])) for row in _read_jsonl(results)}
@@ -344,43 +384,73 @@ def bench_anytime(
         bounds_path = out / BOUNDS
         bounds = json.loads(bounds_path.read_text()) if bounds_path.is_file() else {}
         missing = [s for s in dict.fromkeys(scenarios) if s not in bounds]
+        # a TOML file by its absolute path: a cluster's workers do not share this process's folder
+        sources = {s: str(Path(s).resolve()) if Path(s).is_file() else s for s in scenarios}
+        where = f"{slots} worker(s)"
+        if client is not None:
+            where = f"{slots} thread(s) of the Dask cluster {config['scheduler']}"
         progress.note(
             f"{len(tasks)} tasks, {len(tasks) - len(todo)} already done; estimated "
-            f"{estimate_wall_s(todo, workers) / 60:.1f} min on {workers} worker(s)"
+            f"{estimate_wall_s(todo, slots) / 60:.1f} min on {where}"
             + (f" after {len(missing)} lower bounds" if missing else "")
         )
         t0 = time.perf_counter()
         errors: list[str] = []
-        with process_pool(workers, initializer=_init_worker) as pool:
+
+        def got_bound(info: dict[str, Any], bar: Any) -> None:
+            bounds[info["scenario"]] = info
+            _write_json(bounds_path, bounds)
+            bar.update()
+            progress.note(
+                f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
+                f"{info['wall_time_s']:.1f} s)"
+            )
+
+        def job(task: Task) -> tuple[Task, float, str]:
+            return task, bounds[task.scenario]["lower_bound"], sources[task.scenario]
+
+        def got_rows(task: Task, rows: list[dict[str, Any]]) -> None:
+            append_lines(results, [json.dumps(row) for row in rows])  # the task's rows whole, or none
+            best = [r["ratio"] for r in rows if r["ratio"] is not None]
+            progress.note(
+                f"{task.key}: "
+                + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
+                + f" ({rows[0]['wall_time_s']:.1f} s)"
+            )
+
+        def lost(task: Task, exc: BaseException) -> None:  # its worker died: the task is lost, the campaign goes on
+            errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
+            progress.note(f"{task.key}: error: {type(exc).__name__}: {exc}")
+
+        bound_jobs = [(s, sources[s]) for s in missing]
+        if client is None:
+            pool = held.enter_context(process_pool(workers, initializer=_init_worker))
             with progress.task("lower bounds", len(missing), "scenarios") as bar:
-                for info in pool.map(_bound, missing):
-                    bounds[info["scenario"]] = info
-                    _write_json(bounds_path, bounds)
-                    bar.update()
-                    progress.note(
-                        f"lower bound {info['scenario']}: {info['lower_bound']:.4f} ({info['rule']}, "
-                        f"{info['wall_time_s']:.1f} s)"
-                    )
-
-            def submit(task: Task) -> Future:
-                return pool.submit(run_task, task, bounds[task.scenario]["lower_bound"])
-
+                for info in pool.map(_bound_job, bound_jobs):
+                    got_bound(info, bar)
             with progress.task("bench anytime", len(todo), "tasks") as bar:
-                for task, fut in as_finished(submit, todo, workers):
+                for task, fut in as_finished(lambda t: pool.submit(_run_job, job(t)), todo, workers):
                     bar.update()
                     try:
                         rows = fut.result()
-                    except Exception as exc:  # the worker process died: the task is lost, the campaign goes on
-                        errors.append(f"{task.key}: {type(exc).__name__}: {exc}")
-                        progress.note(f"{task.key}: error: {type(exc).__name__}: {exc}")
+                    except Exception as exc:
+                        lost(task, exc)
                         continue
-                    append_lines(results, [json.dumps(row) for row in rows])  # the task's rows whole, or none
-                    best = [r["ratio"] for r in rows if r["ratio"] is not None]
-                    progress.note(
-                        f"{task.key}: "
-                        + (f"J/LB {min(best):.4f} at {task.budgets[-1]:g} s" if best else "no plan")
-                        + f" ({rows[0]['wall_time_s']:.1f} s)"
-                    )
+                    got_rows(task, rows)
+        else:
+            with progress.task("lower bounds", len(missing), "scenarios") as bar:
+                for _, info in dask_as_finished(_bound_job, bound_jobs, client, "bench anytime"):
+                    got_bound(info, bar)
+            with progress.task("bench anytime", len(todo), "tasks") as bar:
+
+                def lost_on_cluster(i: int, exc: BaseException) -> None:
+                    bar.update()
+                    lost(todo[i], exc)
+
+                jobs = [job(t) for t in todo]
+                for i, rows in dask_as_finished(_run_job, jobs, client, "bench anytime", lost=lost_on_cluster):
+                    bar.update()
+                    got_rows(todo[i], rows)
         report = make_report(out)
     return {
         "tasks": len(tasks),
@@ -472,7 +542,8 @@ def _table(
         lines += [
             f"Campaign started {cfg.get('started', '?')}: {len(cfg['scenarios'])} scenarios x "
             f"{len(cfg['seeds'])} seeds x budgets {', '.join(f'{b:g}' for b in cfg['budgets_s'])} s, "
-            f"{len(cfg['planners'])} planners, {cfg['workers']} worker(s).",
+            f"{len(cfg['planners'])} planners, {cfg['workers']} worker(s)"
+            + (f" of the Dask cluster {cfg['scheduler']}." if cfg.get("scheduler") else "."),
             "",
         ]
     if loads:

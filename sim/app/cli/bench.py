@@ -60,11 +60,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--seeds", type=pos_int, help="number of trial seeds (default: 5)")
     a.add_argument("--seed", type=nonneg_int, help="first trial seed (default: 0)")
     a.add_argument("--workers", type=pos_int, help="worker processes (default: 1)")
+    a.add_argument(
+        "--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT (workers with --nthreads 1 time fairly)"
+    )
     a.add_argument("--out", default="results/anytime", help="results folder (default: results/anytime)")
     a.add_argument("--resume", action="store_true", help="skip the tasks the results file already holds")
     a.add_argument("--report-only", action="store_true", help="only rewrite the table and plots from --out")
     add_quiet(a)
     a.exclusive("--set", "--scenarios", why="give a set or a list of scenarios")
+    a.exclusive("--workers", "--scheduler", why="the tasks run on local processes or on the cluster")
     a.exclusive(
         "--report-only",
         "--scenarios",
@@ -74,6 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--seeds",
         "--seed",
         "--workers",
+        "--scheduler",
         "--resume",
         "--quiet",
         why="--report-only runs nothing",
@@ -200,6 +205,7 @@ def cmd_bench_anytime(args: argparse.Namespace) -> int:
             budgets,
             range(args.seed or 0, (args.seed or 0) + (args.seeds or 5)),
             workers=args.workers or 1,
+            scheduler=args.scheduler,
             resume=args.resume,
         )
     except (ValueError, FileExistsError) as exc:
