@@ -48,9 +48,16 @@ __all__ = [  # the shared checks, collected here for the web viewer
     "test_start_goal_and_obstacle_are_where_they_belong",
 ]
 
-pytestmark = pytest.mark.slow  # a software-rendered WebAssembly viewer, twice
-
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+BROWSER = next((path for name in BROWSERS if (path := shutil.which(name))), None)
+
+pytestmark = [
+    pytest.mark.slow,  # a software-rendered WebAssembly viewer, twice
+    pytest.mark.skipif(
+        BROWSER is None,
+        reason=f"the web viewer test needs a browser: none of {', '.join(BROWSERS)} on PATH (apt-get install chromium)",
+    ),
+]
 SERVER_TIMEOUT_S = 60  # for rerun --serve-web to say where it serves
 RENDER_TIMEOUT_S = 300  # for the page to show the recording and settle
 POLL_S = 2.0  # between screenshots while waiting
@@ -235,12 +242,8 @@ def _render(browser: _Browser, url: str, out: Path) -> None:
 def screenshot(tmp_path_factory):
     """Render a recording in the web viewer (see :mod:`viewer_checks`): one browser for the module, one
     ``rerun --serve-web`` per recording."""
-    exe = next((path for name in BROWSERS if (path := shutil.which(name))), None)
-    if exe is None:
-        pytest.skip(
-            f"the web viewer test needs a browser: none of {', '.join(BROWSERS)} on PATH (apt-get install chromium)"
-        )
-    browser = _Browser(exe, tmp_path_factory.mktemp("browser"))
+    assert BROWSER is not None  # else the module is skipped
+    browser = _Browser(BROWSER, tmp_path_factory.mktemp("browser"))
     try:
         browser.call("Browser.getVersion")
     except (_BrowserGone, TimeoutError) as exc:
