@@ -200,8 +200,8 @@ class HeadingReference:
             "n_theta": list(self.n_theta),
             "peak_rss_mb": list(self.peak_rss_mb),
             "extrapolated": self.extrapolated,
-            "error": self.error,
-            "relative_error": self.relative_error,
+            "error": self.error if math.isfinite(self.error) else None,  # one grid: no estimate
+            "relative_error": self.relative_error if math.isfinite(self.error) else None,
             "observed_order": self.observed_order,
             "rule": "richardson" if self.observed_order is not None else "finest",
             "plan_cost": self.plan_cost,

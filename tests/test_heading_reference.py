@@ -173,5 +173,8 @@ def test_reference_cli_reports_both_references(tmp_path, capsys):
     assert lb["kind"] == "estimate" and lb["error"] >= 0
     assert hd["resolutions_m"] == [0.4, 0.2] and len(hd["values"]) == 2 and hd["plan_feasible"]
     assert abs(hd["values"][-1] / hd["plan_cost"] - 1) < 0.02  # coarse grids: V may lie on either side
+    assert main(["reference", str(sc_path), "--heading", "0.4", "--json", "--quiet"]) == 0  # one grid: strict JSON
+    one = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"not JSON: {c}"))
+    assert one["heading_aware"]["error"] is None
     assert main(["reference", str(sc_path), "--heading", "0.2,0.4"]) == 2
     assert "--heading" in capsys.readouterr().err

@@ -70,10 +70,12 @@ def cmd_reference(args: argparse.Namespace) -> int:
     if hd:
         values = ", ".join(f"{v:.4f} at {r:g} m" for v, r in zip(hd["values"], hd["resolutions_m"], strict=True))
         order = f"order {hd['observed_order']:.2f}" if hd["observed_order"] is not None else "first order"
-        print(
-            f"heading-aware  {values}  ->  {hd['extrapolated']:.4f} +- {hd['error']:.4f} "
-            f"({100 * hd['relative_error']:.3f} %, {order}), {hd['wall_time_s']:.1f} s"
+        error = (
+            f"+- {hd['error']:.4f} ({100 * hd['relative_error']:.3f} %, {order})"
+            if hd["error"] is not None
+            else "(one grid: no error estimate)"
         )
+        print(f"heading-aware  {values}  ->  {hd['extrapolated']:.4f} {error}, {hd['wall_time_s']:.1f} s")
         if hd["plan_feasible"]:
             print(f"feedback plan  J {hd['plan_cost']:.4f}, feasible: an upper bound on the optimum")
         else:
