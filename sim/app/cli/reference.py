@@ -69,7 +69,11 @@ def cmd_reference(args: argparse.Namespace) -> int:
     hd = rep.get("heading_aware")
     if hd:
         values = ", ".join(f"{v:.4f} at {r:g} m" for v, r in zip(hd["values"], hd["resolutions_m"], strict=True))
-        order = f"order {hd['observed_order']:.2f}" if hd["observed_order"] is not None else "first order"
+        order = (
+            f"Richardson, order {hd['observed_order']:.2f}"
+            if hd["observed_order"] is not None
+            else "the finest value, its last change"
+        )
         error = (
             f"+- {hd['error']:.4f} ({100 * hd['relative_error']:.3f} %, {order})"
             if hd["error"] is not None
@@ -87,7 +91,11 @@ def cmd_reference(args: argparse.Namespace) -> int:
         )
         print(f"gap            {rep['gap_percent']:.3f} % above the lower bound")
         if hd:
-            print(f"               {100 * (hd['lattice_ratio'] - 1):.3f} % above the heading-aware reference")
+            pct = 100 * (hd["lattice_ratio"] - 1)
+            side = "above" if pct >= 0 else "below"
+            inside = hd["error"] is not None and abs(ref["cost"] - hd["extrapolated"]) <= hd["error"]
+            note = " (within its stated error)" if inside else ""
+            print(f"               {abs(pct):.3f} % {side} the heading-aware reference{note}")
         hf = rep.get("heading_free")
         if hf:
             print(f"start heading  {hf['heading_share_percent']:.3f} % of the gap is the forced start heading")
