@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ from planner.model.scenario import MAX_ANGLE_RAD, file_problem
 from planner.model.sizes import plan_estimates
 from planner.util import sizes as size_limits
 from planner.util.inputs import TextFileError, array_problem, number_problem, read_text
+from planner.util.jsonable import to_jsonable
 
 __all__ = ["FORMAT", "Plan", "PlanFileError", "check_plan_matches", "load_plan", "plan_to_json", "scenario_digest"]
 
@@ -79,20 +79,6 @@ class Plan:
     scenario_digest: dict[str, str] = field(default_factory=dict)
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return _jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 _DIGEST_PARTS = {"obstacles": ("workspace", "obstacles", "zone"), "task": ("start", "goal", "objective", "robot")}
 _PART_NAMES = {"obstacles": "workspace or obstacles", "task": "start, goal, objective or robot", "costmap": "cost map"}
 
@@ -118,7 +104,7 @@ def plan_to_json(scenario, result, seed: int | None, protocol: dict[str, Any] | 
     stats = dict(result.stats)
     if protocol:
         stats["protocol"] = protocol
-    return _jsonable(
+    return to_jsonable(
         {
             "format": FORMAT,
             "scenario": scenario.name,

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from planner.util.files import PathError, atomic_output, check_output
+from planner.util.jsonable import to_jsonable
 from sim.validation.conditions import ConditionError
 from sim.validation.montecarlo import MEASURES, ValidationResult, simulate_task
 
@@ -43,20 +44,6 @@ def worst_trial(result: ValidationResult) -> dict[str, Any]:
     """The failed trial with the largest max tracking error, else the trial with the largest one."""
     failed = [r for r in result.trials if not r["success"]]
     return max(failed or result.trials, key=lambda r: r["max_error_m"])
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _meta(result: ValidationResult) -> dict[str, Any]:
@@ -98,17 +85,18 @@ def write_db(path: Path, result: ValidationResult) -> Path:
                     [
                         (r["trial"], r["seed"], json.dumps(r["params"]))
                         + tuple(r["params"].get(k) for k in keys)
-                        + tuple(_jsonable(float(r[c])) for c in _COLUMNS)
+                        + tuple(to_jsonable(float(r[c])) for c in _COLUMNS)
                         for r in result.trials
                     ],
                 )
                 conn.executemany(
-                    "INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(_jsonable(v))) for k, v in _meta(result).items()]
+                    "INSERT INTO meta VALUES (?, ?)",
+                    [(k, json.dumps(to_jsonable(v))) for k, v in _meta(result).items()],
                 )
                 for j, s in enumerate((result.falsification or {}).get("samples", [])):
                     conn.execute(
                         "INSERT INTO falsify VALUES (?, ?, ?, ?)",
-                        (j, s["seed"], json.dumps(s["params"]), json.dumps(_jsonable(s))),
+                        (j, s["seed"], json.dumps(s["params"]), json.dumps(to_jsonable(s))),
                     )
                 for j, p in enumerate((result.margin or {}).get("points", [])):
                     conn.execute(
@@ -275,7 +263,7 @@ def write_outputs(out, scenario, plan, controls, plan_cost, result: ValidationRe
     sim = simulate_task(tasks[worst["trial"]], scenario)
     best = plan.best if isinstance(plan, ProtocolResult) else plan if isinstance(plan, PlanResult) else None
     summary = sim_summary(scenario, result.planner, worst["seed"], plan_cost, sim) | {"trial": worst["trial"]}
-    ensemble = _jsonable(_meta(result) | {"worst_trial": worst["trial"]})
+    ensemble = to_jsonable(_meta(result) | {"worst_trial": worst["trial"]})
     paths["recording"] = str(
         write_ensemble_recording(
             folder / RRD_NAME,
