@@ -175,7 +175,10 @@ def _serve(rrd: Path) -> tuple[subprocess.Popen, str]:
     if exe is None:
         pytest.skip("the web viewer cannot start: no rerun executable next to the interpreter or on PATH")
     cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", "0", "--port", "0", str(rrd)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=rrd.parent)
+    # its own process group: the rerun script on PATH starts the viewer binary as a child, which _stop ends too
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=rrd.parent, start_new_session=True
+    )
     found: list[str] = []
     lines: list[str] = []
 
@@ -200,12 +203,18 @@ def _serve(rrd: Path) -> tuple[subprocess.Popen, str]:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    """End the server and every process of its group (the viewer binary under the rerun script)."""
+    for sig, wait_s in ((signal.SIGTERM, 10), (signal.SIGKILL, None)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break  # the whole group is gone
+        try:
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            continue
+        time.sleep(0.2)  # the group's other members end after their leader: look again
+    proc.wait()
 
 
 def _render(browser: _Browser, url: str, out: Path) -> None:
