@@ -282,3 +282,144 @@ def test_params_are_validated():
         OmplParams(heuristic_margin=1.0)
     with pytest.raises(ValueError, match="goal_samples"):
         OmplParams(goal_samples=0)
+
+
+def test_refined_params_are_validated():
+    from planner.planners.ompl.peer import OmplRefinedParams
+
+    assert OmplRefinedParams().simplify and not OmplParams().simplify
+    for bad in ({"solve_fraction": 0.0}, {"solve_fraction": 1.5}, {"range_m": -1.0}, {"batch_samples": 0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            OmplRefinedParams(**bad)
+
+
+def test_every_peer_has_a_refined_twin_that_schedules_and_the_broken_flag():
+    from planner.planners.base import broken_reason, budget_use
+    from planner.planners.ompl.convert import BROKEN
+    from planner.planners.ompl.peer import OMPL_REFINED_PLANNERS
+
+    assert sorted(OMPL_REFINED_PLANNERS) == sorted(f"{n}-refined" for n in PEERS)
+    for name in PEERS:
+        if not OMPL_AVAILABLE:
+            break
+        refined = make_planner(f"{name}-refined")
+        assert budget_use(refined) == "schedules" and budget_use(make_planner(name)) == "anytime"
+        assert broken_reason(name) == broken_reason(f"{name}-refined") == BROKEN.get(name)
+    assert "ompl-aorrtc" in BROKEN and "crashed" in BROKEN["ompl-aorrtc"]
+
+
+def test_bench_default_list_leaves_out_broken_planners_and_the_table_does_not_rank_them():
+    from planner.planners.base import broken_reason
+    from sim.app.bench.anytime import DEFAULT_PLANNERS, _table, summarize
+
+    assert "ompl-aorrtc" not in DEFAULT_PLANNERS and "ompl-bitstar" in DEFAULT_PLANNERS
+    assert not [n for n in DEFAULT_PLANNERS if broken_reason(n)]
+    rows = [
+        {"scenario": "s", "planner": p, "seed": 0, "budget_s": 1.0, "cost": c, "ratio": c / 9.0, "route": None}
+        | {"load_avg_1min": None}
+        for p, c in (("ompl-aorrtc", 9.5), ("ompl-bitstar", 10.0))
+    ]
+    text = _table(summarize(rows), {"s": {"lower_bound": 9.0}}, rows, [])
+    assert "| ompl-aorrtc | broken |" in text and "ompl-aorrtc (broken)" in text
+    assert "**1.111" in text and "**1.0556" not in text  # the cheaper broken peer is not the row's best
+
+
+@needs_ompl
+def test_compiled_edges_follow_ompl_and_agree_with_the_numpy_checks(small):
+    """The compiled Dubins states match OMPL's interpolate; validity and cost match the numpy path on
+    the same states; a certified free edge is free at a 5 mm spacing in the real world."""
+    from ompl import base as ob
+
+    from planner.model import kernel
+    from planner.planners.ompl import edges
+
+    sc = small
+    rho = sc.car.speed / sc.car.max_turn_rate
+    space = ob.DubinsStateSpace(rho)
+    s1, s2, tmp = space.allocState(), space.allocState(), space.allocState()
+    circ, rect = kernel.obstacle_arrays(sc.world)
+    grown = sc.world.with_clearance(0.025)
+    kp = sc.objective.kernel_problem
+    rng = np.random.default_rng(1)
+    n_free = n_blocked = 0
+    for _ in range(300):
+        a = rng.uniform(-30, -5, 2)
+        b = a + rng.uniform(-8, 8, 2)
+        ta, tb = rng.uniform(-np.pi, np.pi, 2)
+        s1.setX(a[0]), s1.setY(a[1]), s1.setYaw(ta)
+        s2.setX(b[0]), s2.setY(b[1]), s2.setYaw(tb)
+        xs, ys, length = edges.edge_points(a[0], a[1], ta, b[0], b[1], tb, rho, 0.05)
+        assert length == pytest.approx(space.distance(s1, s2), rel=1e-12, abs=1e-12)
+        for i in (0, len(xs) // 3, len(xs) - 1):
+            space.interpolate(s1, s2, i / (len(xs) - 1), tmp)
+            assert (tmp.getX(), tmp.getY()) == pytest.approx((xs[i], ys[i]), abs=1e-9)
+        free, _, _ = edges.edge_free(
+            a[0], a[1], ta, b[0], b[1], tb, rho, 0.05, circ, rect, grown.zone_radius, *grown.free_extent
+        )
+        assert free == bool(grown.is_free_xy(xs, ys).all())
+        if free:
+            fx, fy, _ = edges.edge_points(a[0], a[1], ta, b[0], b[1], tb, rho, 0.005)
+            assert sc.world.is_free_xy(fx, fy).all()
+        n_free += free
+        n_blocked += not free
+        cost, _ = edges.edge_cost(a[0], a[1], ta, b[0], b[1], tb, rho, 1.0, *kp.args())
+        cx, cy, _ = edges.edge_points(a[0], a[1], ta, b[0], b[1], tb, rho, 1.0)
+        ref = np.trapezoid(sc.objective.running_cost_xy(cx, cy), dx=length / (len(cx) - 1)) / sc.car.speed
+        assert cost == pytest.approx(ref, rel=1e-9)
+    assert n_free > 50 and n_blocked > 50  # both outcomes exercised
+
+
+def _refined_stats_hold(r) -> None:
+    """The refined peer's stats: conversion losses and callback rates consistent with the counts, and the
+    refined plan no worse than the best converted path."""
+    st = r.stats
+    conv = st["conversion"]
+    assert conv["solutions"] == st["improvements"] and conv["infeasible"] == st["infeasible_after_conversion"]
+    assert conv["converted_j"] == st["converted_cost"]
+    if "callback_rates" not in st:  # the child ended before solving (e.g. no time left after its setup)
+        assert not r.success and st.get("error")
+        return
+    calls, spent, rates = st["callbacks"], st["callback_s"], st["callback_rates"]
+    assert rates["validity_per_s"] == pytest.approx((calls["state_valid"] + calls["motion_valid"]) / spent["validity"])
+    if calls["motion_cost"]:
+        assert rates["cost_per_s"] == pytest.approx(calls["motion_cost"] / spent["cost"])
+    if r.success:
+        assert st["converted_cost"] == min(j for _, _, j, ok in st["improvement_log"] if ok)
+        assert r.cost <= st["converted_cost"]
+
+
+# the refined peers that are expected to work (a broken one is only built: test_every_peer_has_a_refined_twin...)
+WORKING_REFINED = [f"{n}-refined" for n in PEERS if n != "ompl-aorrtc"]
+
+
+@needs_ompl
+@pytest.mark.parametrize("name", WORKING_REFINED)
+def test_refined_peer_under_a_budget(name, small):
+    """Simplified in the child, converted, refined within the budget: a feasible plan scored by our
+    objective, no worse than its conversion, within the budget, its child gone. (Whether a loaded machine
+    finds a plan in 2 s is not asserted here; the run without a budget below is.)"""
+    budget = 2.0
+    r = make_planner(name).plan(small, np.random.default_rng(0), Budget(budget))
+    m = small.objective.plan_metrics(np.array(small.start), r.controls)
+    assert r.feasible and r.cost == pytest.approx(m.cost, rel=1e-12)
+    assert r.success == (m.feasible and m.reached_goal and len(r.controls) > 0)
+    assert r.stats["wall_time_s"] < budget + make_planner(name).params.margin_s + 1.0
+    assert _gone(r.stats["child_pid"])
+    _refined_stats_hold(r)
+
+
+@needs_ompl
+@pytest.mark.parametrize("name", WORKING_REFINED)
+def test_refined_peer_without_budget_finds_a_plan(name, small):
+    """No budget: the work clock ends the solve at its first solution, the simplification runs to its end
+    and the refinement to its iteration limits: a plan no worse than the best converted path (the
+    simplified one among them), itself no worse than the unsimplified one; reproducible per seed."""
+    cap = 60.0
+    r = make_planner(name, time_s=cap).plan(small, np.random.default_rng(5))
+    assert r.success, r.stats
+    assert r.cost <= r.stats["converted_cost"] <= r.stats["unsimplified_cost"]
+    assert "simplify_s" in r.stats and r.stats["dubins_fallbacks"] == 0
+    _refined_stats_hold(r)
+    if name == "ompl-rrtstar-refined":
+        again = make_planner(name, time_s=cap).plan(small, np.random.default_rng(5))
+        assert np.array_equal(r.controls, again.controls)

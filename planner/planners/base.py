@@ -30,6 +30,7 @@ __all__ = [
     "ParamError",
     "Planner",
     "Range",
+    "broken_reason",
     "budget_use",
     "build_planner",
     "check_params",
@@ -46,7 +47,8 @@ class Planner(Protocol):
     them), "budget" (the default) for one that reads the time only through its budget. A planner that needs
     an optional library has a class method ``unavailable(quick=False)``: None when it can run here, else the
     one-line reason with the install hint (``quick``: only whether the library is installed, without
-    importing it)."""
+    importing it). ``broken`` (default None when absent) is the reason, with its measured crash rate, why a
+    planner that stays registered and runnable is left out of default campaigns and not ranked."""
 
     name: ClassVar[str]
     params: Any
@@ -63,6 +65,12 @@ def budget_use(planner) -> str:
             f"{', '.join(BUDGET_USES)}, got {use!r}"
         )
     return use
+
+
+def broken_reason(name: str) -> str | None:
+    """Why the registered planner ``name`` is marked broken (its class's ``broken``), or None."""
+    entry = REGISTRY.get(name)
+    return getattr(entry[0], "broken", None) if entry is not None else None
 
 
 def register(name: str, params_cls: type) -> Callable[[type], type]:

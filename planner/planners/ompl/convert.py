@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PLANNERS", "convert_path", "path_to_controls"]
+__all__ = ["BROKEN", "PLANNERS", "convert_path", "path_to_controls"]
 
 # registered name -> (OMPL class in ompl.geometric, how it is run: "anytime" in slices, "improves" with
 # solve() returning at each better solution, "batch" with a sample count)
@@ -16,6 +16,13 @@ PLANNERS: dict[str, tuple[str, str]] = {
     "ompl-aorrtc": ("AORRTC", "anytime"),
     "ompl-fmt": ("FMT", "batch"),
     "ompl-bfmt": ("BFMT", "batch"),
+}
+
+# peers that crash in most runs, with the measured rate (docs/design/ompl-peers.md): registered and runnable,
+# left out of the default benchmark and not ranked in its tables
+BROKEN: dict[str, str] = {
+    "ompl-aorrtc": "OMPL 2.0.1's AORRTC segfaults or hangs in AOXRRTConnect::solve: 49 of 51 anytime-campaign "
+    "runs crashed, the other 2 hung",
 }
 
 

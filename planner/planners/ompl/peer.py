@@ -42,6 +42,7 @@ prefix; the plan is re-scored by :func:`~planner.model.result.result_from_contro
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib.util
 import math
@@ -54,13 +55,26 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from planner.methods.budget import Budget
+from planner.methods.budget import Budget, BudgetLess
+from planner.methods.refine import RefineFields
 from planner.model.result import PlanResult, result_from_controls
 from planner.planners.base import NON_NEGATIVE, Range, register
-from planner.planners.ompl.convert import PLANNERS
+from planner.planners.ompl.convert import BROKEN, PLANNERS
 from planner.planners.ompl.worker import child_main
+from planner.planners.refined import RefinedPlanner
 
-__all__ = ["OMPL_AVAILABLE", "OMPL_HINT", "OMPL_PLANNERS", "OmplParams", "OmplPeer", "ompl_problem"]
+__all__ = [
+    "OMPL_AVAILABLE",
+    "OMPL_HINT",
+    "OMPL_PLANNERS",
+    "OMPL_REFINED_PLANNERS",
+    "OmplParams",
+    "OmplPeer",
+    "OmplRefinedParams",
+    "OmplRefinedPeer",
+    "conversion_losses",
+    "ompl_problem",
+]
 
 
 def _ompl_installed() -> bool:
@@ -73,6 +87,7 @@ def _ompl_installed() -> bool:
 OMPL_AVAILABLE = _ompl_installed()
 OMPL_HINT = 'pip install "costaware[peers]"'
 OMPL_PLANNERS = tuple(PLANNERS)
+OMPL_REFINED_PLANNERS = tuple(f"{name}-refined" for name in PLANNERS)
 HEURISTICS = ("fmm", "goal", "euclidean")
 MIN_SOLVE_S = 0.05  # s: a budget with less than this left after reserve_s is not worth a process
 # imported once by the forkserver, so that a child starts with them loaded
@@ -82,6 +97,7 @@ _PRELOAD = [
     "planner.methods.fields",
     "planner.planners.ompl.peer",
     "planner.planners.ompl.worker",
+    "planner.planners.ompl.preload",
     "ompl.base",
     "ompl.geometric",
     "ompl.util",
@@ -94,12 +110,20 @@ class OmplParams:
     run); margin_s: watchdog grace after the budget (s); reserve_s: time kept back from the budget for the
     answer to reach the parent (s); goal_shrink: the child's goal disk radius as a fraction of the
     scenario's (its path then enters the real disk, where it is cut); check_resolution_m: spacing (m) of
-    the states at which an edge is checked; cost_step_m: spacing (m) of the edge-cost trapezoid (at 1 m
-    within 0.07 % of the exact integral in the median, 0.6 % at worst, on 300 random edges of paper-2);
+    the states at which an edge is checked; certify_edges: check them in the world grown by half that
+    spacing, so that the whole continuous edge is free (:mod:`planner.planners.ompl.edges`);
+    compiled_checks: state and edge validity and edge cost by the compiled functions of
+    :mod:`~planner.planners.ompl.edges` (else numpy on OMPL's interpolated states); cost_step_m: spacing
+    (m) of the edge-cost trapezoid (at 1 m within 0.07 % of the exact integral in the median, 0.6 % at
+    worst, on 300 random edges of paper-2);
     heuristic: "fmm" (goal and start fields), "goal" (goal field only) or "euclidean" (c_min x distance / v);
     heuristic_resolution_m: the fields' node spacing (m); heuristic_margin: the fields are scaled by
     1 - margin (admissibility despite their discretisation error);
+    range_m: RRT*, Informed RRT*, SORRT*, AORRTC: the longest edge a tree grows (m; 0: OMPL's default, 20 %
+    of the space's extent); batch_samples: BIT*'s samples per batch;
     fmt_samples: FMT*/BFMT*: samples of the first run, doubled each run until the budget;
+    simplify: simplify the best path by OMPL's PathSimplifier at the end of the solve (the refined peers);
+    simplify_s: time (s) kept for it at the end of a budgeted solve (at most a quarter of it);
     goal_samples: goal states the goal region hands out (BIT* and FMT* make each a vertex);
     work_slice: without a budget, slice length in callbacks (the work clock: state and edge checks, edge
     costs, heuristics);
@@ -110,18 +134,26 @@ class OmplParams:
     margin_s: float = 2.0
     reserve_s: float = 0.1
     goal_shrink: float = 0.9
-    check_resolution_m: float = 0.25
+    check_resolution_m: float = 0.05
+    certify_edges: bool = True
+    compiled_checks: bool = True
     cost_step_m: float = 1.0
     heuristic: str = "fmm"
     heuristic_resolution_m: float = 0.2
     heuristic_margin: float = 0.02
+    range_m: float = 0.0
+    batch_samples: int = 100
     fmt_samples: int = 100
+    simplify: bool = False
+    simplify_s: float = 0.3
     goal_samples: int = 16
     work_slice: int = 2000
     work_limit: int = 0
     RANGES: ClassVar[dict] = {
         "heuristic": HEURISTICS,
         "work_limit": NON_NEGATIVE,
+        "range_m": NON_NEGATIVE,
+        "simplify_s": NON_NEGATIVE,
         "heuristic_margin": Range(0.0, 1.0, hi_open=True),
     }
 
@@ -129,7 +161,9 @@ class OmplParams:
         for key in ("time_s", "check_resolution_m", "cost_step_m", "heuristic_resolution_m"):
             if not getattr(self, key) > 0:
                 raise ValueError(f"{key}: expected > 0, got {getattr(self, key)}")
-        for key in ("margin_s", "reserve_s"):
+        if not self.range_m >= 0:
+            raise ValueError(f"range_m: expected >= 0 m, got {self.range_m}")
+        for key in ("margin_s", "reserve_s", "simplify_s"):
             if not getattr(self, key) >= 0:
                 raise ValueError(f"{key}: expected >= 0 s, got {getattr(self, key)}")
         if not 0 < self.goal_shrink <= 1:
@@ -140,6 +174,8 @@ class OmplParams:
             raise ValueError(f"heuristic_margin: expected in [0, 1), got {self.heuristic_margin}")
         if self.goal_samples < 1:
             raise ValueError(f"goal_samples: expected >= 1, got {self.goal_samples}")
+        if self.batch_samples < 1:
+            raise ValueError(f"batch_samples: expected >= 1, got {self.batch_samples}")
         if self.fmt_samples < 10:
             raise ValueError(f"fmt_samples: expected >= 10, got {self.fmt_samples}")
         if self.work_slice < 1:
@@ -185,6 +221,41 @@ def _payload(scenario) -> tuple[str, Any]:
     return data
 
 
+def conversion_losses(improvements: list[dict[str, Any]], best: int | None) -> dict[str, Any]:
+    """What converting OMPL's paths to our controls lost: of the solutions read, how many became
+    infeasible (their feasible prefix misses the goal), the rate, and for the answer (index ``best``) and
+    the median over the feasible ones, our J of the converted plan against OMPL's cost of its path (both
+    cost x s; OMPL integrates the running cost along the Dubins path to the shrunk goal disk, our J the
+    rolled-out plan to the real one plus the terminal cost)."""
+    n = len(improvements)
+    lost = sum(bool(imp["clipped"]) for imp in improvements)
+    ratios = [imp["cost"] / imp["ompl_cost"] for imp in improvements if imp["success"] and imp["ompl_cost"] > 0]
+    out: dict[str, Any] = {
+        "solutions": n,
+        "infeasible": lost,
+        "infeasible_rate": lost / n if n else None,
+        "median_j_over_ompl_cost": float(np.median(ratios)) if ratios else None,
+        "ompl_cost": None,
+        "converted_j": None,
+        "j_over_ompl_cost": None,
+    }
+    if best is not None:
+        imp = improvements[best]
+        out.update(
+            ompl_cost=imp["ompl_cost"],
+            converted_j=imp["cost"],
+            j_over_ompl_cost=imp["cost"] / imp["ompl_cost"] if imp["ompl_cost"] > 0 else None,
+        )
+    return out
+
+
+_SERVING: list[bool] = []  # [True] once this process's forkserver has served a child
+
+
+def _no_op() -> None:
+    """The probe child of :meth:`OmplPeer.warm_up`."""
+
+
 def _context():
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
@@ -202,6 +273,9 @@ class OmplPeer:
     bit_for_bit: ClassVar[bool] = True
     budget_use: ClassVar[str] = "anytime"
     budget_clock: ClassVar[str] = "wall"  # OMPL times the solve itself: a budget's own clock does not reach it
+    # why the peer is broken (its measured crash rate) or None: it stays runnable, the default campaign
+    # leaves it out and its tables do not rank it
+    broken: ClassVar[str | None] = None
     _child_target = staticmethod(child_main)  # the child's entry point (tests substitute a misbehaving one)
     params: OmplParams
 
@@ -214,12 +288,23 @@ class OmplPeer:
         return ompl_problem(cls.name, quick)
 
     @staticmethod
+    def compile_kernels() -> None:
+        """Nothing to compile in the planning process: the child's compiled edge tests are loaded by the
+        forkserver (:mod:`planner.planners.ompl.preload`)."""
+
+    @staticmethod
     def warm_up(scenario=None) -> None:
-        """Start the forkserver (importing ompl there) and prepare ``scenario``'s payload, so that a timed
-        run pays neither. Not needed for correctness."""
+        """Start the forkserver (importing ompl and loading the compiled edge tests there) and wait until it
+        serves, then prepare ``scenario``'s payload, so that a timed run pays neither. Not needed for
+        correctness."""
         ctx = _context()
-        if ctx.get_start_method() == "forkserver":
+        if ctx.get_start_method() == "forkserver" and not _SERVING:
             forkserver.ensure_running()
+            # the server accepts its first request once its preload is done: one empty child waits for it
+            probe = ctx.Process(target=_no_op, daemon=True)
+            probe.start()
+            probe.join()
+            _SERVING.append(True)
         if scenario is not None:
             _payload(scenario)
 
@@ -302,6 +387,7 @@ class OmplPeer:
         stats["anytime"] = curve
         stats["improvements"] = len(improvements)
         stats["infeasible_after_conversion"] = sum(imp["clipped"] for imp in improvements)
+        stats["conversion"] = conversion_losses(improvements, best)
         # every solution read: [t_s, work (callbacks), J, success] (tests compare runs on the work clock)
         stats["improvement_log"] = [
             [imp["t_wall"] - t0_wall + shift, int(imp["work"]), imp["cost"], imp["success"]] for imp in improvements
@@ -310,6 +396,7 @@ class OmplPeer:
         if best is None:
             return self._fail(scenario, stats)
         stats["ompl_cost"] = improvements[best]["ompl_cost"]
+        stats["simplified"] = bool(improvements[best].get("simplified", False))
         return result_from_controls(
             self.name,
             p,
@@ -320,12 +407,71 @@ class OmplPeer:
         )
 
 
+@dataclass(frozen=True)
+class OmplRefinedParams(RefineFields, OmplParams):
+    """An OMPL peer's parameters (simplification on), then the refinement's
+    (:class:`~planner.methods.refine.RefineFields`), and solve_fraction: the share of the budget (left
+    when ``plan`` is called) given to OMPL's solve and simplification; refinement gets the rest."""
+
+    simplify: bool = True
+    solve_fraction: float = 0.7
+    RANGES: ClassVar[dict] = {**OmplParams.RANGES, "solve_fraction": Range(0.0, 1.0, lo_open=True)}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0 < self.solve_fraction <= 1:
+            raise ValueError(f"solve_fraction: expected in (0, 1], got {self.solve_fraction}")
+
+
+class OmplRefinedPeer(RefinedPlanner):
+    """An OMPL peer whose best path, simplified by OMPL's PathSimplifier in the child, is converted and then
+    refined by :func:`planner.methods.refine.refine_result` like our refined planners' plans
+    (:class:`~planner.planners.refined.RefinedPlanner`), with the budget split by ``solve_fraction``.
+    Refinement takes the rest of the budget, so a run's answer depends on it: ``budget_use`` "schedules"."""
+
+    budget_clock: ClassVar[str] = "wall"
+    broken: ClassVar[str | None] = None
+
+    @classmethod
+    def unavailable(cls, quick: bool = False) -> str | None:
+        """See :func:`ompl_problem`."""
+        return ompl_problem(cls.name, quick)
+
+    def warm_up(self, scenario=None) -> None:
+        """See :meth:`OmplPeer.warm_up`."""
+        OmplPeer.warm_up(scenario)
+
+    def plan(self, scenario, rng: np.random.Generator, budget: Budget | None = None) -> PlanResult:
+        problem = ompl_problem(self.name)
+        if problem:
+            raise RuntimeError(problem)
+        budget = budget if budget is not None else Budget(None)
+        t0 = budget.elapsed()
+        inner_budget, inner_params = None, self.inner_params()
+        if budget.seconds is not None:  # OMPL gets solve_fraction of what is left, refinement the rest
+            rest = (1.0 - self.params.solve_fraction) * max(0.0, budget.seconds - t0)
+            inner_budget = BudgetLess(budget, rest)
+            # a child that overruns (FMT* and BFMT* check their termination condition rarely) is killed
+            # by the end of the whole budget at the latest; what it streamed before still counts
+            inner_params = dataclasses.replace(inner_params, margin_s=min(inner_params.margin_s, rest))
+        result = self._refined(scenario, rng, budget, inner_params, inner_budget)
+        result.stats["wall_time_s"] = budget.elapsed() - t0
+        result.stats["solve_fraction"] = self.params.solve_fraction
+        result.stats["converted_cost"] = result.stats.get("unrefined_cost", result.cost if result.success else None)
+        return result
+
+
 # AORRTC (OMPL 2.0.1) segfaults or loops without checking its termination condition in a share of runs,
 # on some seeds and not others: its runs are not reliably reproducible
 _NOT_REPRODUCIBLE = ("ompl-aorrtc",)
 
 for _name in OMPL_PLANNERS:  # known names with or without ompl (building one says what is missing)
-    _attrs = {"bit_for_bit": False} if _name in _NOT_REPRODUCIBLE else {}
+    _attrs: dict[str, Any] = {"broken": BROKEN.get(_name)}
+    if _name in _NOT_REPRODUCIBLE:
+        _attrs["bit_for_bit"] = False
     _cls = type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs)
     globals()[_cls.__name__] = _cls  # a module attribute, so that a planner pickles (a process pool sends it)
     register(_name, OmplParams)(_cls)
+    _refined = type(f"{_cls.__name__}_refined", (OmplRefinedPeer,), {**_attrs, "inner_cls": _cls})
+    globals()[_refined.__name__] = _refined
+    register(f"{_name}-refined", OmplRefinedParams)(_refined)

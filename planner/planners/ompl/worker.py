@@ -52,7 +52,9 @@ from typing import Any
 import numpy as np
 
 from planner.methods.fields import cost_to_come, cost_to_go
+from planner.model import kernel
 from planner.model.scenario import parse_scenario
+from planner.planners.ompl import edges as compiled
 from planner.planners.ompl.convert import PLANNERS, convert_path
 from planner.util.children import die_with_parent
 
@@ -63,13 +65,15 @@ WALL_SLICE = (0.05, 0.02, 0.25)  # slice = fraction of the solve time so far, cl
 
 class _WorkClock:
     """Counts callbacks (state and edge checks, edge costs, heuristics): a clock that advances with the
-    search, not with the machine. ``calls`` splits the count by kind (which heuristics a planner uses)."""
+    search, not with the machine. ``calls`` splits the count by kind (which heuristics a planner uses);
+    ``spent`` the wall time (s) inside the validity, cost and heuristic callbacks."""
 
     def __init__(self) -> None:
         self.count = 0
         self.calls = dict.fromkeys(
             ("state_valid", "motion_valid", "motion_cost", "heuristic", "heuristic_from_start", "heuristic_to_goal"), 0
         )
+        self.spent = dict.fromkeys(("validity", "cost", "heuristic"), 0.0)
 
     def __call__(self) -> float:
         return float(self.count)
@@ -128,15 +132,31 @@ def solve(
     tmp = space.allocState()
     edges: dict[tuple, list] = {}  # recent edges: (x, y, yaw) x 2 -> [length, free, cost] (None: not yet)
 
-    def edge(s1, s2) -> list:
-        """The cache entry of an edge: RRT* and BIT* ask for the cost and the validity of the same edge."""
+    def edge(s1, s2) -> tuple[tuple, list]:
+        """The key and the cache entry of an edge: RRT* and BIT* ask for the cost and the validity of the
+        same edge."""
         key = (s1.getX(), s1.getY(), s1.getYaw(), s2.getX(), s2.getY(), s2.getYaw())
         hit = edges.get(key)
         if hit is None:
             if len(edges) >= EDGE_CACHE:
                 edges.clear()
             hit = edges[key] = [space.distance(s1, s2), None, None]
-        return hit
+        return key, hit
+
+    # the edges' validity: in the world grown by half the check spacing when certified (every point of the
+    # continuous edge is then free, planner.planners.ompl.edges), else at the checked states only
+    check_world = world.with_clearance(p.check_resolution_m / 2) if p.certify_edges else world
+    circ, rect = kernel.obstacle_arrays(world)
+    zone, extent = check_world.zone_radius, check_world.free_extent
+    kp = obj.kernel_problem
+    state_zone, state_extent = world.zone_radius, world.free_extent
+    fallbacks = [0]  # compiled edges whose length disagreed with OMPL's (a tie of two Dubins words)
+
+    def same_length(length: float, ompl_length: float) -> bool:
+        if abs(length - ompl_length) <= 1e-9 * max(1.0, ompl_length):
+            return True
+        fallbacks[0] += 1
+        return False
 
     def points(s1, s2, length: float, step: float) -> tuple[np.ndarray, np.ndarray, float]:
         """The edge's (x, y) every <= step (m), both ends included, and their spacing (m)."""
@@ -148,21 +168,35 @@ def solve(
         return xs, ys, length / (n - 1)
 
     def valid(s) -> bool:
+        t = time.perf_counter()
         work.count += 1
         work.calls["state_valid"] += 1
-        return bool(world.is_free_xy(np.array([s.getX()]), np.array([s.getY()]))[0])
+        if p.compiled_checks:
+            ok = compiled.point_free(s.getX(), s.getY(), circ, rect, state_zone, *state_extent)
+        else:
+            ok = bool(world.is_free_xy(np.array([s.getX()]), np.array([s.getY()]))[0])
+        work.spent["validity"] += time.perf_counter() - t
+        return ok
 
     class EdgeValidator(ob.MotionValidator):
-        """OMPL's discrete motion check (every state after the first, at the same spacing), vectorised:
-        one ``is_free_xy`` call per edge instead of one Python callback per state."""
+        """OMPL's discrete motion check (every state, both ends, at the same spacing) in one call per
+        edge: the compiled :func:`~planner.planners.ompl.edges.edge_free`, or (``compiled_checks`` off, or
+        a Dubins tie) OMPL's interpolation and one vectorised ``is_free_xy``."""
 
         def checkMotion(self, s1, s2):
+            t = time.perf_counter()
             work.count += 1
             work.calls["motion_valid"] += 1
-            e = edge(s1, s2)
+            key, e = edge(s1, s2)
             if e[1] is None:
-                xs, ys, _ = points(s1, s2, e[0], p.check_resolution_m)
-                e[1] = bool(world.is_free_xy(xs[1:], ys[1:]).all())
+                if p.compiled_checks:
+                    free, length, _ = compiled.edge_free(*key, rho, p.check_resolution_m, circ, rect, zone, *extent)
+                    if same_length(length, e[0]):
+                        e[1] = bool(free)
+                if e[1] is None:
+                    xs, ys, _ = points(s1, s2, e[0], p.check_resolution_m)
+                    e[1] = bool(check_world.is_free_xy(xs, ys).all())
+            work.spent["validity"] += time.perf_counter() - t
             return e[1]
 
     ss.setStateValidityChecker(valid)
@@ -195,15 +229,23 @@ def solve(
             return ob.Cost(c_at(s.getX(), s.getY()))
 
         def motionCost(self, s1, s2):
+            t = time.perf_counter()
             work.count += 1
             work.calls["motion_cost"] += 1
-            e = edge(s1, s2)
+            key, e = edge(s1, s2)
             if e[2] is None:
-                xs, ys, dx = points(s1, s2, e[0], p.cost_step_m)
-                e[2] = float(np.trapezoid(obj.running_cost_xy(xs, ys), dx=dx) / v)
+                if p.compiled_checks:
+                    cost, length = compiled.edge_cost(*key, rho, p.cost_step_m, *kp.args())
+                    if same_length(length, e[0]):
+                        e[2] = float(cost)
+                if e[2] is None:
+                    xs, ys, dx = points(s1, s2, e[0], p.cost_step_m)
+                    e[2] = float(np.trapezoid(obj.running_cost_xy(xs, ys), dx=dx) / v)
+            work.spent["cost"] += time.perf_counter() - t
             return ob.Cost(e[2])
 
         def motionCostHeuristic(self, s1, s2):
+            t_h = time.perf_counter()
             work.count += 1
             x1, y1, x2, y2 = s1.getX(), s1.getY(), s2.getX(), s2.getY()
             calls = work.calls
@@ -218,6 +260,7 @@ def solve(
                     d = abs(a - b)
                     if d < math.inf:  # not inf, not nan (a walled-off pocket): keep the Euclidean bound
                         h = max(h, scale * d)
+            work.spent["heuristic"] += time.perf_counter() - t_h
             return ob.Cost(h)
 
     objective = CostIntegral(si)
@@ -256,6 +299,10 @@ def solve(
 
     def make_planner():
         pl = getattr(og, cls_name)(si)
+        if kind == "anytime" and p.range_m > 0:
+            pl.setRange(p.range_m)  # the longest edge the tree grows (m); 0 keeps OMPL's default
+        if kind == "improves":
+            pl.setSamplesPerBatch(p.batch_samples)
         if kind == "batch":
             pl.setHeuristics(True)  # order the wavefront by cost-to-come + heuristic (FMT*'s A* variant)
             # no "extended FMT*" (more samples, unboundedly, until the goal is reached): the doubling
@@ -267,8 +314,10 @@ def solve(
 
     timed = deadline_wall is not None
     clock = time.time if timed else work
+    # time kept at the end for simplifying the best path (at most a quarter of what is left)
+    simplify_keep = min(p.simplify_s, 0.25 * max(0.0, deadline_wall - time.time())) if timed and p.simplify else 0.0
     if timed:
-        stop_at = deadline_wall
+        stop_at = deadline_wall - simplify_keep
     elif p.work_limit > 0:
         stop_at = float(p.work_limit)
     else:
@@ -287,8 +336,9 @@ def solve(
 
     improvements: list[dict[str, Any]] = []
     last_key: tuple | None = None
+    best_path: list = [None, math.inf]  # a copy of the OMPL path whose conversion is best by our J, and that J
 
-    def record(path) -> None:
+    def record(path, simplified: bool = False) -> None:
         """Convert and score a new best path (our objective), with its time and work count."""
         nonlocal last_key
         n = path.getStateCount()
@@ -318,7 +368,10 @@ def solve(
             "clipped": clipped,
             "ompl_cost": ompl_cost,
             "waypoints": n,
+            "simplified": simplified,
         }
+        if imp["success"] and imp["cost"] < best_path[1]:
+            best_path[:] = [og.PathGeometric(path), imp["cost"]]
         if send is not None:
             send(imp)
         improvements.append(imp)
@@ -378,12 +431,36 @@ def solve(
             pdef.clearSolutionPaths()
             out["last_samples"] = n_samples
             n_samples *= 2
+    solve_s = time.time() - t0
+    if p.simplify and best_path[0] is not None:
+        # OMPL's own shortcutting and smoothing of the best path, checked by the same validator; without a
+        # budget it runs to its end (OMPL's RNG is seeded: reproducible), else until the deadline
+        t_simp, unsimplified = time.time(), best_path[1]
+        simple = og.PathGeometric(best_path[0])
+        end = deadline_wall if timed else wall_cap
+        og.PathSimplifier(si, pdef.getGoal(), objective).simplify(
+            simple, ob.PlannerTerminationCondition(lambda: time.time() >= end)
+        )
+        record(simple, simplified=True)
+        out.update(simplify_s=time.time() - t_simp, unsimplified_cost=unsimplified)
+    calls, spent = work.calls, work.spent
+    n_valid, n_cost = calls["state_valid"] + calls["motion_valid"], calls["motion_cost"]
     out.update(
-        solve_s=time.time() - t0,
+        solve_s=solve_s,
         work=work.count - w0,
         slices=slices,
         improvements=improvements,
-        callbacks=dict(work.calls),
+        callbacks=dict(calls),
+        callback_s=dict(spent),
+        # callbacks per second of their own time (how fast one is) and per second of solving (how many
+        # the planner asks for), validity (state and edge) and edge cost separately
+        callback_rates={
+            "validity_per_s": n_valid / spent["validity"] if spent["validity"] > 0 else None,
+            "cost_per_s": n_cost / spent["cost"] if spent["cost"] > 0 else None,
+            "validity_per_solve_s": n_valid / solve_s if solve_s > 0 else None,
+            "cost_per_solve_s": n_cost / solve_s if solve_s > 0 else None,
+        },
+        dubins_fallbacks=fallbacks[0],
     )
     out["ok"] = any(imp["success"] for imp in improvements)
     return out

@@ -55,7 +55,7 @@ from planner.bounds import lower_bound_estimate
 from planner.model.routes import route_signature
 from planner.model.scenario import load_scenario
 from planner.planners import Budget, make_planner
-from planner.planners.base import budget_use
+from planner.planners.base import broken_reason, budget_use
 from planner.protocol import run_generator, run_until
 from planner.util import progress
 from planner.util.files import append_lines, atomic_output, folder_lock, read_lines
@@ -76,19 +76,24 @@ __all__ = [
 
 BUDGETS = (0.5, 1.0, 2.0, 5.0, 10.0)
 SEEDS = 5
-# our anytime planners and refined planners against every OMPL peer (when installed)
-DEFAULT_PLANNERS = (
-    "geodesic-refined",
-    "ce-rrt-informed",
-    "ce-rrt-refined",
-    "lattice-astar-refined",
-    "ompl-rrtstar",
-    "ompl-informedrrtstar",
-    "ompl-sorrtstar",
-    "ompl-bitstar",
-    "ompl-aorrtc",
-    "ompl-fmt",
-    "ompl-bfmt",
+# our anytime planners and refined planners against every OMPL peer (when installed) that is not marked
+# broken (planner.planners.base.broken_reason: it crashes in most runs)
+DEFAULT_PLANNERS = tuple(
+    name
+    for name in (
+        "geodesic-refined",
+        "ce-rrt-informed",
+        "ce-rrt-refined",
+        "lattice-astar-refined",
+        "ompl-rrtstar",
+        "ompl-informedrrtstar",
+        "ompl-sorrtstar",
+        "ompl-bitstar",
+        "ompl-aorrtc",
+        "ompl-fmt",
+        "ompl-bfmt",
+    )
+    if not broken_reason(name)
 )
 RESULTS = "results.jsonl"
 BOUNDS = "bounds.json"
@@ -549,8 +554,12 @@ def _table(
     if loads:
         lines += [f"Load average (1 min) at the start of the tasks: {min(loads):.2f}-{max(loads):.2f}.", ""]
     lines += ["| planner | " + " | ".join(f"{b:g} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
+    broken = {p: broken_reason(p) for p in planners}
     for p in planners:
         d = summary["planners"][p]
+        if broken[p]:  # listed, not ranked
+            lines.append(f"| {p} | " + " | ".join("broken" for _ in budgets) + " |")
+            continue
         lines.append(
             f"| {p} | "
             + " | ".join(
@@ -565,15 +574,18 @@ def _table(
         "parentheses: on how many of the scenarios every seed succeeded).",
         "",
     ]
+    lines += [f"Broken, not ranked: {p}: {why}." for p, why in broken.items() if why]
+    if any(broken.values()):
+        lines.append("")
     for b in budgets:
         lines += [
             f"## Budget {b:g} s",
             "",
-            "| scenario | lower bound | " + " | ".join(planners) + " |",
+            "| scenario | lower bound | " + " | ".join(f"{p} (broken)" if broken[p] else p for p in planners) + " |",
             "|---|---|" + "---|" * len(planners),
         ]
         for s in scenarios:
-            meds = [get.get((p, s, b), {}).get("median_ratio") for p in planners]
+            meds = [None if broken[p] else get.get((p, s, b), {}).get("median_ratio") for p in planners]
             top = min((m for m in meds if m is not None), default=None)
             cols = []
             for p, m in zip(planners, meds, strict=True):
@@ -581,7 +593,7 @@ def _table(
                 if c is None:
                     cols.append("")
                     continue
-                txt = _fmt(m)
+                txt = _fmt(c.get("median_ratio"))
                 if m is not None and m == top:
                     txt = f"**{txt}**"
                 cols.append(f"{txt} ({c['successes']}/{c['seeds']})")
