@@ -28,12 +28,16 @@ SCENARIOS = ("smooth-1", "paper-3-obstacles", "hard-forest-40")
 
 
 def configs(specs: list[str]) -> list[tuple[str, dict]]:
-    """'planner:key=v1,v2' or 'planner' (defaults) -> [(planner, {key: value}), ...]."""
+    """'planner:key=v1,v2' (one run per value), 'planner:k1=v1&k2=v2' (one run with both) or 'planner'
+    (defaults) -> [(planner, {key: value}), ...]; values are JSON."""
     out = []
     for spec in specs:
         name, _, rest = spec.partition(":")
         if not rest:
             out.append((name, {}))
+            continue
+        if "&" in rest:
+            out.append((name, {k: json.loads(v) for k, _, v in (kv.partition("=") for kv in rest.split("&"))}))
             continue
         key, _, values = rest.partition("=")
         for v in values.split(","):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BROKEN", "PLANNERS", "convert_path", "path_to_controls"]
+__all__ = ["BROKEN", "PLANNERS", "TUNED", "convert_path", "path_to_controls"]
 
 # registered name -> (OMPL class in ompl.geometric, how it is run: "anytime" in slices, "improves" with
 # solve() returning at each better solution, "batch" with a sample count)
@@ -18,11 +18,19 @@ PLANNERS: dict[str, tuple[str, str]] = {
     "ompl-bfmt": ("BFMT", "batch"),
 }
 
+# per-planner defaults that differ from OmplParams' (the tuning sweep of docs/design/ompl-peers.md)
+TUNED: dict[str, dict[str, int | float]] = {
+    "ompl-rrtstar": {"range_m": 100.0},
+    "ompl-informedrrtstar": {"range_m": 100.0},
+    "ompl-sorrtstar": {"range_m": 50.0},
+    "ompl-fmt": {"fmt_samples": 50},
+}
+
 # peers that crash in most runs, with the measured rate (docs/design/ompl-peers.md): registered and runnable,
 # left out of the default benchmark and not ranked in its tables
 BROKEN: dict[str, str] = {
-    "ompl-aorrtc": "OMPL 2.0.1's AORRTC segfaults or hangs in AOXRRTConnect::solve: 49 of 51 anytime-campaign "
-    "runs crashed, the other 2 hung",
+    "ompl-aorrtc": "OMPL 2.0.1's AORRTC segfaults or hangs in AOXRRTConnect::solve: 61 of 63 measured runs "
+    "crashed (49 of 51 in the anytime campaign, 12 of 12 in the tuning sweep), the other 2 hung",
 }
 
 

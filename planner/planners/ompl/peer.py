@@ -4,14 +4,21 @@ with their numbers: docs/design/ompl-peers.md.
 
 Registered: ``ompl-rrtstar`` (RRT*), ``ompl-informedrrtstar`` (Informed RRT*), ``ompl-sorrtstar`` (SORRT*),
 ``ompl-bitstar`` (BIT*), ``ompl-aorrtc`` (AORRTC), ``ompl-fmt`` (FMT*) and ``ompl-bfmt`` (BFMT*), each with
-OMPL's default settings except where stated here. They are registered whether or not ``ompl`` is
+OMPL's default settings except where stated here and the tuned range, batch size or sample count
+(:data:`~planner.planners.ompl.convert.TUNED`), and each with a refined twin ``ompl-<planner>-refined``
+(:class:`OmplRefinedPeer`: OMPL's path simplified by OMPL's PathSimplifier in the child, converted, then
+refined like ``ce-rrt-refined``'s plan). A peer that crashes in most runs carries ``broken`` (its
+measured crash rate, :data:`~planner.planners.ompl.convert.BROKEN`): runnable, but left out of the
+default benchmark and not ranked. They are registered whether or not ``ompl`` is
 installed, so their names are always known; without it (or when it does not import) building one fails
 with one line saying so and how to install it (:func:`ompl_problem`). This module imports cleanly without
 ompl: ompl is imported by the child and the forkserver, and once by the parent when a peer is built, to
 report a broken install before any run.
 
 Problem: geometric planning on OMPL's ``DubinsStateSpace`` with turning radius v / u_max; validity =
-``World.is_free_xy`` (an edge checked every ``check_resolution_m``, in one vectorised call); the goal is the
+``World.is_free_xy``'s rule (an edge checked every ``check_resolution_m`` in one compiled call,
+:mod:`planner.planners.ompl.edges`, in the world grown by half that spacing with ``certify_edges``, which
+makes the whole continuous edge free); the goal is the
 goal disk shrunk to ``goal_shrink`` of its radius, any heading; the objective's ``motionCost`` integrates
 our running cost (alpha + C_map) dt along the Dubins edge. The wheel cannot take a Python cost-to-go, so
 the planners' heuristics come through ``motionCostHeuristic(a, b)``, the fast-marching bound
@@ -59,7 +66,7 @@ from planner.methods.budget import Budget, BudgetLess
 from planner.methods.refine import RefineFields
 from planner.model.result import PlanResult, result_from_controls
 from planner.planners.base import NON_NEGATIVE, Range, register
-from planner.planners.ompl.convert import BROKEN, PLANNERS
+from planner.planners.ompl.convert import BROKEN, PLANNERS, TUNED
 from planner.planners.ompl.worker import child_main
 from planner.planners.refined import RefinedPlanner
 
@@ -142,7 +149,7 @@ class OmplParams:
     heuristic_resolution_m: float = 0.2
     heuristic_margin: float = 0.02
     range_m: float = 0.0
-    batch_samples: int = 100
+    batch_samples: int = 50
     fmt_samples: int = 100
     simplify: bool = False
     simplify_s: float = 0.3
@@ -465,13 +472,32 @@ class OmplRefinedPeer(RefinedPlanner):
 # on some seeds and not others: its runs are not reliably reproducible
 _NOT_REPRODUCIBLE = ("ompl-aorrtc",)
 
+
+def _tuned(base: type, name: str) -> type:
+    """``base`` with the planner ``name``'s tuned defaults (:data:`~planner.planners.ompl.convert.TUNED`),
+    or ``base`` itself when it has none; a module attribute, so that its values pickle."""
+    over = TUNED.get(name)
+    if not over:
+        return base
+    cls = dataclasses.make_dataclass(
+        f"{base.__name__}_{name.replace('-', '_')}",
+        [(k, type(v), dataclasses.field(default=v)) for k, v in over.items()],
+        bases=(base,),
+        frozen=True,
+    )
+    cls.__module__ = __name__
+    cls.__doc__ = f"{base.__name__} with {name}'s tuned defaults {over} (docs/design/ompl-peers.md)."
+    globals()[cls.__name__] = cls
+    return cls
+
+
 for _name in OMPL_PLANNERS:  # known names with or without ompl (building one says what is missing)
     _attrs: dict[str, Any] = {"broken": BROKEN.get(_name)}
     if _name in _NOT_REPRODUCIBLE:
         _attrs["bit_for_bit"] = False
     _cls = type(f"Ompl_{_name.replace('-', '_')}", (OmplPeer,), _attrs)
     globals()[_cls.__name__] = _cls  # a module attribute, so that a planner pickles (a process pool sends it)
-    register(_name, OmplParams)(_cls)
+    register(_name, _tuned(OmplParams, _name))(_cls)
     _refined = type(f"{_cls.__name__}_refined", (OmplRefinedPeer,), {**_attrs, "inner_cls": _cls})
     globals()[_refined.__name__] = _refined
-    register(f"{_name}-refined", OmplRefinedParams)(_refined)
+    register(f"{_name}-refined", _tuned(OmplRefinedParams, _name))(_refined)

@@ -24,6 +24,11 @@ or ``Planner.getPlannerProgressProperties``): those bindings lack nanobind's ``s
 The test suite checks with the deterministic work clock that a run stopped at N agrees with a longer run
 up to N (same solutions, same costs), i.e. the solution at t does not depend on the total budget.
 
+Simplification (``simplify``, the refined peers): after the solve, the best path by our J (a copy of OMPL's
+path, kept as it is found) is simplified by OMPL's ``PathSimplifier`` with the same validator and
+objective, until the deadline (without a budget: to its end, reproducible as OMPL's RNG is seeded), and
+recorded like any other solution; the solve stops ``simplify_s`` early to leave it the time.
+
 FMT* and BFMT* are not anytime: a run takes a fixed number of samples. Budget policy: runs with
 ``fmt_samples`` x 2^k samples (k = 0, 1, ...), each a fresh planner (OMPL's "extended FMT*", which adds
 samples without bound until the goal is reached, is off), until the deadline; the best solution by our J
