@@ -409,11 +409,12 @@ def test_refined_peer_under_a_budget(name, small):
 
 
 @needs_ompl
-@pytest.mark.parametrize("name", WORKING_REFINED)
+@pytest.mark.parametrize("name", ["ompl-rrtstar-refined", "ompl-bitstar-refined"])
 def test_refined_peer_without_budget_finds_a_plan(name, small):
     """No budget: the work clock ends the solve at its first solution, the simplification runs to its end
     and the refinement to its iteration limits: a plan no worse than the best converted path (the
-    simplified one among them), itself no worse than the unsimplified one; reproducible per seed."""
+    simplified one among them), itself no worse than the unsimplified one; reproducible per seed. (Every
+    refined twin's run without a budget is in tests/test_planners.py's contract, bit for bit.)"""
     cap = 60.0
     r = make_planner(name, time_s=cap).plan(small, np.random.default_rng(5))
     assert r.success, r.stats

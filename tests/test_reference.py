@@ -200,7 +200,9 @@ def test_paper_bound_below_reference_and_planners(name):
     _check_plan(sc, ref)
     assert est.chosen <= ref.cost <= 1.01 * est.chosen
     for other in planner_names():
-        if other == "lattice-astar":
+        # the OMPL peers' refined twins refine as ce-rrt-refined does, which is checked here; their runs
+        # would add minutes to the suite
+        if other == "lattice-astar" or (other.startswith("ompl-") and other.endswith("-refined")):
             continue
         res = make_planner(other).plan(sc, np.random.default_rng(0), Budget(5.0))
         if res.success:  # the estimate is known to its change between the two grids (~7e-5 on paper-1, -2);

@@ -21,7 +21,7 @@ PLANNERS: dict[str, tuple[str, str]] = {
 # per-planner defaults that differ from OmplParams' (the tuning sweep of docs/design/ompl-peers.md)
 TUNED: dict[str, dict[str, int | float]] = {
     "ompl-rrtstar": {"range_m": 100.0},
-    "ompl-informedrrtstar": {"range_m": 100.0},
+    "ompl-informedrrtstar": {"range_m": 50.0},
     "ompl-sorrtstar": {"range_m": 50.0},
     "ompl-fmt": {"fmt_samples": 50},
 }

@@ -32,10 +32,10 @@ recorded like any other solution; the solve stops ``simplify_s`` early to leave 
 FMT* and BFMT* are not anytime: a run takes a fixed number of samples. Budget policy: runs with
 ``fmt_samples`` x 2^k samples (k = 0, 1, ...), each a fresh planner (OMPL's "extended FMT*", which adds
 samples without bound until the goal is reached, is off), until the deadline; the best solution by our J
-is kept, and a run still going at the deadline is stopped and lost. A run costs about a thousand Python
-callbacks per sample (k-nearest neighbourhoods, edge costs recomputed): 100 samples take 2-4 s on the
-built-in scenarios on this project's loaded 2-core machine, 400 samples 26 s. The schedule does not depend on
-the budget, so the solution at time t does not depend on it either.
+is kept, and a run still going at the deadline is stopped and lost. A run costs about a thousand
+callbacks per sample (k-nearest neighbourhoods, edge costs recomputed; what that takes:
+docs/design/ompl-peers.md). The schedule does not depend on the budget, so the solution at time t does
+not depend on it either.
 
 Clocks: wall time (``time.time()``, shared with the parent) under a budget; otherwise a work clock that
 counts callbacks (state and edge checks, edge costs, heuristics), which makes a run bit-for-bit
