@@ -773,6 +773,7 @@ def test_ompl_peers_are_known_names_and_say_what_is_missing(how, more, tmp_path)
     scenario = _scenario(tmp_path, "peer", planner={"name": "ompl-bitstar"})
     argvs = {
         "--planner": ["plan", "smooth-1", "--planner", "ompl-bitstar", "--runs", "1"],
+        "refined twin": ["plan", "smooth-1", "--planner", "ompl-bitstar-refined", "--runs", "1"],
         "planner.name": ["plan", scenario, "--runs", "1"],
         "bench paper": [*_SWEEP[:4], "--planners", "ompl-bitstar", "--out", str(tmp_path / "b")],
         "bench anytime": [

@@ -31,6 +31,10 @@ a line torn by a killed campaign is cut before the next append (:func:`planner.u
 the other files are replaced whole (:func:`planner.util.files.atomic_output`). A failed write (a full disk)
 raises its OSError, and the campaign resumes from the rows written.
 
+Broken planners: one marked broken (:func:`planner.planners.base.broken_reason`, e.g. a peer that crashes
+in most runs) is left out of :data:`DEFAULT_PLANNERS`; named with ``--planners`` it runs, and the table
+lists it as broken instead of ranking it (never the row's best).
+
 Route statistics: each row holds the route signature (which side of each obstacle,
 :func:`planner.model.routes.route_signature`) of the plan it reports; the summary counts, per planner
 and budget, how often a plan follows the best route known for its scenario (the route of the cheapest
