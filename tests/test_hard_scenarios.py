@@ -34,3 +34,13 @@ def test_every_hard_scenario_has_a_feasible_lattice_plan(name):
     assert result.success
     m = sc.objective.plan_metrics(start, result.controls)
     assert m.feasible and m.reached_goal and m.cost == pytest.approx(result.cost, rel=1e-9)
+
+
+def test_the_default_planner_leaves_a_pocket_by_the_lattice_first():
+    """The start faces away from the geodesic: the coarse lattice runs first and its plan is the first."""
+    sc = load_scenario("hard-pocket")
+    r = make_planner("geodesic-refined", lattice_passes="coarse", deep_iterations=0).plan(sc, np.random.default_rng(0))
+    assert r.success and r.feasible
+    assert r.stats["start_heading_gap_deg"] > 90.0
+    assert r.stats["phases"][0]["phase"] == "lattice coarse"
+    assert r.stats["anytime_labels"][0] == "lattice coarse"

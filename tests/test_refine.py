@@ -256,3 +256,49 @@ def test_refine_fields_mirror_refine_params():
     mirror = [(f"refine_{f.name}", f.type, f.default) for f in dataclasses.fields(RefineParams)]
     assert [(f.name, f.type, f.default) for f in dataclasses.fields(RefineFields)] == mirror
     assert RefineFields(refine_iterations=7).refinement() == RefineParams(iterations=7)
+
+
+def test_lbfgs_reports_every_accepted_iterate():
+    from planner.methods.lbfgs import lbfgs
+
+    seen: list[tuple[int, float]] = []
+
+    def fg(x):
+        return float(np.sum((x - 3.0) ** 2)), 2.0 * (x - 3.0)
+
+    x, f, it, _ = lbfgs(
+        fg,
+        np.zeros(4),
+        np.full(4, -np.inf),
+        np.full(4, np.inf),
+        50,
+        on_iteration=lambda x, k: seen.append((k, fg(x)[0])),
+    )
+    assert [k for k, _ in seen] == list(range(1, it + 1))
+    assert seen[-1][1] == f and all(b <= a for (_, a), (_, b) in zip(seen, seen[1:], strict=False))
+
+
+def test_checkpoints_offer_a_stages_progress_and_leave_its_iterates_alone(small):
+    """Checkpoints add candidates inside the stages; the stages' own iterates are those without them."""
+    plan = make_planner("lattice-astar", heading_bins=32, cell_size=0.3).plan(small, np.random.default_rng(0))
+    assert plan.success
+    start = np.array(small.start)
+    runs = {}
+    for every in (0, 5):
+        offered: list[float] = []
+        params = RefineParams(iterations=40, polish_iterations=30, checkpoint_iterations=every)
+        out = refine_controls(small, plan.controls, params=params, on_improve=lambda u, c, o=offered: o.append(c))
+        runs[every] = (out, offered)
+        for c in offered:
+            assert c < plan.cost
+        assert offered == sorted(offered, reverse=True) and len(set(offered)) == len(offered)
+        m = small.objective.plan_metrics(start, out.controls)
+        assert m.feasible and m.reached_goal and out.cost == pytest.approx(m.cost, rel=1e-12)
+    (plain, plain_offers), (checked, checked_offers) = runs[0], runs[5]
+    stages = [(s["block"], s["iterations"], s["scale"]) for s in plain.stats["refine_stages"]]
+    assert stages == [(s["block"], s["iterations"], s["scale"]) for s in checked.stats["refine_stages"]]
+    assert (
+        len(checked_offers) > len(plain_offers)
+        and checked.stats["refine_candidates"] > plain.stats["refine_candidates"]
+    )
+    assert checked.cost <= plain.cost

@@ -41,6 +41,7 @@ def lbfgs(
     first_step: float = 0.02,
     ftol: float = 2.2e-9,
     gtol: float = 1e-5,
+    on_iteration=None,
 ) -> tuple[np.ndarray, float, int, str]:
     """Minimise ``fg(x) -> (f, grad)`` from ``x0`` within the box [lower, upper] (inf for no bound).
 
@@ -49,8 +50,9 @@ def lbfgs(
     stored pair has s.y > 0). ``stop()`` is asked before every evaluation: when it says True the search
     ends with the last accepted iterate (one evaluation is the longest it waits). ``first_step``: the
     length (inf-norm) of the first step, in the units of x. Stops after ``max_iter`` iterations, when the
-    relative decrease falls below ``ftol`` or the projected gradient below ``gtol``. Returns (x, f,
-    iterations, status)."""
+    relative decrease falls below ``ftol`` or the projected gradient below ``gtol``. ``on_iteration(x,
+    it)``: called with each accepted iterate and the number of iterations done. Returns (x, f, iterations,
+    status)."""
     x = np.clip(np.asarray(x0, dtype=float), lower, upper)
     f, g = fg(x)
     pairs: list[tuple[np.ndarray, np.ndarray, float]] = []
@@ -100,6 +102,8 @@ def lbfgs(
         it += 1
         decrease = f - fn
         x, f, g = xn, fn, gn
+        if on_iteration is not None:
+            on_iteration(x, it)
         if decrease <= ftol * max(abs(f), abs(fn), 1.0):
             status = "converged"
             break

@@ -94,6 +94,8 @@ class RefineParams:
     goal_margin: m_goal, how far (m) inside the goal disk's edge the end is pulled.
     bound_weight: weight of the turn-rate bound's penalty ((cost x s) / (rad/s)^2), see below.
     bound_margin: the penalty starts at u_max - bound_margin (rad/s); the result is clipped to u_max.
+    checkpoint_iterations: every this many L-BFGS iterations of a stage its iterate is checked as a
+        candidate too (0: only at stage ends), so a long stage offers its progress while it runs.
     time_limit_s: an optional cap (s) on top of the budget; None: iteration-limited only.
     """
 
@@ -108,6 +110,7 @@ class RefineParams:
     goal_margin: float = 0.01
     bound_weight: float = 1e3
     bound_margin: float = 2e-3
+    checkpoint_iterations: int = 25
     time_limit_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -120,6 +123,8 @@ class RefineParams:
             raise ValueError(f"scale_bounds: expected 0 < lo <= 1 <= hi, got {self.scale_bounds}")
         if self.iterations < 0 or self.polish_iterations < 0:
             raise ValueError("iterations: expected >= 0")
+        if self.checkpoint_iterations < 0:
+            raise ValueError(f"checkpoint_iterations: expected >= 0, got {self.checkpoint_iterations}")
 
 
 @dataclass(frozen=True)
@@ -139,6 +144,7 @@ class RefineFields:
     refine_goal_margin: float = 0.01
     refine_bound_weight: float = 1e3
     refine_bound_margin: float = 2e-3
+    refine_checkpoint_iterations: int = 25
     refine_time_limit_s: float | None = None
 
     def refinement(self) -> RefineParams:
@@ -405,10 +411,14 @@ def _stage(
     bound_weight: float,
     bound: float,
     deadline,
+    checkpoint=None,
+    checkpoint_iterations: int = 0,
 ) -> tuple[np.ndarray, float, int, bool]:
     """One L-BFGS stage (:func:`lbfgs`) in the heading basis, on controls held constant over blocks of
     ``block`` periods (variables: the headings at block ends, linear in between), and on the scale if
-    ``free_scale``. Returns the controls, the scale, the iterations and whether ``deadline`` stopped it."""
+    ``free_scale``. ``checkpoint(u, scale)``: called with the iterate's controls and scale every
+    ``checkpoint_iterations`` iterations (when both are given). Returns the controls, the scale, the
+    iterations and whether ``deadline`` stopped it."""
     k = len(u)
     ts = fun.car.ts
     h0 = scale * ts
@@ -441,13 +451,23 @@ def _stage(
     upper = np.full(len(x0), np.inf)
     if free_scale:
         lower[-1], upper[-1] = scale_bounds[0] / sc_unit, scale_bounds[1] / sc_unit
-    x, _, nit, status = lbfgs(f, x0, lower, upper, int(iterations), deadline)
+    u_max = fun.car.max_turn_rate
+
+    def controls_of(x: np.ndarray) -> tuple[np.ndarray, float]:
+        th, ss = expand(np.asarray(x, dtype=float))
+        uu = np.diff(np.concatenate([[fun.theta0], th])) / (ss * ts)
+        return np.clip(uu, -u_max, u_max), float(ss)
+
+    def on_iteration(x: np.ndarray, it: int) -> None:
+        if it % checkpoint_iterations == 0 and it < iterations and np.all(np.isfinite(x)):
+            checkpoint(*controls_of(x))
+
+    every = on_iteration if checkpoint is not None and checkpoint_iterations > 0 else None
+    x, _, nit, status = lbfgs(f, x0, lower, upper, int(iterations), deadline, on_iteration=every)
     if not np.all(np.isfinite(x)):
         x = x0
-    th, ss = expand(np.asarray(x, dtype=float))
-    uu = np.diff(np.concatenate([[fun.theta0], th])) / (ss * ts)
-    u_max = fun.car.max_turn_rate
-    return np.clip(uu, -u_max, u_max), float(ss), int(nit), status == "stopped"
+    uu, ss = controls_of(x)
+    return uu, ss, int(nit), status == "stopped"
 
 
 class _Stopper:
@@ -539,10 +559,22 @@ def refine_controls(
             status = "budget expired"
             break
         b = min(int(block), len(u))
+        stats["refine_stages"].append({"block": b, "iterations": 0, "scale": scale, "cost": None})
         u, scale, nit, stopped = _stage(
-            fun, u, scale, b, True, p.scale_bounds, p.iterations, p.bound_weight, bound, deadline
+            fun,
+            u,
+            scale,
+            b,
+            True,
+            p.scale_bounds,
+            p.iterations,
+            p.bound_weight,
+            bound,
+            deadline,
+            lambda uc, sc, b=b: consider(resample_to_grid(uc, sc, ts), f"block {b} checkpoint"),
+            p.checkpoint_iterations,
         )
-        stats["refine_stages"].append({"block": b, "iterations": nit, "scale": scale, "cost": None})
+        stats["refine_stages"][-1].update(iterations=nit, scale=scale)
         if stopped:
             status = "budget expired"
         if partial or not stopped:
@@ -554,10 +586,22 @@ def refine_controls(
         grid_u = resample_to_grid(u, scale, ts)
         got = _cut_and_check(scenario, grid_u)
         start_u = got[0] if got is not None else best_u
+        stats["refine_stages"].append({"block": 1, "iterations": 0, "scale": 1.0, "cost": None})
         u_pol, _, nit, stopped = _stage(
-            fun, start_u, 1.0, 1, False, p.scale_bounds, p.polish_iterations, p.bound_weight, bound, deadline
+            fun,
+            start_u,
+            1.0,
+            1,
+            False,
+            p.scale_bounds,
+            p.polish_iterations,
+            p.bound_weight,
+            bound,
+            deadline,
+            lambda uc, sc: consider(uc, "grid polish checkpoint"),
+            p.checkpoint_iterations,
         )
-        stats["refine_stages"].append({"block": 1, "iterations": nit, "scale": 1.0, "cost": None})
+        stats["refine_stages"][-1]["iterations"] = nit
         if stopped:
             status = "budget expired"
         if partial or not stopped:

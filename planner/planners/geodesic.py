@@ -9,7 +9,9 @@ and each offering its plans to the incumbent (the cheapest feasible plan so far,
    by pure pursuit with each of ``lookaheads`` = 0.5, 1, 1.5, 2, 3 m; the cheapest feasible tracked plan is
    the first answer, a few percent above the lower bound in a fraction of a second. When none is feasible
    (the tracker cut a zone's corner) the field is marched again with the zones grown by each of
-   ``clearances`` = 0.3, 0.6, 1.0 m in turn.
+   ``clearances`` = 0.3, 0.6, 1.0 m in turn. When the start faces away from the geodesic (its heading more
+   than ``away_angle_deg`` = 90 degrees from the geodesic's first 2 m), the coarse lattice pass of 4. runs
+   before it: no tracker turns round in a tight start (a pocket), a heading-aware search does.
 2. **Refinement** of the incumbent (:func:`planner.methods.refine.refine_controls` with the ``refine_`` parameters,
    the same defaults as every refined planner), to within about 1 % of the bound.
 3. **Deep refinement**: the refinement once more from its own result, with ``deep_blocks`` = (2, 1) and
@@ -33,6 +35,7 @@ gaps, and why this is the default planner: docs/design/default-planner.md.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -41,15 +44,31 @@ import numpy as np
 from planner.methods.anytime import AnytimeBudget, Incumbent
 from planner.methods.budget import Budget
 from planner.methods.fields import cost_to_go
-from planner.methods.geodesic import geodesic_plans
+from planner.methods.geodesic import descend, geodesic_plans
 from planner.methods.refine import RefineFields, RefineParams, refine_controls
 from planner.model import kernel
 from planner.model.result import PlanResult, result_from_controls
-from planner.planners.base import NON_NEGATIVE, register
+from planner.planners.base import NON_NEGATIVE, Range, register
 from planner.planners.lattice import LatticeAStar, LatticeParams
 from planner.planners.refined import RefinedLatticeParams
 
-__all__ = ["GeodesicRefined", "GeodesicRefinedParams"]
+__all__ = ["AWAY_LOOK_M", "GeodesicRefined", "GeodesicRefinedParams", "start_heading_gap"]
+
+AWAY_LOOK_M = 2.0  # m: the geodesic's first direction is that of its point this far from the start
+
+
+def start_heading_gap(field, start) -> float:
+    """The angle (rad, in [0, pi]) between the start heading and the direction from the start to the
+    geodesic's point ``AWAY_LOOK_M`` along it (its last point when shorter); 0 when there is no geodesic."""
+    path = descend(field, (float(start[0]), float(start[1])))
+    if len(path) < 2:
+        return 0.0
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    dx, dy = path[min(int(np.searchsorted(arc, AWAY_LOOK_M)), len(path) - 1)] - path[0]
+    if dx == 0.0 and dy == 0.0:
+        return 0.0
+    gap = math.atan2(dy, dx) - float(start[2])
+    return abs(math.atan2(math.sin(gap), math.cos(gap)))
 
 
 @dataclass(frozen=True)
@@ -59,6 +78,8 @@ class GeodesicParams:
     clearances (m): zone growths tried in turn when no tracked plan is feasible (0 first, always);
     deep_iterations: L-BFGS iterations per stage of the deep refinement (0: none); deep_blocks: its stages;
     lattice_passes: "coarse", "fine", both (in that order, "coarse,fine") or "none";
+    away_angle_deg (degrees): when the start heading is further than this from the geodesic's first
+    ``AWAY_LOOK_M`` (the start faces away from the route), the coarse lattice pass runs first;
     reserve_s (s): kept at the end of the budget for returning the plan."""
 
     field_resolution: float = 0.2
@@ -67,12 +88,14 @@ class GeodesicParams:
     deep_iterations: int = 300
     deep_blocks: tuple[int, ...] = (2, 1)
     lattice_passes: str = "coarse,fine"
+    away_angle_deg: float = 90.0
     reserve_s: float = 0.05
 
     RANGES: ClassVar[dict] = {
         "deep_iterations": NON_NEGATIVE,
         "clearances": NON_NEGATIVE,
         "reserve_s": NON_NEGATIVE,
+        "away_angle_deg": Range(0.0, 180.0),
         "lattice_passes": ("coarse,fine", "coarse", "fine", "none"),
     }
 
@@ -125,13 +148,32 @@ class GeodesicRefined:
                 obj.plan_metrics(start, inc.controls)  # what returning it costs: keep twice that in reserve
                 clock.reserve(2.0 * (budget.elapsed() - t))
 
-        # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone)
-        field, field_s, refined = None, 0.0, False
+        passes = [] if p.lattice_passes == "none" else p.lattice_passes.split(",")
+
+        def lattice_pass(which: str) -> None:
+            """One lattice pass; its plan, when feasible, offered, refined and deep refined."""
+            ts = budget.elapsed()
+            controls = self._lattice(scenario, which, field, field_s, clock)
+            phase(f"lattice {which}", ts)
+            if controls is not None and not clock.expired():
+                m = obj.plan_metrics(start, controls)
+                if m.feasible and m.reached_goal:  # refined on its own: it may be on another route
+                    offer(controls, m.cost, f"lattice {which}")
+                    self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase)
+
+        # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone); when the
+        # start faces away from it, no tracker can follow it out of a tight start: the coarse lattice first
+        field, field_s, refined, geodesic_u = None, 0.0, False, None
         if not clock.expired():  # a budget already over: nothing is started
             ts = budget.elapsed()
             field = cost_to_go(scenario, p.field_resolution)
             field_s = budget.elapsed() - ts
             stats["field_time_s"] = field_s
+            gap = start_heading_gap(field, start)
+            stats["start_heading_gap_deg"] = math.degrees(gap)
+            if "coarse" in passes and gap > math.radians(p.away_angle_deg):
+                passes.remove("coarse")
+                lattice_pass("coarse")
             for clearance in (0.0, *p.clearances):
                 f = field
                 if clearance:
@@ -149,40 +191,38 @@ class GeodesicRefined:
                         f"geodesic (clearance {clearance:g} m, look-ahead {best.lookahead:g} m)",
                     )
                     stats["geodesic"] = {"clearance": clearance, "lookahead": best.lookahead, "repaired": False}
+                    geodesic_u = best.controls
                     phase("geodesic", ts)
                     break
                 if cands and not clock.expired(ahead_s=budget.elapsed() - tg):
                     # every tracked plan cut a corner: the refinement's penalties push the shortest look-ahead's out
                     worst = min(cands, key=lambda c: c.lookahead)
-                    before = inc.cost
+                    repaired: list[np.ndarray] = []  # its candidates, cheaper and cheaper
+
+                    def keep(u: np.ndarray, cost: float, label: str, repaired=repaired) -> None:
+                        repaired.append(u)
+                        offer(u, cost, label)
+
                     self._refine(
-                        scenario, worst.controls, offer, clock, self.refine_params(), "geodesic repaired", repair=True
+                        scenario, worst.controls, keep, clock, self.refine_params(), "geodesic repaired", repair=True
                     )
-                    if inc.cost < before:
+                    if repaired:
                         stats["geodesic"] = {"clearance": clearance, "lookahead": worst.lookahead, "repaired": True}
-                        refined = True
+                        refined, geodesic_u = True, repaired[-1]
                         phase("geodesic repaired", ts)
                         break
                 if clock.expired():
                     break
 
-        # 2. and 3. refinement (unless the repair was it), then deep refinement
-        if inc.controls is not None:
-            self._improve(scenario, inc.controls, offer, clock, "", refined, phase)
+        # 2. and 3. the geodesic plan's refinement (unless the repair was it), then deep refinement
+        if geodesic_u is not None and not clock.expired():
+            self._improve(scenario, geodesic_u, offer, clock, "", refined, phase)
 
-        # 4. lattice passes, each plan refined and deep refined
-        passes = [] if p.lattice_passes == "none" else p.lattice_passes.split(",")
+        # 4. lattice passes (those not run yet), each plan refined and deep refined
         for which in passes:
             if field is None or clock.expired():
                 break
-            ts = budget.elapsed()
-            controls = self._lattice(scenario, which, field, field_s, clock)
-            phase(f"lattice {which}", ts)
-            if controls is not None and not clock.expired():
-                m = obj.plan_metrics(start, controls)
-                if m.feasible and m.reached_goal:  # refined on its own: it may be on another route
-                    offer(controls, m.cost, f"lattice {which}")
-                    self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase)
+            lattice_pass(which)
 
         stats.update(
             anytime=[list(c) for c in inc.curve],
