@@ -12,6 +12,9 @@ as a use). :func:`cache_entries` and :func:`clear_cache` list and empty it.
 An entry that does not load (cut short by a full disk or a copy, overwritten, from a foreign program) is
 damaged, not an error of the command: :func:`load_cached` warns once (:class:`CacheWarning`), removes it
 and returns None so that the map is rebuilt and cached again; ``cache list`` shows it as damaged.
+
+A tiled map (:mod:`planner.maps.tiled`) is one entry too: a folder ``tiles-<key>-<tile size>`` of files
+written as its tiles are first touched, listed, capped, evicted and cleared as a whole.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ __all__ = [
     "cache_key",
     "cache_policy",
     "clear_cache",
+    "clear_entry",
     "load_cached",
     "load_entry",
     "save_entry",
@@ -52,6 +56,7 @@ CACHE_FORMAT = 2  # bump when the map-building code changes what it produces
 CACHE_MAX_ENTRY_MB = 256.0  # default per-entry cap: a larger map is rebuilt each time instead of cached
 CACHE_MAX_MB = 2048.0  # default total cap, kept by removing the least recently used entries
 _ENTRY_GLOB = "costmap-*.npz"
+_TILED_GLOB = "tiles-*"  # a tiled map's folder (planner.maps.tiled): its model, pyramid levels and tiles
 
 
 class CacheConfigError(ValueError):
@@ -136,16 +141,35 @@ def cache_policy() -> tuple[float, float]:
 
 def cache_entries() -> list[dict[str, Any]]:
     """The cached maps, most recently used first: path, size (bytes), last use (mtime, s since the epoch) and
-    the map's description (source, resolution, workspace) when the entry records it."""
+    the map's description (source, resolution, workspace) when the entry records it. A tiled map's folder is
+    one entry (its size the sum of its files')."""
     folder = cache_dir()
     rows = []
-    for path in folder.glob(_ENTRY_GLOB) if folder is not None and folder.is_dir() else []:
+    present = folder is not None and folder.is_dir()
+    for path in folder.glob(_ENTRY_GLOB) if present else []:
         try:
             st = path.stat()
         except OSError:
             continue
         rows.append(
             {"path": str(path), "size_bytes": st.st_size, "last_used": st.st_mtime, "describes": _describe_entry(path)}
+        )
+    for path in folder.glob(_TILED_GLOB) if present else []:
+        try:
+            if not path.is_dir():
+                continue
+            size = sum(e.stat().st_size for e in os.scandir(path) if e.is_file())
+            used = path.stat().st_mtime
+        except OSError:
+            continue
+        model = path / "model.npz"
+        rows.append(
+            {
+                "path": str(path),
+                "size_bytes": size,
+                "last_used": used,
+                "describes": _describe_entry(model) if model.exists() else None,
+            }
         )
     rows.sort(key=lambda r: r["last_used"], reverse=True)
     return rows
@@ -175,6 +199,43 @@ def clear_cache() -> tuple[int, int]:
         except OSError:
             continue
         n, freed = n + 1, freed + size
+    for path in folder.glob(_TILED_GLOB) if present else []:
+        files, size = _remove_folder(path)
+        n, freed = n + files, freed + size
+    return n, freed
+
+
+def clear_entry(path: Path) -> tuple[int, int]:
+    """Remove one cache entry, a map's ``.npz`` or a tiled map's folder; returns (files removed, bytes freed)."""
+    path = Path(path)
+    if path.is_dir():
+        return _remove_folder(path)
+    try:
+        size = path.stat().st_size
+        path.unlink()
+    except OSError:
+        return 0, 0
+    return 1, size
+
+
+def _remove_folder(path: Path) -> tuple[int, int]:
+    """Remove a tiled map's folder and its files; (files removed, bytes freed)."""
+    n = freed = 0
+    try:
+        entries = [e for e in os.scandir(path) if e.is_file()] if path.is_dir() else []
+    except OSError:
+        return 0, 0
+    for e in entries:
+        try:
+            size = e.stat().st_size
+            os.unlink(e.path)
+        except OSError:
+            continue
+        n, freed = n + 1, freed + size
+    try:
+        path.rmdir()
+    except OSError:
+        pass
     return n, freed
 
 
@@ -187,10 +248,14 @@ def _evict(max_total: float, keep: Path | None = None) -> None:
             break
         if keep is not None and r["path"] == str(keep):
             continue
-        try:
-            Path(r["path"]).unlink()
-        except OSError:
-            continue
+        path = Path(r["path"])
+        if path.is_dir():
+            _remove_folder(path)
+        else:
+            try:
+                path.unlink()
+            except OSError:
+                continue
         total -= r["size_bytes"]
 
 

@@ -15,10 +15,61 @@ import numpy as np
 
 from planner.maps.gp import GaussianProcess, LatticeGaussianProcess, RiskAdjustedModel, as_points
 
-__all__ = ["CostMap"]
+__all__ = ["BilinearMap", "CostMap"]
 
 
-class CostMap:
+class BilinearMap:
+    """Bilinear interpolation on a node grid, shared by :class:`CostMap` and the tiled map
+    (:class:`~planner.maps.tiled.TiledCostMap`): a subclass sets ``extent``, ``nx``, ``ny``, ``hx``, ``hy`` (node
+    counts and spacings in m) and supplies the four nodes of cells (:meth:`_corners`), so that both compute
+    the same numbers from the same nodes."""
+
+    extent: tuple[float, ...]
+    nx: int
+    ny: int
+    hx: float
+    hy: float
+
+    def _corners(self, ix: np.ndarray, iy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(g00, g01, g10, g11): the nodes (iy, ix), (iy, ix + 1), (iy + 1, ix), (iy + 1, ix + 1) of each cell."""
+        raise NotImplementedError
+
+    def _cells(self, x: np.ndarray, y: np.ndarray):
+        fx = (np.clip(x, self.extent[0], self.extent[1]) - self.extent[0]) / self.hx
+        fy = (np.clip(y, self.extent[2], self.extent[3]) - self.extent[2]) / self.hy
+        ix = np.minimum(fx.astype(np.intp), self.nx - 2)
+        iy = np.minimum(fy.astype(np.intp), self.ny - 2)
+        return ix, iy, fx - ix, fy - iy
+
+    def values_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation at coordinate arrays x, y of any (equal) shape; the hot path."""
+        ix, iy, tx, ty = self._cells(x, y)
+        g00, g01, g10, g11 = self._corners(ix, iy)
+        bottom = g00 + tx * (g01 - g00)
+        top = g10 + tx * (g11 - g10)
+        return bottom + ty * (top - bottom)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, dtype=float)
+        if p.shape[-1] != 2:
+            raise ValueError(f"points: expected shape (..., 2) of (x, y) in m, got {p.shape}")
+        return self.values_xy(p[..., 0], p[..., 1])
+
+    def gradient(self, points: np.ndarray) -> np.ndarray:
+        """Gradient (dC/dx, dC/dy) of the bilinear surface (per m), shape (..., 2)."""
+        p = np.asarray(points, dtype=float)
+        ix, iy, tx, ty = self._cells(p[..., 0], p[..., 1])
+        g00, g01, g10, g11 = self._corners(ix, iy)
+        dx = ((1 - ty) * (g01 - g00) + ty * (g11 - g10)) / self.hx
+        dy = ((1 - tx) * (g10 - g00) + tx * (g11 - g01)) / self.hy
+        return np.stack([dx, dy], axis=-1)
+
+    def mean(self, points: np.ndarray) -> np.ndarray:
+        """Alias of calling the map, so that a map can serve as another map's model."""
+        return self(points)
+
+
+class CostMap(BilinearMap):
     """A continuous cost map C_map: (N, 2) points in m -> (N,) cost values.
 
     ``grid[iy, ix]`` holds the map at the nodes x = xmin + ix h_x, y = ymin + iy h_y (nodes on both
@@ -64,44 +115,10 @@ class CostMap:
         """(min, max) of the grid, computed once (a full pass over it)."""
         return float(self.grid.min()), float(self.grid.max())
 
-    def _cells(self, x: np.ndarray, y: np.ndarray):
-        fx = (np.clip(x, self.extent[0], self.extent[1]) - self.extent[0]) / self.hx
-        fy = (np.clip(y, self.extent[2], self.extent[3]) - self.extent[2]) / self.hy
-        ix = np.minimum(fx.astype(np.intp), self.nx - 2)
-        iy = np.minimum(fy.astype(np.intp), self.ny - 2)
-        return ix, iy, fx - ix, fy - iy
-
-    def values_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation at coordinate arrays x, y of any (equal) shape; the hot path."""
-        ix, iy, tx, ty = self._cells(x, y)
+    def _corners(self, ix: np.ndarray, iy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         k = iy * self.nx + ix
         g = self._flat
-        g00, g01 = g[k], g[k + 1]
-        g10, g11 = g[k + self.nx], g[k + self.nx + 1]
-        bottom = g00 + tx * (g01 - g00)
-        top = g10 + tx * (g11 - g10)
-        return bottom + ty * (top - bottom)
-
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        p = np.asarray(points, dtype=float)
-        if p.shape[-1] != 2:
-            raise ValueError(f"points: expected shape (..., 2) of (x, y) in m, got {p.shape}")
-        return self.values_xy(p[..., 0], p[..., 1])
-
-    def gradient(self, points: np.ndarray) -> np.ndarray:
-        """Gradient (dC/dx, dC/dy) of the bilinear surface (per m), shape (..., 2)."""
-        p = np.asarray(points, dtype=float)
-        ix, iy, tx, ty = self._cells(p[..., 0], p[..., 1])
-        k = iy * self.nx + ix
-        g = self._flat
-        g00, g01, g10, g11 = g[k], g[k + 1], g[k + self.nx], g[k + self.nx + 1]
-        dx = ((1 - ty) * (g01 - g00) + ty * (g11 - g10)) / self.hx
-        dy = ((1 - tx) * (g10 - g00) + tx * (g11 - g01)) / self.hy
-        return np.stack([dx, dy], axis=-1)
-
-    def mean(self, points: np.ndarray) -> np.ndarray:
-        """Alias of calling the map, so a raw raster map can serve as another map's model."""
-        return self(points)
+        return g[k], g[k + 1], g[k + self.nx], g[k + self.nx + 1]
 
     def exact(self, points: np.ndarray) -> np.ndarray:
         """The map's defining model at arbitrary points (GP posterior mean, normalised like the grid)."""

@@ -1,5 +1,6 @@
 """Size estimates of building a cost map: its node grid, the GP it is solved from (lattice axes, scattered
-sites, measurement rows, raster nodes), read from the numbers and the data files' headers alone."""
+sites, measurement rows, raster nodes), read from the numbers and the data files' headers alone; and of a
+tiled map (:mod:`planner.maps.tiled`): its pyramid, the tiles it holds in memory and its cache entry."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 
 from planner.util.sizes import SizeEstimate, axis_nodes, side_text
 
-__all__ = ["costmap_estimates", "data_shape"]
+__all__ = ["costmap_estimates", "data_shape", "tiled_estimates"]
 
 
 def costmap_estimates(
@@ -86,6 +87,56 @@ def costmap_estimates(
                 )
             )
     return out
+
+
+def tiled_estimates(workspace: tuple[float, float, float, float], resolution: float, tiles: Any) -> list[SizeEstimate]:
+    """Sizes of a tiled map at ``resolution`` (m) over ``workspace`` with ``tiles`` (a validated
+    :class:`~planner.maps.tiled.TileSpec`), equal to what it allocates: the pyramid's nodes (all levels, in
+    memory), the bytes of the largest set of whole tiles its memory cap admits, and the bytes of its cache
+    entry's tile and level files once every tile has been touched (the cache's per-entry cap may keep it
+    smaller)."""
+    from planner.maps.tiled import level_shape, tile_file_bytes
+
+    tiles = tiles.validated()
+    xmin, xmax, ymin, ymax = workspace
+    nx, ny = axis_nodes(xmin, xmax, resolution), axis_nodes(ymin, ymax, resolution)
+    levels = tiles.pyramid(nx, ny)
+    level_shapes = [level_shape(nx, ny, k) for k in levels]
+    pyramid = sum(a * b for a, b in level_shapes)
+    t = tiles.tile_size
+    rows = [min(t, ny - r) for r in range(0, ny, t)]
+    cols = [min(t, nx - c) for c in range(0, nx, t)]
+    tile_bytes = sorted((8 * h * w for h in rows for w in cols), reverse=True)
+    held = 0
+    for b in tile_bytes:  # the largest tiles first: what the cap holds at most at once
+        if held + b <= tiles.memory_mb * 1e6:
+            held += b
+    disk = sum(tile_file_bytes((h, w)) for h in rows for w in cols) + sum(map(tile_file_bytes, level_shapes))
+    names = ", ".join(f"{resolution * (1 << k):g}" for k in levels)
+    return [
+        SizeEstimate(
+            "grid_nodes",
+            "tiles.levels",
+            f"the pyramid of the tiled {side_text(workspace)} map (levels at {names} m) has {{n}} nodes",
+            pyramid,
+            8.0 * pyramid,
+        ),
+        SizeEstimate(
+            "tile_memory_bytes",
+            "tiles.memory_mb",
+            f"{tiles.memory_mb:g} MB of tiles of {t} x {t} nodes holds {{n}} bytes in memory",
+            held,
+            held,
+        ),
+        SizeEstimate(
+            "tile_disk_bytes",
+            "tiles.tile_size",
+            f"every tile of {t} x {t} nodes of the {side_text(workspace)} map at {resolution:g} m and its pyramid "
+            "take {n} bytes on disk",
+            disk,
+            disk,
+        ),
+    ]
 
 
 def data_shape(spec: Any) -> tuple[int, ...] | None:

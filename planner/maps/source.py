@@ -47,7 +47,7 @@ from planner.maps.spec import CostMapSpec, MapSourceError
 from planner.util.interruptible import call_interruptibly
 from planner.util.sizes import is_long
 
-__all__ = ["build_costmap"]
+__all__ = ["build_costmap", "build_model", "normalisation"]
 
 
 def build_costmap(spec: CostMapSpec, workspace: tuple[float, float, float, float], use_cache: bool = True) -> CostMap:
@@ -82,8 +82,10 @@ def _node_grid(workspace: tuple[float, float, float, float], resolution: float):
     return np.linspace(xmin, xmax, nx), np.linspace(ymin, ymax, ny)
 
 
-def _build(spec: CostMapSpec, workspace: tuple[float, float, float, float]) -> CostMap:
-    xs, ys = _node_grid(workspace, spec.resolution)
+def build_model(spec: CostMapSpec, workspace: tuple[float, float, float, float]):
+    """The model whose posterior mean (``.mean(points)``, ``.mean_on_grid(xs, ys)``) the map of ``spec`` samples:
+    a GP (risk-adjusted when ``risk_kappa`` > 0), or the raw raster as a bilinear CostMap (``interpolation =
+    "bilinear"``)."""
     if spec.source == "gp-prior":
         model = _prior_model(spec, workspace)
     elif spec.source == "measurements":
@@ -96,34 +98,46 @@ def _build(spec: CostMapSpec, workspace: tuple[float, float, float, float]) -> C
                     "costmap.risk_kappa",
                     'needs a GP posterior; a raster used as-is (interpolation = "bilinear") has none',
                 )
-            raw = CostMap(raster, extent)
-            return _normalised(raw.values_xy(*np.meshgrid(xs, ys)), workspace, raw, spec.normalize)
+            return CostMap(raster, extent)
         model = _raster_model(spec, raster, extent)
     else:
         raise MapSourceError("costmap.source", f"unknown source {spec.source!r}")
     if spec.risk_kappa:
         model = RiskAdjustedModel(model, spec.risk_kappa)
+    return model
+
+
+def _build(spec: CostMapSpec, workspace: tuple[float, float, float, float]) -> CostMap:
+    xs, ys = _node_grid(workspace, spec.resolution)
+    model = build_model(spec, workspace)
+    if isinstance(model, CostMap):  # a raster used as-is
+        return _normalised(model.values_xy(*np.meshgrid(xs, ys)), workspace, model, spec.normalize)
     return _normalised(model.mean_on_grid(xs, ys), workspace, model, spec.normalize)
 
 
 def _normalised(grid: np.ndarray, workspace, model, normalize: bool) -> CostMap:
-    offset, scale = 0.0, 1.0
+    offset, scale = normalisation(float(grid.min()), float(grid.max()), normalize)
+    return CostMap(scale * grid + offset, workspace, model, offset, scale)
+
+
+def normalisation(lo: float, hi: float, normalize: bool) -> tuple[float, float]:
+    """(offset, scale) of the map's affine normalisation ``scale * raw + offset`` for raw values in [lo, hi]: onto
+    [0, 1] with ``normalize``, else the identity; a constant map to normalise, or negative costs kept as they
+    are, is a MapSourceError (key ``costmap.normalize``)."""
     if normalize:
-        lo, hi = float(grid.min()), float(grid.max())
         if hi - lo <= 1e-12:
             raise MapSourceError(
                 "costmap.normalize",
                 "the map is constant over the workspace; normalisation to [0, 1] is undefined (set normalize = false)",
             )
         scale = 1.0 / (hi - lo)
-        offset = -lo * scale
-    elif grid.min() < 0:
+        return -lo * scale, scale
+    if lo < 0:
         raise MapSourceError(
             "costmap.normalize",
-            f"the map takes negative values (min {grid.min():.4g}); "
-            "costs must be >= 0, so normalise it or shift the data",
+            f"the map takes negative values (min {lo:.4g}); costs must be >= 0, so normalise it or shift the data",
         )
-    return CostMap(scale * grid + offset, workspace, model, offset, scale)
+    return 0.0, 1.0
 
 
 def _prior_model(spec: CostMapSpec, workspace) -> GaussianProcess | LatticeGaussianProcess:

@@ -45,6 +45,8 @@ DEFAULT_LIMITS: dict[str, float] = {
     "obstacles": 1e3,  # obstacles: every exact distance query loops over them
     "plan_bytes": 5e7,  # bytes of a plan file: its JSON is parsed in memory (up to ~20 bytes of objects a byte)
     "heading_states": 4e8,  # (x, y, theta) states of the heading-aware reference's finest value grid (3.2 GB)
+    "tile_memory_bytes": 4e9,  # bytes of a tiled cost map's tiles held in memory (its memory cap)
+    "tile_disk_bytes": 2e10,  # bytes of a tiled cost map's tiles and pyramid on disk once every tile is touched
 }
 LIMIT_DOCS: dict[str, str] = {
     "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance grid",
@@ -60,6 +62,8 @@ LIMIT_DOCS: dict[str, str] = {
     "obstacles": "obstacles of a scenario (each distance query and the distance grid loop over them)",
     "plan_bytes": "bytes of a plan file (sim --plan, validate --plan), checked before it is read",
     "heading_states": "(x, y, theta) states of the heading-aware reference's finest value grid",
+    "tile_memory_bytes": "bytes of a tiled cost map's tiles held in memory (tiles.memory_mb)",
+    "tile_disk_bytes": "bytes of a tiled cost map's cache entry (tiles and pyramid) once every tile is touched",
 }
 
 DISTANCE_GRID_M = 0.1  # planner.model.world's signed-distance grid spacing (m)
@@ -143,6 +147,8 @@ LONG_PHASE: dict[str, float] = {
     "batch_nodes": math.inf,
     "plan_bytes": math.inf,
     "heading_states": 1e6,
+    "tile_memory_bytes": math.inf,
+    "tile_disk_bytes": math.inf,
 }
 
 
