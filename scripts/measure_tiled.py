@@ -85,12 +85,17 @@ def main(argv: list[str] | None = None) -> int:
     from planner.maps.sizes import tiled_estimates
     from planner.maps.spec import CostMapSpec, MapSourceError
     from planner.maps.tiled import TiledCostMap, TileSpec, TileStore, build_tiled_costmap
+    from planner.util.sizes import SizeLimitError, check
 
     workspace = (0.0, args.side, 0.0, args.side)
     try:
         tiles = TileSpec(args.tile_size, args.memory_mb, tuple(args.levels) if args.levels else None).validated()
         estimates = tiled_estimates(workspace, args.resolution, tiles)
+        check(estimates, None, PROG)
         policy = cache.cache_policy()
+    except SizeLimitError as exc:
+        print(f"{PROG}: error: {str(exc).removeprefix(PROG + ': ')}", file=sys.stderr)
+        return 2
     except (MapSourceError, cache.CacheConfigError) as exc:
         flag = FLAGS.get(getattr(exc, "key", ""), "")
         print(f"{PROG}: error: {flag + ': ' if flag else ''}{exc}", file=sys.stderr)
@@ -130,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     t_reopen = time.perf_counter() - t1
     t_warm = _walk(warm, path)
     np.testing.assert_array_equal(warm(path), cmap(path))
+    warm_loaded, warm_evaluated = warm.loaded, warm.evaluated
     t1 = time.perf_counter()
     corridor = warm.window((0.4 * args.side, 0.6 * args.side, 0.4 * args.side, 0.6 * args.side))
     t_window = time.perf_counter() - t1
@@ -151,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
         "hot_s": t_hot,
         "reopen_s": t_reopen,
         "warm_s": t_warm,
-        "warm_tiles_loaded": warm.loaded,
-        "warm_tiles_evaluated": warm.evaluated,
+        "warm_tiles_loaded": warm_loaded,
+        "warm_tiles_evaluated": warm_evaluated,
         "peak_tile_memory_bytes": cmap.peak_memory_bytes,
         "disk_bytes": cmap.store.bytes if cmap.store is not None else 0,
         "corridor_window_nodes": corridor.grid.size,

@@ -276,3 +276,16 @@ def test_measure_script_bad_tile_size_is_one_line_exit_2():
     )
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr.strip() == "measure_tiled: error: --tile-size: expected a whole number of nodes >= 1, got 0"
+
+
+def test_build_checks_sizes_first(tmp_path, monkeypatch):
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "cache"))
+    spec = CostMapSpec(source="gp-prior", sigma_f2=1.0, length_scale2=5.0, noise_var=1e-4, seed=1, resolution=0.1)
+    with pytest.raises(size_limits.SizeLimitError) as err:
+        build_tiled_costmap(spec, (0.0, 20.0, 0.0, 12.0), TileSpec(tile_size=64), limits={"tile_disk_bytes": 1e5})
+    message = str(err.value)
+    assert message.startswith("tiled cost map: tiles.tile_size: every tile of 64 x 64 nodes of the 20 x 12 m map")
+    assert "limits.tile_disk_bytes = 100,000" in message and "\n" not in message
+    assert not (tmp_path / "cache").exists()  # refused before anything was built or written
+    with pytest.raises(size_limits.SizeLimitError, match=r"costmap\.site_spacing"):  # the GP's own estimates
+        build_tiled_costmap(spec, (0.0, 20.0, 0.0, 12.0), TileSpec(tile_size=64), limits={"gp_lattice_axis": 10})

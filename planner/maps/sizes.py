@@ -95,7 +95,7 @@ def tiled_estimates(workspace: tuple[float, float, float, float], resolution: fl
     memory), the bytes of the largest set of whole tiles its memory cap admits, and the bytes of its cache
     entry's tile and level files once every tile has been touched (the cache's per-entry cap may keep it
     smaller)."""
-    from planner.maps.tiled import level_shape, tile_file_bytes
+    from planner.maps.tiled import level_shape, tile_file_bytes  # the tiled map checks its sizes with this
 
     tiles = tiles.validated()
     xmin, xmax, ymin, ymax = workspace

@@ -29,6 +29,7 @@ import os
 import warnings
 import zlib
 from collections import OrderedDict
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -39,8 +40,10 @@ import numpy as np
 from planner.maps import cache
 from planner.maps.cache import CacheWarning
 from planner.maps.costmap import BilinearMap, CostMap
+from planner.maps.sizes import costmap_estimates, data_shape, tiled_estimates
 from planner.maps.source import build_model, normalisation
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.util import sizes as size_limits
 from planner.util.files import atomic_output
 from planner.util.sizes import axis_nodes
 
@@ -472,15 +475,24 @@ def build_tiled_costmap(
     workspace: tuple[float, float, float, float],
     tiles: TileSpec | None = None,
     use_cache: bool = True,
+    limits: Mapping[str, float] | None = None,
+    source: str = "tiled cost map",
 ) -> TiledCostMap:
     """The tiled cost map of ``spec`` over ``workspace``: its model is built (or loaded from the cache entry
     ``tiles-<key>-<tile size>``) and its pyramid built or loaded at once; tiles come on first touch.
+
+    First its sizes (:func:`~planner.maps.sizes.tiled_estimates`, and the GP's of
+    :func:`~planner.maps.sizes.costmap_estimates` but not the full node grid, which is never allocated) are
+    checked against ``limits`` (a scenario's ``[limits]`` table over the defaults): a
+    :class:`~planner.util.sizes.SizeLimitError` whose one line starts with ``source``.
 
     With ``spec.normalize`` the affine normalisation maps the finest pyramid level's range to [0, 1] (the full
     grid is not evaluated for it), so full-resolution nodes may lie slightly outside [0, 1]; a field taking
     negative values without normalisation is refused, as for :func:`~planner.maps.source.build_costmap`.
     """
     tiles = (tiles or TileSpec()).validated()
+    model_estimates = costmap_estimates(spec, workspace, data_shape(spec))[1:]  # [0] is the full node grid
+    size_limits.check([*tiled_estimates(workspace, spec.resolution, tiles), *model_estimates], limits, source)
     store = None
     if use_cache:
         policy = cache.cache_policy()
@@ -513,6 +525,9 @@ def build_tiled_costmap(
                 **cache._model_arrays(model, "model_"),
             }
         )
-    for k in cmap.level_ids:  # the levels evaluated for the range, normalised as a level() evaluation would be
-        cmap.adopt_level(k, scale * raw.level(k).grid + offset)
+    for k in cmap.level_ids:  # the levels evaluated for the range, normalised in place as level() would
+        grid = raw.level(k).grid
+        grid *= scale
+        grid += offset
+        cmap.adopt_level(k, grid)
     return cmap
