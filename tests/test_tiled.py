@@ -68,6 +68,8 @@ def test_tiled_equals_full_grid_at_random_points_and_tile_borders():
         np.testing.assert_array_equal(tiled(p), full(p))
         np.testing.assert_array_equal(tiled.gradient(p), full.gradient(p))
         np.testing.assert_array_equal(tiled.values_xy(p[:, 0], p[:, 1]), full.values_xy(p[:, 0], p[:, 1]))
+    one_tile = np.column_stack([rng.uniform(-3, -1.6, 50), rng.uniform(1, 2.4, 50)])  # nodes 0-15 both ways
+    np.testing.assert_array_equal(tiled(one_tile), full(one_tile))
     grid_shaped = pts[:300].reshape(10, 30, 2)  # any leading shape, like CostMap
     np.testing.assert_array_equal(tiled(grid_shaped), full(grid_shaped))
     assert tiled.value_range == full.value_range

@@ -360,11 +360,13 @@ class TiledCostMap(BilinearMap):
         t = self.tiles.tile_size
         r, c = rows.ravel(), cols.ravel()
         ids = (r // t) * self.tile_cols + c // t
-        order = np.argsort(ids, kind="stable")
-        sorted_ids = ids[order]
-        cuts = np.flatnonzero(np.diff(sorted_ids)) + 1
+        if r.size and ids.min() == ids.max():  # all in one tile, as for a short stretch of path
+            groups = [np.arange(r.size)]
+        else:
+            order = np.argsort(ids, kind="stable")
+            groups = np.split(order, np.flatnonzero(np.diff(ids[order])) + 1) if r.size else []
         out = np.empty(r.size)
-        for sel in np.split(order, cuts) if r.size else ():
+        for sel in groups:
             tile = int(ids[sel[0]])
             r0, _, c0, _ = self.tile_bounds(tile)
             out[sel] = self.tile(tile)[r[sel] - r0, c[sel] - c0]
