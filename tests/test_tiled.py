@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenario_helpers import scenario_dict
 
 from planner.maps.cache import CacheWarning, cache_entries, cache_key, clear_cache
 from planner.maps.costmap import CostMap
@@ -20,6 +21,7 @@ from planner.maps.sizes import tiled_estimates
 from planner.maps.source import build_costmap
 from planner.maps.spec import CostMapSpec, MapSourceError
 from planner.maps.tiled import TiledCostMap, TileSpec, TileStore, build_tiled_costmap, level_shape
+from planner.model.scenario import ScenarioError, parse_scenario
 from planner.util import sizes as size_limits
 
 EXTENT = (-3.0, 7.0, 1.0, 6.5)  # 101 x 56 nodes at 0.1 m: edge tiles are smaller than the others
@@ -291,3 +293,26 @@ def test_build_checks_sizes_first(tmp_path, monkeypatch):
     assert not (tmp_path / "cache").exists()  # refused before anything was built or written
     with pytest.raises(size_limits.SizeLimitError, match=r"costmap\.site_spacing"):  # the GP's own estimates
         build_tiled_costmap(spec, (0.0, 20.0, 0.0, 12.0), TileSpec(tile_size=64), limits={"gp_lattice_axis": 10})
+
+
+def test_scenario_tiled_costmap(tmp_path, monkeypatch):
+    """A scenario's map as a tiled map: the same nodes as its CostMap; bad settings and sizes are one line
+    naming the scenario file and the field."""
+    monkeypatch.setenv("COSTAWARE_CACHE_DIR", str(tmp_path / "cache"))
+    data = scenario_dict(obstacles=None)
+    data["costmap"] = {"source": "gp-prior", "resolution": 0.2, "seed": 3}
+    data["limits"] = {"tile_disk_bytes": 1e9}
+    sc = parse_scenario(data, source="field.toml")
+    tiled = sc.tiled_costmap(TileSpec(tile_size=64))
+    plain = sc.costmap
+    assert (tiled.ny, tiled.nx) == plain.grid.shape and tiled.extent == plain.extent
+    raw = plain.model.mean_on_grid(tiled.xs, tiled.ys)
+    np.testing.assert_allclose(tiled.window(plain.extent).grid, tiled.scale * raw + tiled.offset, rtol=0, atol=1e-12)
+    with pytest.raises(ScenarioError) as err:
+        sc.tiled_costmap(TileSpec(tile_size=-1))
+    assert str(err.value) == "field.toml: tiles.tile_size: expected a whole number of nodes >= 1, got -1"
+    small = parse_scenario({**data, "limits": {"tile_disk_bytes": 1e4}}, source="field.toml")
+    with pytest.raises(ScenarioError) as err:
+        small.tiled_costmap()
+    assert str(err.value).startswith("field.toml: tiles.tile_size: every tile of 256 x 256 nodes")
+    assert err.value.key == "tiles.tile_size" and "\n" not in str(err.value)

@@ -34,6 +34,7 @@ from planner.maps.costmap import CostMap
 from planner.maps.sizes import data_shape
 from planner.maps.source import build_costmap
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.maps.tiled import TiledCostMap, TileSpec, build_tiled_costmap
 from planner.model.dubins import DubinsCar
 from planner.model.objective import Objective
 from planner.model.robot import RobotModelSpec, builtin_robots, robot_model_path
@@ -109,6 +110,19 @@ class Scenario:
             return build_costmap(spec, self.workspace.extent)
         except MapSourceError as exc:
             raise ScenarioError(self.source, exc.key, str(exc)) from None
+
+    def tiled_costmap(self, tiles: TileSpec | None = None) -> TiledCostMap:
+        """The scenario's cost map as a tiled map (:mod:`planner.maps.tiled`: tiles evaluated on first touch,
+        a coarse pyramid, full-resolution windows), for fields too large for one node grid; its sizes are
+        checked against the scenario's limits first. A bad tile setting is a ScenarioError naming it."""
+        try:
+            return build_tiled_costmap(
+                self.costmap_spec, self.workspace.extent, tiles, limits=self.limits, source=self.source
+            )
+        except MapSourceError as exc:
+            raise ScenarioError(self.source, exc.key, str(exc)) from None
+        except size_limits.SizeLimitError as exc:
+            raise ScenarioError.from_message(str(exc), self.source, exc.key) from None
 
     def check_sizes(self, estimates) -> None:
         """Raise :class:`ScenarioError` if an estimate (:mod:`planner.util.sizes`) exceeds this scenario's limits."""
