@@ -41,6 +41,18 @@ def test_the_default_planner_leaves_a_pocket_by_the_lattice_first():
     sc = load_scenario("hard-pocket")
     r = make_planner("geodesic-refined", lattice_passes="coarse", deep_iterations=0).plan(sc, np.random.default_rng(0))
     assert r.success and r.feasible
-    assert r.stats["start_heading_gap_deg"] > 90.0
+    assert abs(r.stats["start_heading_gap_deg"]) > 90.0
     assert r.stats["phases"][0]["phase"] == "lattice coarse"
     assert r.stats["anytime_labels"][0] == "lattice coarse"
+
+
+def test_a_start_facing_away_with_room_to_turn_tracks_the_geodesic_first():
+    """hard-slalom's start faces away from the geodesic too, but the turn towards it is free: no lattice first."""
+    from planner.methods.fields import cost_to_go
+    from planner.planners.geodesic import start_heading_gap, turn_is_blocked
+
+    for name, blocked in (("hard-slalom", False), ("hard-pocket", True)):
+        sc = load_scenario(name)
+        gap = start_heading_gap(cost_to_go(sc, 0.2), sc.start)
+        assert abs(gap) > np.pi / 2
+        assert turn_is_blocked(sc, gap) is blocked

@@ -18,6 +18,8 @@ lower bound, and field, descent and tracking take a fraction of a second (docs/d
   once: each control period the car steers with the curvature of the circle through its pose and the
   path point the look-ahead ahead of its projection on the path (u = 2 v sin(alpha) / d, clipped to
   +-u_max), rolled out exactly (the arc of :mod:`planner.model.dubins`), until the car enters the goal disk.
+  Compiled, one trajectory at a time; :func:`track_reference` is the numpy original it is tested against
+  (a 1600-period path took about a second in numpy).
 * Clearance: a tracker cuts the corners of a path that hugs a zone, so when no look-ahead gives a
   feasible plan the field is marched again with the zones grown by a clearance (0.3 m, then 0.6 m, ...;
   :func:`planner.methods.fields.cost_to_go`), whose geodesic keeps that distance; the refinement then pulls the
@@ -36,8 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.model import kernel
+from planner.model.kernel import jit
 
-__all__ = ["GeodesicCandidate", "descend", "geodesic_plans", "track"]
+__all__ = ["GeodesicCandidate", "descend", "geodesic_plans", "track", "track_reference", "warm_up"]
 
 # The 16-neighbourhood of the descent: adjacent nodes and knight moves (steps (dx, dy) with coprime
 # components, |dx|, |dy| <= 2).
@@ -95,7 +98,93 @@ def descend(field, start_xy: tuple[float, float], max_steps: int | None = None) 
     return np.array(path)
 
 
+@jit
+def _pursue(
+    path, arc, window, lookaheads, x0, y0, th0, v, ts, u_max, gx, gy, goal_radius, max_periods, controls, reached
+):
+    """The compiled pure pursuit of :func:`track_reference`: one trajectory per look-ahead, each run until it
+    enters the goal disk or ``max_periods``; fills ``controls`` (N, max_periods) and ``reached`` (N,) and
+    returns the number of periods the longest one needs (as the reference's loop, which stops once all
+    are in)."""
+    last = path.shape[0] - 1
+    periods = 0
+    for i in range(lookaheads.shape[0]):
+        x, y, th = x0, y0, th0
+        near = 0
+        reached[i] = -1
+        for k in range(max_periods):
+            best, best_d2 = near, np.inf
+            for w in range(window):
+                c = min(near + w, last)
+                d2 = (path[c, 0] - x) ** 2 + (path[c, 1] - y) ** 2
+                if d2 < best_d2:
+                    best, best_d2 = c, d2
+            near = best
+            aim = min(np.searchsorted(arc, arc[near] + lookaheads[i]), last)
+            dx, dy = path[aim, 0] - x, path[aim, 1] - y
+            alpha = math.atan2(dy, dx) - th
+            alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
+            u = min(max(2.0 * v * math.sin(alpha) / max(math.hypot(dx, dy), 1e-9), -u_max), u_max)
+            controls[i, k] = u
+            half = 0.5 * u * ts
+            chord = v * ts if half == 0.0 else v * ts * math.sin(half) / half
+            x += chord * math.cos(th + half)
+            y += chord * math.sin(th + half)
+            th += u * ts
+            if math.hypot(x - gx, y - gy) < goal_radius:
+                reached[i] = k + 1
+                break
+        periods = max(periods, reached[i] if reached[i] >= 0 else max_periods)
+    return periods
+
+
 def track(
+    car,
+    start: np.ndarray,
+    path: np.ndarray,
+    lookaheads: np.ndarray,
+    goal: tuple[float, float],
+    goal_radius: float,
+    max_periods: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`track_reference`, compiled: the same controls (N, K) and periods to the goal (N,) (-1: not
+    reached), one trajectory at a time (tests/test_geodesic.py checks the two agree)."""
+    path, lookaheads = _track_inputs(path, lookaheads)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    n = len(lookaheads)
+    controls = np.zeros((n, max_periods))
+    reached = np.full(n, -1, dtype=np.int64)
+    periods = _pursue(
+        path, arc, _window(car, arc, len(path) - 1), lookaheads, float(start[0]), float(start[1]), float(start[2]),
+        float(car.speed), float(car.ts), float(car.max_turn_rate), float(goal[0]), float(goal[1]),
+        float(goal_radius), int(max_periods), controls, reached,
+    )  # fmt: skip
+    return controls[:, :periods], reached.astype(np.intp)
+
+
+def _track_inputs(path, lookaheads) -> tuple[np.ndarray, np.ndarray]:
+    path = np.ascontiguousarray(path, dtype=float)
+    lookaheads = np.ascontiguousarray(lookaheads, dtype=float).ravel()
+    if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+        raise ValueError(f"path: expected shape (M, 2) with M >= 2 points (m), got {path.shape}")
+    if not len(lookaheads) or np.any(lookaheads <= 0):
+        raise ValueError(f"lookaheads: expected positive distances (m), got {lookaheads}")
+    return path, lookaheads
+
+
+def _window(car, arc: np.ndarray, last: int) -> int:
+    """Path points the projection searches ahead of the last one (the car moves v t_s per period)."""
+    return max(8, int(math.ceil(4 * car.speed * car.ts / max(arc[-1] / last, 1e-9))))
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) the tracker, outside any budget."""
+    from planner.model.dubins import DubinsCar
+
+    track(DubinsCar(), np.zeros(3), np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), np.ones(1), (2.0, 0.0), 0.5, 5)
+
+
+def track_reference(
     car,
     start: np.ndarray,
     path: np.ndarray,
@@ -110,12 +199,7 @@ def track(
     Returns controls (N, K) (rad/s, one per control period t_s; K <= ``max_periods``) and, per trajectory,
     the number of periods until its first state inside the goal disk (N,) (-1: not reached within
     ``max_periods``). The controls after that state are 0 and are not part of the plan."""
-    path = np.asarray(path, dtype=float)
-    lookaheads = np.asarray(lookaheads, dtype=float).ravel()
-    if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
-        raise ValueError(f"path: expected shape (M, 2) with M >= 2 points (m), got {path.shape}")
-    if not len(lookaheads) or np.any(lookaheads <= 0):
-        raise ValueError(f"lookaheads: expected positive distances (m), got {lookaheads}")
+    path, lookaheads = _track_inputs(path, lookaheads)
     n = len(lookaheads)
     v, ts, u_max = car.speed, car.ts, car.max_turn_rate
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])  # arc length (m)
@@ -124,7 +208,7 @@ def track(
     y = np.full(n, float(start[1]))
     th = np.full(n, float(start[2]))
     near = np.zeros(n, dtype=np.intp)
-    window = np.arange(max(8, int(math.ceil(4 * v * ts / max(arc[-1] / last, 1e-9)))))  # path points per step
+    window = np.arange(_window(car, arc, last))
     controls = np.zeros((n, max_periods))
     reached = np.full(n, -1, dtype=np.intp)
     rows = np.arange(n)

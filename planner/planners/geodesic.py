@@ -10,8 +10,9 @@ and each offering its plans to the incumbent (the cheapest feasible plan so far,
    the first answer, a few percent above the lower bound in a fraction of a second. When none is feasible
    (the tracker cut a zone's corner) the field is marched again with the zones grown by each of
    ``clearances`` = 0.3, 0.6, 1.0 m in turn. When the start faces away from the geodesic (its heading more
-   than ``away_angle_deg`` = 90 degrees from the geodesic's first 2 m), the coarse lattice pass of 4. runs
-   before it: no tracker turns round in a tight start (a pocket), a heading-aware search does.
+   than ``away_angle_deg`` = 90 degrees from the geodesic's first 2 m) and the full-rate turn towards it
+   leaves the free space, the coarse lattice pass of 4. runs before it: no tracker turns round in a tight
+   start (a pocket), a heading-aware search does.
 2. **Refinement** of the incumbent (:func:`planner.methods.refine.refine_controls` with the ``refine_`` parameters,
    the same defaults as every refined planner), to within about 1 % of the bound.
 3. **Deep refinement**: the refinement once more from its own result, with ``deep_blocks`` = (2, 1) and
@@ -45,6 +46,7 @@ from planner.methods.anytime import AnytimeBudget, Incumbent
 from planner.methods.budget import Budget
 from planner.methods.fields import cost_to_go
 from planner.methods.geodesic import descend, geodesic_plans
+from planner.methods.geodesic import warm_up as warm_up_tracker
 from planner.methods.refine import RefineFields, RefineParams, refine_controls
 from planner.model import kernel
 from planner.model.result import PlanResult, result_from_controls
@@ -52,14 +54,15 @@ from planner.planners.base import NON_NEGATIVE, Range, register
 from planner.planners.lattice import LatticeAStar, LatticeParams
 from planner.planners.refined import RefinedLatticeParams
 
-__all__ = ["AWAY_LOOK_M", "GeodesicRefined", "GeodesicRefinedParams", "start_heading_gap"]
+__all__ = ["AWAY_LOOK_M", "GeodesicRefined", "GeodesicRefinedParams", "start_heading_gap", "turn_is_blocked"]
 
 AWAY_LOOK_M = 2.0  # m: the geodesic's first direction is that of its point this far from the start
 
 
 def start_heading_gap(field, start) -> float:
-    """The angle (rad, in [0, pi]) between the start heading and the direction from the start to the
-    geodesic's point ``AWAY_LOOK_M`` along it (its last point when shorter); 0 when there is no geodesic."""
+    """The signed angle (rad, in [-pi, pi], positive to the left) from the start heading to the direction
+    from the start to the geodesic's point ``AWAY_LOOK_M`` along it (its last point when shorter); 0 when
+    there is no geodesic."""
     path = descend(field, (float(start[0]), float(start[1])))
     if len(path) < 2:
         return 0.0
@@ -68,7 +71,16 @@ def start_heading_gap(field, start) -> float:
     if dx == 0.0 and dy == 0.0:
         return 0.0
     gap = math.atan2(dy, dx) - float(start[2])
-    return abs(math.atan2(math.sin(gap), math.cos(gap)))
+    return math.atan2(math.sin(gap), math.cos(gap))
+
+
+def turn_is_blocked(scenario, gap: float) -> bool:
+    """Whether the full-rate turn from the start through ``gap`` (rad, signed as :func:`start_heading_gap`)
+    leaves the free space: a tracker has to make at least that turn to reach the geodesic."""
+    car = scenario.car
+    periods = max(1, int(math.ceil(abs(gap) / (car.max_turn_rate * car.ts))))
+    u = np.full(periods, math.copysign(car.max_turn_rate, gap))
+    return not scenario.objective.plan_metrics(np.array(scenario.start, dtype=float), u).feasible
 
 
 @dataclass(frozen=True)
@@ -79,7 +91,8 @@ class GeodesicParams:
     deep_iterations: L-BFGS iterations per stage of the deep refinement (0: none); deep_blocks: its stages;
     lattice_passes: "coarse", "fine", both (in that order, "coarse,fine") or "none";
     away_angle_deg (degrees): when the start heading is further than this from the geodesic's first
-    ``AWAY_LOOK_M`` (the start faces away from the route), the coarse lattice pass runs first;
+    ``AWAY_LOOK_M`` (the start faces away from the route) and the full-rate turn towards it leaves the
+    free space, the coarse lattice pass runs first;
     reserve_s (s): kept at the end of the budget for returning the plan."""
 
     field_resolution: float = 0.2
@@ -116,6 +129,7 @@ class GeodesicRefined:
         # compile or load the kernel now, not inside a deadline; the refinement's gradients (~0.4 s to compile
         # once per machine) are left to their first use, as the refined planners do
         kernel.warm_up("rollout")
+        warm_up_tracker()
 
     def refine_params(self) -> RefineParams:
         """The first refinement's parameters (checked when the planner is made)."""
@@ -171,7 +185,7 @@ class GeodesicRefined:
             stats["field_time_s"] = field_s
             gap = start_heading_gap(field, start)
             stats["start_heading_gap_deg"] = math.degrees(gap)
-            if "coarse" in passes and gap > math.radians(p.away_angle_deg):
+            if "coarse" in passes and abs(gap) > math.radians(p.away_angle_deg) and turn_is_blocked(scenario, gap):
                 passes.remove("coarse")
                 lattice_pass("coarse")
             for clearance in (0.0, *p.clearances):
