@@ -53,6 +53,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from planner.maps.gp import Hyperparameters, as_points, se_kernel_1d, sym_eig
+from planner.maps.lattice_factor import LatticeFactor
 from planner.util.progress import task
 
 __all__ = [
@@ -64,18 +65,21 @@ __all__ = [
     "SKIGaussianProcess",
     "fit_hyperparameters_vecchia",
     "local_variance",
+    "ski_lattice",
+    "ski_solve_bytes",
     "vecchia_log_likelihood",
 ]
 
 SCALABLE_ABOVE = 1000  # measurements; "auto" uses the exact GP up to this many, the scalable one above
 LATTICE_RATIO = 6.0  # SKI lattice spacing = sigma_l / LATTICE_RATIO
-MAX_LATTICE = 700  # SKI lattice nodes per side at most (a CG iteration costs ~8 MAX_LATTICE^3 flops)
+MAX_LATTICE = 4096  # SKI lattice nodes per side at most (FFT path: a CG step costs six FFTs of ~MAX_LATTICE^2)
+KRONECKER_MAX = 700  # SKI lattice nodes per side up to which the dense Kronecker eigenbasis solves (~8 side^3 flops a step)
 FIT_POINTS = 8000  # measurements used by the hyperparameter fit at most
 VECCHIA_BLOCK = 64  # Vecchia fit: points per block
 VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
 VARIANCE_NEIGHBOURS = 64
 _GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
-_CHUNK = 500_000  # measurements interpolated at a time (bounds the memory of W to ~100 MB)
+_CHUNK = 100_000  # measurements interpolated at a time (bounds the temporaries of building W to ~40 MB)
 
 
 def _one_blas_thread(fn):
@@ -123,19 +127,25 @@ def _interpolation_matrix_1d(coords: np.ndarray, u: np.ndarray) -> sparse.csr_ma
 
 
 def _interpolation_matrix(points: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> sparse.csr_matrix:
-    """W (n x m): cubic-convolution weights of every point on the lattice uy x ux (flattened iy * mx + ix)."""
-    fx, wx = _interpolation_1d(points[:, 0], ux)
-    fy, wy = _interpolation_1d(points[:, 1], uy)
-    mx, my = len(ux), len(uy)
+    """W (n x m): cubic-convolution weights of every point on the lattice uy x ux (flattened iy * mx + ix).
+
+    Built :data:`_CHUNK` points at a time into its final arrays: 16 float64 weights and 16 int32 (int64
+    beyond 2^31 entries) columns a point, and n + 1 row pointers of the same type (:func:`ski_solve_bytes`).
+    """
+    mx, my, n = len(ux), len(uy), len(points)
+    index_dtype = np.int32 if max(mx * my, 16 * n + 1) < 2**31 else np.int64
+    vals = np.empty(16 * n)
+    cols = np.empty(16 * n, dtype=index_dtype)
     off = np.arange(4)
-    cols = (fy[:, None, None] + off[None, :, None]) * mx + (fx[:, None, None] + off[None, None, :])
-    vals = wy[:, :, None] * wx[:, None, :]
-    n = len(points)
-    index_dtype = np.int32 if mx * my < 2**31 else np.int64
-    return sparse.csr_matrix(
-        (vals.reshape(-1), cols.reshape(-1).astype(index_dtype), np.arange(0, 16 * n + 1, 16, dtype=np.int64)),
-        shape=(n, mx * my),
-    )
+    for a in range(0, n, _CHUNK):
+        chunk = points[a : a + _CHUNK]
+        fx, wx = _interpolation_1d(chunk[:, 0], ux)
+        fy, wy = _interpolation_1d(chunk[:, 1], uy)
+        sl = slice(16 * a, 16 * (a + len(chunk)))
+        cols[sl] = ((fy[:, None, None] + off[None, :, None]) * mx + (fx[:, None, None] + off[None, None, :])).ravel()
+        vals[sl] = (wy[:, :, None] * wx[:, None, :]).ravel()
+    indptr = np.arange(0, 16 * n + 1, 16, dtype=index_dtype)
+    return sparse.csr_matrix((vals, cols, indptr), shape=(n, mx * my), copy=False)
 
 
 def _lattice_axis(lo: float, hi: float, h: float) -> np.ndarray:
@@ -143,6 +153,143 @@ def _lattice_axis(lo: float, hi: float, h: float) -> np.ndarray:
     start = lo - 2.0 * h
     count = int(math.ceil((hi - start) / h)) + 3
     return start + h * np.arange(count)
+
+
+def ski_lattice(
+    bounds: tuple[float, float, float, float], hyper: Hyperparameters, ratio: float = LATTICE_RATIO
+) -> tuple[np.ndarray, np.ndarray]:
+    """The SKI lattice axes (ux, uy) covering ``bounds`` (xmin, xmax, ymin, ymax; m): spacing sigma_l /
+    ``ratio``, coarsened to fit :data:`MAX_LATTICE` nodes a side down to sigma_l / 4 (the coarsest the map
+    accuracy allows); ValueError beyond."""
+    xmin, xmax, ymin, ymax = bounds
+    ell = math.sqrt(hyper.length_scale2)
+    span = max(xmax - xmin, ymax - ymin)
+    h = ell / ratio
+    if span / h + 6 > MAX_LATTICE:
+        h = span / (MAX_LATTICE - 6)
+        if h > ell / 4:
+            raise ValueError(
+                f"length_scale2: sigma_l = {ell:.3g} m is too short for the SKI lattice over "
+                f"{span:.3g} m (at most {MAX_LATTICE} nodes per side at sigma_l / 4)"
+            )
+    return _lattice_axis(xmin, xmax, h), _lattice_axis(ymin, ymax, h)
+
+
+def ski_solve_bytes(n: int, mx: int, my: int, ratio: float) -> int:
+    """Peak bytes the SKI solve allocates for ``n`` measurements on an (my, mx) lattice of spacing
+    sigma_l / ``ratio``: W (:func:`_interpolation_matrix`), W^T y and the lattice mean (m float64 each),
+    the factor's spectrum and preconditioner (real, half spectrum) and, at the peak of a conjugate-gradient
+    step, six complex half spectra (z, r, p, A p, M r and one product) with one real FFT period and two
+    lattice arrays (the FFT's input and output, and W^T W p)."""
+    m = mx * my
+    index = 4 if max(m, 16 * n + 1) < 2**31 else 8
+    factor = LatticeFactor(my, mx, ratio)
+    ny, nx = factor.period
+    w_bytes = 16 * n * (8 + index) + (n + 1) * index
+    return int(w_bytes + 8 * n + 3 * 8 * m + 2 * (factor.array_bytes() // 2) + 6 * factor.array_bytes() + 8 * ny * nx)
+
+
+def _conjugate_gradients(system, tol: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
+    """Preconditioned conjugate gradients on ``system`` (``rhs``, ``apply``, ``precondition``) from zero, to
+    the relative residual ``tol``: (solution, iterations, relative residual)."""
+    rhs = system.rhs
+    z = np.zeros_like(rhs)
+    r = rhs.copy()
+    y = system.precondition(r)
+    p = y.copy()
+    ry = float(np.vdot(r, y))
+    norm_rhs = float(np.linalg.norm(rhs)) or 1.0
+    it = 0
+    res = float(np.linalg.norm(r)) / norm_rhs
+    with task("cost map: SKI solve", None, "iterations") as bar:  # the count to convergence is not known
+        while res > tol and it < max_iterations:
+            ap = system.apply(p)
+            step = ry / float(np.vdot(p, ap))
+            z += step * p
+            ap *= step
+            r -= ap
+            del ap
+            y = system.precondition(r)
+            ry_new = float(np.vdot(r, y))
+            p *= ry_new / ry
+            p += y
+            del y
+            ry = ry_new
+            it += 1
+            res = float(np.linalg.norm(r)) / norm_rhs
+            bar.update()
+            bar.describe(f"relative residual {res:.1e} (to {tol:.0e})")
+    return z, it, res
+
+
+class _KroneckerSystem:
+    """The whitened SKI system with L = K_UU^1/2 = (Q_y kron Q_x) Lambda^1/2 (Q_y kron Q_x)^T, held in the
+    rotated basis, where the uniform-survey preconditioner diag(s + (n / m) Lambda) is the exact inverse
+    for a uniform survey. A step costs ~8 m_side^3 flops: the small-lattice path."""
+
+    def __init__(self, w: sparse.csr_matrix, b: np.ndarray, ux: np.ndarray, uy: np.ndarray, hyp: Hyperparameters):
+        self.w, self.noise = w, hyp.noise_var
+        self.lx, self.qx = sym_eig(se_kernel_1d(ux, ux, hyp.length_scale2))
+        self.ly, self.qy = sym_eig(se_kernel_1d(uy, uy, hyp.length_scale2))
+        self.root = np.sqrt(hyp.sigma_f2 * np.outer(self.ly, self.lx))  # Lambda^1/2, (my, mx)
+        # sum(W^T W) = n (each point's weights sum to 1): n / m is the density of a uniform survey
+        self.precond = 1.0 / (self.noise + (w.shape[0] / b.size) * self.root**2)
+        self.rhs = self.root * (self.qy.T @ b @ self.qx)
+
+    def mean(self, z: np.ndarray) -> np.ndarray:  # L z: K_UU^1/2 z = K_UU W^T alpha
+        return self.qy @ (self.root * z) @ self.qx.T
+
+    def apply(self, z: np.ndarray) -> np.ndarray:
+        v = self.mean(z)
+        sv = (self.w.T @ (self.w @ v.reshape(-1))).reshape(v.shape)
+        return self.noise * z + self.root * (self.qy.T @ sv @ self.qx)
+
+    def precondition(self, r: np.ndarray) -> np.ndarray:
+        return self.precond * r
+
+
+class _FFTSystem:
+    """The whitened SKI system with the FFT factor L = P G of :class:`~planner.maps.lattice_factor.LatticeFactor`
+    (z on the lattice extended by b nodes each side): a step costs four FFTs of the extended lattice, and
+    W^T W is applied through W (16 n multiplications each way).
+
+    Preconditioner, density-weighted: M^-1 = X G_rho X + (I - X^2) / s, where G_rho is the circulant
+    (s I + rho G^2)^-1 (the exact inverse for a uniform survey of rho measurements a node over the whole
+    period), rho the highest local density (measurements a node, W^T 1 smoothed by G^2 over the kernel's
+    footprint), and X = diag(sqrt(local density / rho)): where there are no measurements, the extension
+    included, the system is s I. Measured iterations: docs/design/scalable-gp.md.
+    """
+
+    def __init__(self, w: sparse.csr_matrix, b: np.ndarray, ux: np.ndarray, uy: np.ndarray, hyp: Hyperparameters):
+        self.w, self.noise = w, hyp.noise_var
+        my, mx = b.shape
+        ratio = math.sqrt(hyp.length_scale2) / float(ux[1] - ux[0])
+        self.factor = f = LatticeFactor(my, mx, ratio, math.sqrt(hyp.sigma_f2))
+        counts = (w.T @ np.ones(w.shape[0])).reshape(my, mx)
+        gain = float(f.spectrum[0, 0]) ** 2  # G^2's weights sum to sigma_f^2 g_hat(0)^2: normalise it away
+        density = np.clip(f.convolve(f.convolve(f.pad(counts))) / gain, 0.0, None)
+        rho = float(density.max())
+        self.chi2 = density / rho
+        self.chi = np.sqrt(self.chi2)
+        self.symbol = 1.0 / (self.noise + rho * f.spectrum**2)
+        self.rhs = f.adjoint(b)
+
+    def mean(self, z: np.ndarray) -> np.ndarray:
+        return self.factor.forward(z)
+
+    def apply(self, z: np.ndarray) -> np.ndarray:
+        v = self.factor.forward(z).reshape(-1)
+        v = self.w.T @ (self.w @ v)
+        out = self.factor.adjoint(v.reshape(self.factor.shape))
+        del v
+        out += self.noise * z
+        return out
+
+    def precondition(self, r: np.ndarray) -> np.ndarray:
+        out = self.factor.multiply(self.chi * r, self.symbol)
+        out *= self.chi
+        out += (1.0 - self.chi2) / self.noise * r
+        return out
 
 
 class SKIGaussianProcess:
@@ -180,18 +327,7 @@ class SKIGaussianProcess:
         if extent is not None:
             lo = np.minimum(lo, [extent[0], extent[2]])
             hi = np.maximum(hi, [extent[1], extent[3]])
-        ell = math.sqrt(hyper.length_scale2)
-        span = float(max(hi - lo))
-        h = ell / ratio
-        if span / h + 6 > MAX_LATTICE:
-            h = span / (MAX_LATTICE - 6)
-            if h > ell / 4:
-                raise ValueError(
-                    f"length_scale2: sigma_l = {ell:.3g} m is too short for the SKI lattice over "
-                    f"{span:.3g} m (at most {MAX_LATTICE} nodes per side at sigma_l / 4)"
-                )
-        self.ux = _lattice_axis(float(lo[0]), float(hi[0]), h)
-        self.uy = _lattice_axis(float(lo[1]), float(hi[1]), h)
+        self.ux, self.uy = ski_lattice((float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])), hyper, ratio)
         self.lattice_mean, self.iterations, self.relative_residual = self._solve(tol, max_iterations)
 
     @classmethod
@@ -216,53 +352,24 @@ class SKIGaussianProcess:
         return self
 
     @_one_blas_thread
-    def _solve(self, tol: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
-        hyp = self.hyper
+    def _solve(self, tol: float, max_iterations: int, method: str = "auto") -> tuple[np.ndarray, int, float]:
+        """The centred SKI mean at the lattice nodes, K_UU W^T (W K_UU W^T + s I)^-1 (y - prior), by
+        preconditioned conjugate gradients on the whitened system (s I + L^T W^T W L) z = L^T W^T (y - prior),
+        mean = L z, for a factor K_UU = L L^T: the dense Kronecker eigenbasis up to :data:`KRONECKER_MAX`
+        nodes a side (``method`` "kronecker"), the FFT factor above ("fft"). Returns the mean,
+        iterations and relative residual."""
         mx, my = len(self.ux), len(self.uy)
-        s_mat = sparse.csr_matrix((mx * my, mx * my))
-        b = np.zeros(mx * my)
-        for a in range(0, len(self.values), _CHUNK):  # S = W^T W and W^T y, a chunk of rows of W at a time
-            w = _interpolation_matrix(self.sites[a : a + _CHUNK], self.ux, self.uy)
-            s_mat = s_mat + (w.T @ w).tocsr()
-            b += w.T @ (self.values[a : a + _CHUNK] - self.prior_mean)
-        b = b.reshape(my, mx)
-        lx, qx = sym_eig(se_kernel_1d(self.ux, self.ux, hyp.length_scale2))
-        ly, qy = sym_eig(se_kernel_1d(self.uy, self.uy, hyp.length_scale2))
-        root = np.sqrt(hyp.sigma_f2 * np.outer(ly, lx))  # Lambda^1/2, eigenvalues of K_UU^1/2, (my, mx)
-        noise = hyp.noise_var
-        # sum(S) = n (each point's weights sum to 1): n / m is the density of a uniform survey
-        precond = 1.0 / (noise + (len(self.values) / (mx * my)) * root**2)
-
-        def apply(z: np.ndarray) -> np.ndarray:  # (s I + Lambda^1/2 Q^T S Q Lambda^1/2) z, rotated basis
-            v = qy @ (root * z) @ qx.T
-            sv = (s_mat @ v.reshape(-1)).reshape(my, mx)
-            return noise * z + root * (qy.T @ sv @ qx)
-
-        rhs = root * (qy.T @ b @ qx)
-        z = np.zeros_like(rhs)
-        r = rhs.copy()
-        y = precond * r
-        p = y.copy()
-        ry = float(np.vdot(r, y))
-        norm_rhs = float(np.linalg.norm(rhs)) or 1.0
-        it = 0
-        res = float(np.linalg.norm(r)) / norm_rhs
-        with task("cost map: SKI solve", None, "iterations") as bar:  # the count to convergence is not known
-            while res > tol and it < max_iterations:
-                ap = apply(p)
-                step = ry / float(np.vdot(p, ap))
-                z += step * p
-                r -= step * ap
-                y = precond * r
-                ry_new = float(np.vdot(r, y))
-                p = y + (ry_new / ry) * p
-                ry = ry_new
-                it += 1
-                res = float(np.linalg.norm(r)) / norm_rhs
-                bar.update()
-                bar.describe(f"relative residual {res:.1e} (to {tol:.0e})")
-        # K_UU^1/2 z = K_UU W^T alpha: the centred SKI mean at the lattice nodes
-        return qy @ (root * z) @ qx.T, it, res
+        if method == "auto":
+            method = "kronecker" if max(mx, my) <= KRONECKER_MAX else "fft"
+        w = _interpolation_matrix(self.sites, self.ux, self.uy)
+        b = (w.T @ (self.values - self.prior_mean)).reshape(my, mx)
+        if method == "kronecker":
+            system = _KroneckerSystem(w, b, self.ux, self.uy, self.hyper)
+        else:
+            system = _FFTSystem(w, b, self.ux, self.uy, self.hyper)
+        del b
+        z, it, res = _conjugate_gradients(system, tol, max_iterations)
+        return system.mean(z), it, res
 
     def mean(self, points: np.ndarray) -> np.ndarray:
         p = as_points(points)
