@@ -28,7 +28,7 @@ import math
 import numpy as np
 from scipy import fft
 
-__all__ = ["BAND_RADII", "LatticeFactor", "gaussian_root_taps"]
+__all__ = ["BAND_RADII", "LatticeFactor", "factor_period", "gaussian_root_taps"]
 
 BAND_RADII = 6.5  # the root filter is cut at ceil(BAND_RADII r) taps each side (r = sigma_l / h)
 
@@ -44,6 +44,12 @@ def gaussian_root_taps(ratio: float) -> np.ndarray:
     return g / math.sqrt(float(np.sum(g * g)))
 
 
+def factor_period(my: int, mx: int, ratio: float) -> tuple[int, tuple[int, int]]:
+    """(b, (Ny, Nx)): the extension and the FFT period of :class:`LatticeFactor` for an (my, mx) lattice."""
+    b = int(math.ceil(BAND_RADII * ratio))
+    return b, (fft.next_fast_len(my + 2 * b, real=True), fft.next_fast_len(mx + 2 * b, real=True))
+
+
 class LatticeFactor:
     """L with L L^T = sigma_f^2 (K_y kron K_x) on an (my, mx) lattice of spacing sigma_l / ``ratio``.
 
@@ -55,9 +61,9 @@ class LatticeFactor:
         if not (ratio > 0 and math.isfinite(ratio)):
             raise ValueError(f"ratio: expected a finite sigma_l / h > 0, got {ratio}")
         taps = gaussian_root_taps(ratio)
-        self.band = b = (len(taps) - 1) // 2
+        self.band, self.period = factor_period(my, mx, ratio)
+        b = self.band
         self.shape = (int(my), int(mx))
-        self.period = (fft.next_fast_len(my + 2 * b, real=True), fft.next_fast_len(mx + 2 * b, real=True))
         ny, nx = self.period
 
         def periodic(n: int) -> np.ndarray:  # the taps placed periodically around index 0
@@ -69,8 +75,8 @@ class LatticeFactor:
         self.spectrum = sigma_f * np.outer(fft.fft(periodic(ny)).real, fft.rfft(periodic(nx)).real)
 
     def multiply(self, x: np.ndarray, multiplier: np.ndarray) -> np.ndarray:
-        """The circulant operator whose DFT symbol is ``multiplier`` (Ny, Nx // 2 + 1) applied to a real
-        period array x (Ny, Nx)."""
+        """The circulant operator whose DFT symbol is ``multiplier`` (Ny, Nx // 2 + 1) applied to real
+        period arrays x (..., Ny, Nx)."""
         out = fft.rfft2(x, norm="ortho")
         out *= multiplier
         return fft.irfft2(out, s=self.period, norm="ortho", overwrite_x=True)
@@ -80,16 +86,16 @@ class LatticeFactor:
         return self.multiply(x, self.spectrum)
 
     def pad(self, v: np.ndarray) -> np.ndarray:
-        """P^T v: a lattice array (my, mx) placed in a zero period array (Ny, Nx)."""
+        """P^T v: lattice arrays (..., my, mx) placed in zero period arrays (..., Ny, Nx)."""
         b, (my, mx) = self.band, self.shape
-        out = np.zeros(self.period)
-        out[b : b + my, b : b + mx] = v
+        out = np.zeros(v.shape[:-2] + self.period)
+        out[..., b : b + my, b : b + mx] = v
         return out
 
     def crop(self, x: np.ndarray) -> np.ndarray:
-        """P x: the lattice part (my, mx) of a period array, contiguous."""
+        """P x: the lattice parts (..., my, mx) of period arrays, contiguous."""
         b, (my, mx) = self.band, self.shape
-        return np.ascontiguousarray(x[b : b + my, b : b + mx])
+        return np.ascontiguousarray(x[..., b : b + my, b : b + mx])
 
     def forward(self, z: np.ndarray) -> np.ndarray:
         """L z = P G z on the lattice, (my, mx), from a period array z (Ny, Nx)."""

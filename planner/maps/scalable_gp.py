@@ -53,7 +53,7 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from planner.maps.gp import Hyperparameters, as_points, se_kernel_1d, sym_eig
-from planner.maps.lattice_factor import LatticeFactor
+from planner.maps.lattice_factor import LatticeFactor, factor_period
 from planner.util.progress import task
 
 __all__ = [
@@ -73,13 +73,13 @@ __all__ = [
 SCALABLE_ABOVE = 1000  # measurements; "auto" uses the exact GP up to this many, the scalable one above
 LATTICE_RATIO = 6.0  # SKI lattice spacing = sigma_l / LATTICE_RATIO
 MAX_LATTICE = 4096  # SKI lattice nodes per side at most (FFT path: a CG step costs six FFTs of ~MAX_LATTICE^2)
-KRONECKER_MAX = 700  # SKI lattice nodes per side up to which the dense Kronecker eigenbasis solves (~8 side^3 flops a step)
+KRONECKER_MAX = 700  # SKI lattice nodes a side up to which the Kronecker eigenbasis solves (~8 side^3 flops a step)
 FIT_POINTS = 8000  # measurements used by the hyperparameter fit at most
 VECCHIA_BLOCK = 64  # Vecchia fit: points per block
 VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
 VARIANCE_NEIGHBOURS = 64
 _GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
-_CHUNK = 100_000  # measurements interpolated at a time (bounds the temporaries of building W to ~40 MB)
+_CHUNK = 4096  # measurements interpolated at a time (bounds the temporaries of building W to ~1.5 MB)
 
 
 def _one_blas_thread(fn):
@@ -175,30 +175,36 @@ def ski_lattice(
     return _lattice_axis(xmin, xmax, h), _lattice_axis(ymin, ymax, h)
 
 
-def ski_solve_bytes(n: int, mx: int, my: int, ratio: float) -> int:
+def ski_solve_bytes(n: int, mx: int, my: int, ratio: float, method: str = "auto") -> int:
     """Peak bytes the SKI solve allocates for ``n`` measurements on an (my, mx) lattice of spacing
-    sigma_l / ``ratio``: W (:func:`_interpolation_matrix`), W^T y and the lattice mean (m float64 each),
-    the factor's spectrum and preconditioner (real, half spectrum) and, at the peak of a conjugate-gradient
-    step, six complex half spectra (z, r, p, A p, M r and one product) with one real FFT period and two
-    lattice arrays (the FFT's input and output, and W^T W p)."""
+    sigma_l / ``ratio`` (``method`` as :meth:`SKIGaussianProcess._solve` chooses it): W (16 weights and
+    16 column indices a measurement, :func:`_interpolation_matrix`) and the solver's arrays at their peak.
+    FFT path, in real (R) and half-spectrum complex (C) arrays of the period: the factor's symbol and the
+    preconditioner's (C), its two weights (2 R), the iterate, residual and direction (3 R) and, inside a
+    step, one FFT's input, spectrum and output (2 R + C) next to one lattice array. Kronecker path: the
+    two eigenbases and ten lattice arrays (the spectrum and preconditioner, the three CG vectors and a
+    step's five temporaries). Not counted: the ~1.5 MB of temporaries of building W a chunk at a time."""
     m = mx * my
     index = 4 if max(m, 16 * n + 1) < 2**31 else 8
-    factor = LatticeFactor(my, mx, ratio)
-    ny, nx = factor.period
     w_bytes = 16 * n * (8 + index) + (n + 1) * index
-    return int(w_bytes + 8 * n + 3 * 8 * m + 2 * (factor.array_bytes() // 2) + 6 * factor.array_bytes() + 8 * ny * nx)
+    if method == "auto":
+        method = "kronecker" if max(mx, my) <= KRONECKER_MAX else "fft"
+    if method == "kronecker":
+        return int(w_bytes + 8 * (mx * mx + my * my) + 8 * m * 10)
+    _, (ny, nx) = factor_period(my, mx, ratio)
+    real, half = 8 * ny * nx, 16 * ny * (nx // 2 + 1)
+    return int(w_bytes + 2 * half + 7 * real + 8 * m)
 
 
 def _conjugate_gradients(system, tol: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
     """Preconditioned conjugate gradients on ``system`` (``rhs``, ``apply``, ``precondition``) from zero, to
     the relative residual ``tol``: (solution, iterations, relative residual)."""
-    rhs = system.rhs
-    z = np.zeros_like(rhs)
-    r = rhs.copy()
-    y = system.precondition(r)
-    p = y.copy()
-    ry = float(np.vdot(r, y))
-    norm_rhs = float(np.linalg.norm(rhs)) or 1.0
+    r = system.rhs  # the residual from here: the system keeps no copy
+    system.rhs = None
+    z = np.zeros_like(r)
+    p = system.precondition(r)
+    ry = float(np.vdot(r, p))
+    norm_rhs = float(np.linalg.norm(r)) or 1.0
     it = 0
     res = float(np.linalg.norm(r)) / norm_rhs
     with task("cost map: SKI solve", None, "iterations") as bar:  # the count to convergence is not known
@@ -269,8 +275,9 @@ class _FFTSystem:
         gain = float(f.spectrum[0, 0]) ** 2  # G^2's weights sum to sigma_f^2 g_hat(0)^2: normalise it away
         density = np.clip(f.convolve(f.convolve(f.pad(counts))) / gain, 0.0, None)
         rho = float(density.max())
-        self.chi2 = density / rho
-        self.chi = np.sqrt(self.chi2)
+        self.chi = np.sqrt(density / rho)
+        self.gap = (1.0 - density / rho) / self.noise
+        del density
         self.symbol = 1.0 / (self.noise + rho * f.spectrum**2)
         self.rhs = f.adjoint(b)
 
@@ -288,7 +295,7 @@ class _FFTSystem:
     def precondition(self, r: np.ndarray) -> np.ndarray:
         out = self.factor.multiply(self.chi * r, self.symbol)
         out *= self.chi
-        out += (1.0 - self.chi2) / self.noise * r
+        out += self.gap * r
         return out
 
 
