@@ -87,7 +87,7 @@ def test_ski_handles_noise_free_data_and_few_points():
 def test_ski_refuses_too_short_a_length_scale():
     pts = np.random.default_rng(0).uniform(-45, 45, (100, 2))
     with pytest.raises(ValueError, match="too short"):
-        SKIGaussianProcess(pts, np.zeros(100), Hyperparameters(1.0, 0.01, 0.01))
+        SKIGaussianProcess(pts, np.zeros(100), Hyperparameters(1.0, 0.0025, 0.01))  # 90 m at 0.0125 m: 7 200 a side
 
 
 def test_vecchia_is_exact_when_every_block_sees_all_earlier_ones():

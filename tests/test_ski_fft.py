@@ -221,3 +221,30 @@ def test_make_field_survey_script(tmp_path):
     )
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--length-scale2" in bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "b.npz").exists()
+
+
+def test_costmap_estimate_is_the_lattice_the_map_source_solves(tmp_path):
+    """A survey spanning the workspace's 6 sigma_l reach: the estimate names its lattice and solve bytes."""
+    from planner.maps.sizes import costmap_estimates, data_shape
+    from planner.maps.source import build_costmap
+    from planner.maps.spec import CostMapSpec
+    from planner.util.sizes import SizeLimitError, check
+
+    rng = np.random.default_rng(4)
+    reach = 6.0
+    pts = rng.uniform(-5 - reach, 5 + reach, (3000, 2))
+    pts[:4] = [[-11, -11], [11, 11], [-11, 11], [11, -11]]  # the corners of the reach
+    path = tmp_path / "s.npy"
+    np.save(path, np.column_stack([pts, np.sin(pts[:, 0]) + 0.1 * rng.standard_normal(len(pts))]))
+    spec = CostMapSpec(
+        source="measurements", file=str(path), resolution=0.1, sigma_f2=1.0, length_scale2=1.0, noise_var=0.01
+    )
+    workspace = (-5.0, 5.0, -5.0, 5.0)
+    (est,) = [e for e in costmap_estimates(spec, workspace, data_shape(spec)) if e.limit == "ski_nodes"]
+    model = build_costmap(spec, workspace, use_cache=False).model
+    assert isinstance(model, SKIGaussianProcess)
+    mx, my = len(model.ux), len(model.uy)
+    assert est.count == mx * my
+    assert est.bytes == ski_solve_bytes(3000, mx, my, 1.0 / (model.ux[1] - model.ux[0]))
+    with pytest.raises(SizeLimitError, match="limits.ski_nodes"):
+        check([est], {"ski_nodes": mx * my - 1}, "s.toml")

@@ -8,12 +8,16 @@ Why each method, and the accuracy and timings measured: docs/design/scalable-gp.
 * **Posterior mean: structured kernel interpolation** (SKI, Wilson & Nickisch 2015, the "KISS-GP" of
   GPyTorch). The measurements are interpolated onto a regular lattice U by Keys' cubic convolution (16
   weights each: W is n x m and sparse), so K_XX ~ W K_UU W^T with K_UU the exact SE kernel on the
-  lattice, a Kronecker product whose eigenbasis :class:`~planner.maps.gp.LatticeGaussianProcess`
-  already uses. The posterior mean at the lattice is K_UU W^T (W K_UU W^T + s I)^-1 y, and pushing W^T
-  through the inverse turns it into an m-dimensional problem in S = W^T W (49 diagonals) and W^T y:
-  the n measurements are read once, and every later step costs O(m) whatever n. It is solved whitened,
-  (s I + K^1/2 S K^1/2) z = K^1/2 W^T y, mean = K^1/2 z, by conjugate gradients in the Kronecker
-  eigenbasis, preconditioned by the exact inverse for a uniform survey, diag(s + (n / m) Lambda); off
+  lattice. The posterior mean at the lattice is K_UU W^T (W K_UU W^T + s I)^-1 y, and pushing W^T
+  through the inverse turns it into an m-dimensional problem in S = W^T W and W^T y. It is solved
+  whitened, for a factor K_UU = L L^T: (s I + L^T S L) z = L^T W^T y, mean = L z, by preconditioned
+  conjugate gradients, S applied as W^T (W .) (16 n multiplications each way). Up to
+  :data:`KRONECKER_MAX` nodes a side L = K_UU^1/2 in the Kronecker eigenbasis that
+  :class:`~planner.maps.gp.LatticeGaussianProcess` uses (a step costs ~8 m_side^3 flops), preconditioned
+  by diag(s + (n / m) Lambda), the exact inverse for a uniform survey. Above, up to :data:`MAX_LATTICE`,
+  L is the FFT square-root factor of :mod:`planner.maps.lattice_factor` (a Gaussian convolution from the
+  lattice extended by ~6.5 sigma_l / h nodes each side, K_UU to ~1e-17; a step costs four FFTs of the
+  extended lattice), preconditioned by a density-weighted circulant inverse (:class:`_FFTSystem`). Off
   the lattice the mean is interpolated like the data (cubic convolution). Lattice spacing sigma_l / 6
   (:data:`LATTICE_RATIO`), relative residual 1e-8. Cubic convolution errs to third order in the spacing,
   where binning the measurements to cell centres would err to first order; the error grows as the noise

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.maps.scalable_gp import LATTICE_RATIO, MAX_LATTICE, SCALABLE_ABOVE, ski_lattice, ski_solve_bytes
 from planner.util.sizes import SizeEstimate, axis_nodes, side_text
 
 __all__ = ["costmap_estimates", "data_shape", "tiled_estimates"]
@@ -65,6 +66,8 @@ def costmap_estimates(
                 24.0 * data_shape[0],
             )
         )
+        if spec.solver == "scalable" or (spec.solver == "auto" and data_shape[0] > SCALABLE_ABOVE):
+            out.extend(_ski_estimate(spec, workspace, data_shape[0]))
     elif spec.source == "raster" and data_shape is not None:
         ny, nx = (data_shape + (1, 1))[:2]
         out.append(
@@ -137,6 +140,32 @@ def tiled_estimates(workspace: tuple[float, float, float, float], resolution: fl
             disk,
         ),
     ]
+
+
+def _ski_estimate(spec: Any, workspace: tuple[float, float, float, float], n: int) -> list[SizeEstimate]:
+    """The SKI lattice of a scalable measurements map and the bytes its solve allocates
+    (:func:`~planner.maps.scalable_gp.ski_solve_bytes`): with a given length scale, the lattice over the
+    workspace and the 6 sigma_l reach around it the map source keeps measurements from (a survey spanning
+    the reach gives exactly this lattice); with a fitted one, the largest the solver builds."""
+    hyper = spec.hyperparameters
+    if hyper is None:
+        side = MAX_LATTICE
+        count, ratio = side * side, LATTICE_RATIO
+        what = "a fitted length scale gives an SKI lattice of at most {n} nodes"
+        return [SizeEstimate("ski_nodes", "costmap.length_scale2", what, count, ski_solve_bytes(n, side, side, ratio))]
+    reach = 6.0 * float(np.sqrt(hyper.length_scale2))
+    xmin, xmax, ymin, ymax = workspace
+    try:
+        ux, uy = ski_lattice((xmin - reach, xmax + reach, ymin - reach, ymax + reach), hyper)
+    except ValueError:  # too short a length scale: the map source reports it with its key
+        return []
+    ratio = float(np.sqrt(hyper.length_scale2)) / float(ux[1] - ux[0])
+    what = (
+        f"sigma_l = {np.sqrt(hyper.length_scale2):.3g} m over the {side_text(workspace)} workspace and its 6 sigma_l "
+        "reach gives an SKI lattice of {n} nodes"
+    )
+    bytes_ = ski_solve_bytes(n, len(ux), len(uy), ratio)
+    return [SizeEstimate("ski_nodes", "costmap.length_scale2", what, len(ux) * len(uy), bytes_)]
 
 
 def data_shape(spec: Any) -> tuple[int, ...] | None:

@@ -38,6 +38,7 @@ DEFAULT_LIMITS: dict[str, float] = {
     "gp_sites": 5e3,  # scattered sites of an exact GP prior draw (dense n x n kernel, O(n^3))
     "gp_lattice_axis": 2.5e3,  # sites along one axis of a lattice GP (gp-prior lattice, raster "gp"), O(n^3)
     "measurements": 5e6,  # rows of a measurements CSV
+    "ski_nodes": 1.7e7,  # nodes of the scalable GP's SKI lattice (4096 a side; ~2 GB with 1e6 measurements)
     "rollout_nodes": 1e6,  # cost-evaluation nodes of a plan across the workspace diagonal, or of a plan file
     "fmm_nodes": 4e7,  # nodes of one fast-marching grid (lower bound, lattice heuristic)
     "lattice_keys": 2e8,  # lattice A* (cell, heading bin) table: 16 bytes a key
@@ -53,6 +54,7 @@ LIMIT_DOCS: dict[str, str] = {
     "gp_sites": 'scattered sites of an exact GP prior draw (costmap.sites = "random")',
     "gp_lattice_axis": 'sites along one axis of a lattice GP (gp-prior lattice, raster with interpolation "gp")',
     "measurements": "rows of a measurements CSV",
+    "ski_nodes": "nodes of the scalable GP's lattice (SKI posterior mean of a survey above 1 000 measurements)",
     "rollout_nodes": "cost-evaluation nodes of a plan that crosses the workspace diagonal, and of a plan file's "
     "controls",
     "fmm_nodes": "nodes of one fast-marching grid (the lower bound at 0.05 m, the lattice heuristic)",
@@ -140,6 +142,7 @@ LONG_PHASE: dict[str, float] = {
     "gp_sites": 1e3,
     "gp_lattice_axis": 600,
     "measurements": 2e3,
+    "ski_nodes": 1e5,
     "fmm_nodes": 1e6,
     "rollout_nodes": math.inf,
     "lattice_keys": math.inf,
