@@ -66,3 +66,11 @@ def test_the_slalom_geodesic_is_tracked_to_the_goal():
     best = min(feasible, key=lambda c: c.cost)
     m = sc.objective.plan_metrics(np.array(sc.start), best.controls)
     assert m.feasible and m.reached_goal and m.cost == pytest.approx(best.cost, rel=1e-9)
+
+
+def test_a_descent_that_ends_on_a_goal_node_is_tracked():
+    """smooth-3's descent ends on a node with T = 0 whose interpolated value is a round-off above 0: the
+    goal test reads the node, so the geodesic is still tracked."""
+    sc = load_scenario("smooth-3")
+    cands = geodesic_plans(sc, cost_to_go(sc, 0.2))
+    assert cands and any(c.feasible for c in cands)

@@ -240,6 +240,16 @@ def track_reference(
     return controls, reached
 
 
+def _at_goal_node(field, point: np.ndarray) -> bool:
+    """Whether ``point`` (a node of ``field``'s grid, as :func:`descend` returns them) holds T = 0. Read at
+    the node itself: interpolating at a node's coordinates can land a round-off inside the next cell."""
+    x0, _, y0, _ = field.extent
+    ny, nx = field.values.shape
+    ix = min(max(int(round((float(point[0]) - x0) / field.h)), 0), nx - 1)
+    iy = min(max(int(round((float(point[1]) - y0) / field.h)), 0), ny - 1)
+    return bool(field.values[iy, ix] <= 0.0)
+
+
 @dataclass
 class GeodesicCandidate:
     """One tracked plan: controls (K,) rad/s from the start, cut at the first state in the goal disk;
@@ -262,7 +272,7 @@ def geodesic_plans(
     when the descent does not reach the goal."""
     start = np.array(scenario.start if start is None else start, dtype=float)
     path = descend(field, start[:2])
-    if len(path) < 2 or float(field.at_xy(np.array(path[-1, 0]), np.array(path[-1, 1]))) > 0:
+    if len(path) < 2 or not _at_goal_node(field, path[-1]):
         return []
     car = scenario.car
     length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))

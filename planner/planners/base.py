@@ -144,6 +144,7 @@ PARAM_RANGES: dict[str, Range | tuple[str, ...]] = {
     "collapse_std": NON_NEGATIVE,
     "heuristic_weight": NON_NEGATIVE,
     "record_samples": NON_NEGATIVE,
+    "refine_checkpoint_iterations": NON_NEGATIVE,
     "heading_bins": Range(4.0),
     "margin_s": NON_NEGATIVE,
     "reserve_s": NON_NEGATIVE,
