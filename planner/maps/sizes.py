@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from planner.maps.scalable_gp import LATTICE_RATIO, MAX_LATTICE, SCALABLE_ABOVE, ski_lattice, ski_solve_bytes
+from planner.maps.tile_layout import level_shape, tile_file_bytes
 from planner.util.sizes import SizeEstimate, axis_nodes, side_text
 
 __all__ = ["costmap_estimates", "data_shape", "tiled_estimates"]
@@ -98,8 +99,6 @@ def tiled_estimates(workspace: tuple[float, float, float, float], resolution: fl
     memory), the bytes of the largest set of whole tiles its memory cap admits, and the bytes of its cache
     entry's tile and level files once every tile has been touched (the cache's per-entry cap may keep it
     smaller)."""
-    from planner.maps.tiled import level_shape, tile_file_bytes  # the tiled map checks its sizes with this
-
     tiles = tiles.validated()
     xmin, xmax, ymin, ymax = workspace
     nx, ny = axis_nodes(xmin, xmax, resolution), axis_nodes(ymin, ymax, resolution)

@@ -23,7 +23,6 @@ used entries are removed to keep the cache's total cap, as for every cache entry
 
 from __future__ import annotations
 
-import io
 import math
 import os
 import warnings
@@ -43,6 +42,7 @@ from planner.maps.costmap import BilinearMap, CostMap
 from planner.maps.sizes import costmap_estimates, data_shape, tiled_estimates
 from planner.maps.source import build_model, normalisation
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.maps.tile_layout import CRC_BYTES, level_shape, tile_file_bytes
 from planner.util import sizes as size_limits
 from planner.util.files import atomic_output
 from planner.util.sizes import axis_nodes
@@ -56,7 +56,6 @@ __all__ = [
     "tile_file_bytes",
 ]
 
-_CRC_BYTES = 4  # each tile and level file ends with the CRC-32 of its values (little-endian)
 _CHUNK_POINTS = 1 << 20  # points per call of a model's mean() when it has no mean_on_grid()
 
 
@@ -100,24 +99,6 @@ class TileSpec:
         while max(level_shape(nx, ny, out[-1])) > self.tile_size and out[-1] < 30:
             out.append(out[-1] + 1)
         return tuple(out)
-
-
-def level_shape(nx: int, ny: int, k: int) -> tuple[int, int]:
-    """(ny_k, nx_k): nodes of pyramid level k, spacing about 2**k node spacings, nodes on both borders (every
-    2**k-th node of the full grid when 2**k divides its cell count)."""
-    f = 1 << k
-    return max(2, -(-(ny - 1) // f) + 1), max(2, -(-(nx - 1) // f) + 1)
-
-
-def _npy_header_bytes(shape: tuple[int, ...]) -> int:
-    buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": tuple(shape)})
-    return len(buf.getvalue())
-
-
-def tile_file_bytes(shape: tuple[int, int]) -> int:
-    """Bytes of the cache file of a (rows, columns) float64 tile or level: .npy header, values, CRC-32."""
-    return _npy_header_bytes(shape) + 8 * shape[0] * shape[1] + _CRC_BYTES
 
 
 def _evaluate(model: MeanModel, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -177,8 +158,8 @@ class TileStore:
             values = np.array(mapped)
             del mapped
             with open(path, "rb") as fh:
-                fh.seek(-_CRC_BYTES, os.SEEK_END)
-                stored = int.from_bytes(fh.read(_CRC_BYTES), "little")
+                fh.seek(-CRC_BYTES, os.SEEK_END)
+                stored = int.from_bytes(fh.read(CRC_BYTES), "little")
             if stored != zlib.crc32(values):
                 raise ValueError("its values do not match their checksum")
         except (OSError, ValueError, EOFError) as exc:
@@ -203,7 +184,7 @@ class TileStore:
             self.folder.mkdir(parents=True, exist_ok=True)
             with atomic_output(path, suffix=".tmp.npy") as out, open(out.tmp, "wb") as fh:
                 np.lib.format.write_array(fh, values, version=(1, 0), allow_pickle=False)
-                fh.write(zlib.crc32(values).to_bytes(_CRC_BYTES, "little"))
+                fh.write(zlib.crc32(values).to_bytes(CRC_BYTES, "little"))
         except OSError:
             return False
         self.bytes += size - old
