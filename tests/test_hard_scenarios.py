@@ -49,10 +49,11 @@ def test_the_default_planner_leaves_a_pocket_by_the_lattice_first():
 def test_a_start_facing_away_with_room_to_turn_tracks_the_geodesic_first():
     """hard-slalom's start faces away from the geodesic too, but the turn towards it is free: no lattice first."""
     from planner.methods.fields import cost_to_go
+    from planner.methods.geodesic import descend
     from planner.planners.geodesic import start_heading_gap, turn_is_blocked
 
     for name, blocked in (("hard-slalom", False), ("hard-pocket", True)):
         sc = load_scenario(name)
-        gap = start_heading_gap(cost_to_go(sc, 0.2), sc.start)
+        gap = start_heading_gap(descend(cost_to_go(sc, 0.2), sc.start[:2]), sc.start)
         assert abs(gap) > np.pi / 2
         assert turn_is_blocked(sc, gap) is blocked

@@ -40,13 +40,18 @@ import numpy as np
 from planner.model import kernel
 from planner.model.kernel import jit
 
-__all__ = ["GeodesicCandidate", "descend", "geodesic_plans", "track", "track_reference", "warm_up"]
+__all__ = ["GeodesicCandidate", "arc_lengths", "descend", "geodesic_plans", "track", "track_reference", "warm_up"]
 
 # The 16-neighbourhood of the descent: adjacent nodes and knight moves (steps (dx, dy) with coprime
 # components, |dx|, |dy| <= 2).
 _STEPS = tuple(
     (dx, dy) for dx in range(-2, 3) for dy in range(-2, 3) if (dx, dy) != (0, 0) and math.gcd(abs(dx), abs(dy)) == 1
 )
+
+
+def arc_lengths(path: np.ndarray) -> np.ndarray:
+    """The arc length (m) at each point of a polyline ``path`` (M, 2) (m), from 0 at its first point."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
 
 
 def descend(field, start_xy: tuple[float, float], max_steps: int | None = None) -> np.ndarray:
@@ -150,7 +155,7 @@ def track(
     """:func:`track_reference`, compiled: the same controls (N, K) and periods to the goal (N,) (-1: not
     reached), one trajectory at a time (tests/test_geodesic.py checks the two agree)."""
     path, lookaheads = _track_inputs(path, lookaheads)
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    arc = arc_lengths(path)
     n = len(lookaheads)
     controls = np.zeros((n, max_periods))
     reached = np.full(n, -1, dtype=np.int64)
@@ -202,7 +207,7 @@ def track_reference(
     path, lookaheads = _track_inputs(path, lookaheads)
     n = len(lookaheads)
     v, ts, u_max = car.speed, car.ts, car.max_turn_rate
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])  # arc length (m)
+    arc = arc_lengths(path)  # arc length (m)
     last = len(path) - 1
     x = np.full(n, float(start[0]))
     y = np.full(n, float(start[1]))
@@ -264,14 +269,20 @@ class GeodesicCandidate:
 
 
 def geodesic_plans(
-    scenario, field, lookaheads: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0), start: np.ndarray | None = None
+    scenario,
+    field,
+    lookaheads: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0),
+    start: np.ndarray | None = None,
+    path: np.ndarray | None = None,
 ) -> list[GeodesicCandidate]:
     """Track the geodesic of ``field`` (a :class:`~planner.methods.fields.CostToGo` of ``scenario``, any
     clearance) with each look-ahead (m), from ``start`` (x m, y m, theta rad; default the scenario's);
-    every candidate is scored by the compiled kernel (stopped at its first state in the goal disk). Empty
-    when the descent does not reach the goal."""
+    every candidate is scored by the compiled kernel (stopped at its first state in the goal disk). ``path``: the
+    descent of ``field`` from ``start`` (:func:`descend`) when the caller has it. Empty when the descent does
+    not reach the goal."""
     start = np.array(scenario.start if start is None else start, dtype=float)
-    path = descend(field, start[:2])
+    if path is None:
+        path = descend(field, start[:2])
     if len(path) < 2 or not _at_goal_node(field, path[-1]):
         return []
     car = scenario.car

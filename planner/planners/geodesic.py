@@ -45,7 +45,7 @@ import numpy as np
 from planner.methods.anytime import AnytimeBudget, Incumbent
 from planner.methods.budget import Budget
 from planner.methods.fields import cost_to_go
-from planner.methods.geodesic import descend, geodesic_plans
+from planner.methods.geodesic import arc_lengths, descend, geodesic_plans
 from planner.methods.geodesic import warm_up as warm_up_tracker
 from planner.methods.refine import RefineFields, RefineParams, refine_controls
 from planner.model import kernel
@@ -59,14 +59,13 @@ __all__ = ["AWAY_LOOK_M", "GeodesicRefined", "GeodesicRefinedParams", "start_hea
 AWAY_LOOK_M = 2.0  # m: the geodesic's first direction is that of its point this far from the start
 
 
-def start_heading_gap(field, start) -> float:
+def start_heading_gap(path: np.ndarray, start) -> float:
     """The signed angle (rad, in [-pi, pi], positive to the left) from the start heading to the direction
-    from the start to the geodesic's point ``AWAY_LOOK_M`` along it (its last point when shorter); 0 when
-    there is no geodesic."""
-    path = descend(field, (float(start[0]), float(start[1])))
+    from the start to the point ``AWAY_LOOK_M`` along the geodesic ``path`` (:func:`descend` from the start;
+    its last point when shorter); 0 when there is no geodesic."""
     if len(path) < 2:
         return 0.0
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    arc = arc_lengths(path)
     dx, dy = path[min(int(np.searchsorted(arc, AWAY_LOOK_M)), len(path) - 1)] - path[0]
     if dx == 0.0 and dy == 0.0:
         return 0.0
@@ -183,7 +182,8 @@ class GeodesicRefined:
             field = cost_to_go(scenario, p.field_resolution)
             field_s = budget.elapsed() - ts
             stats["field_time_s"] = field_s
-            gap = start_heading_gap(field, start)
+            descent = descend(field, (float(start[0]), float(start[1])))  # clearance 0's geodesic, tracked below
+            gap = start_heading_gap(descent, start)
             stats["start_heading_gap_deg"] = math.degrees(gap)
             if "coarse" in passes and abs(gap) > math.radians(p.away_angle_deg) and turn_is_blocked(scenario, gap):
                 passes.remove("coarse")
@@ -195,7 +195,7 @@ class GeodesicRefined:
                         break
                     f = cost_to_go(scenario, p.field_resolution, clearance=clearance)
                 tg = budget.elapsed()
-                cands = geodesic_plans(scenario, f, p.lookaheads)
+                cands = geodesic_plans(scenario, f, p.lookaheads, path=None if clearance else descent)
                 feasible = [c for c in cands if c.feasible]
                 if feasible:
                     best = min(feasible, key=lambda c: c.cost)
