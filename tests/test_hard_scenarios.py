@@ -57,3 +57,20 @@ def test_a_start_facing_away_with_room_to_turn_tracks_the_geodesic_first():
         gap = start_heading_gap(descend(cost_to_go(sc, 0.2), sc.start[:2]), sc.start)
         assert abs(gap) > np.pi / 2
         assert turn_is_blocked(sc, gap) is blocked
+
+
+def test_where_the_relaxation_is_not_drivable_the_lattices_come_before_the_deep_refinement():
+    """hard-slalom's refined geodesic stays 0.8 % above the field's start value (every U-turn is wider than the
+    geodesic's): the coarse lattice runs before the deep refinement, which takes the cheaper lattice plan first.
+    On smooth-1 (0.3 % below it) the deep refinement follows the refinement, as before."""
+    sc = load_scenario("hard-slalom")
+    r = make_planner("geodesic-refined", lattice_passes="coarse", deep_iterations=20).plan(sc, np.random.default_rng(0))
+    assert r.success and r.feasible and r.stats["route_doubtful"]
+    order = [p["phase"] for p in r.stats["phases"]]
+    assert order[:3] == ["geodesic repaired", "lattice coarse", "lattice coarse refine"]
+    assert order[3:] == ["lattice coarse deep refine", "deep refine"]  # the lattice's plan is the cheaper
+    smooth = make_planner("geodesic-refined", lattice_passes="none", deep_iterations=20).plan(
+        load_scenario("smooth-1"), np.random.default_rng(0)
+    )
+    assert not smooth.stats["route_doubtful"]
+    assert [p["phase"] for p in smooth.stats["phases"]] == ["geodesic", "refine", "deep refine"]

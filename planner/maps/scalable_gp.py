@@ -83,6 +83,7 @@ VECCHIA_BLOCK = 64  # Vecchia fit: points per block
 VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
 VARIANCE_NEIGHBOURS = 64
 _GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
+_GRID_STEP_L2 = 1.05  # the grid search's step in log(sigma_l^2): a factor 1.7 in sigma_l, whatever the bounds
 _CHUNK = 4096  # measurements interpolated at a time (bounds the temporaries of building W to ~1.5 MB)
 
 
@@ -604,7 +605,8 @@ def fit_hyperparameters_vecchia(
     Default bounds are those of :func:`~planner.maps.costmap.fit_hyperparameters` (relative to the data), with
     sigma_l raised to at least LATTICE_RATIO spacings of a MAX_LATTICE lattice over the survey (the SKI
     solver's limit). sigma_f^2 is profiled out; a grid search over (sigma_l^2, sigma_w^2 / sigma_f^2)
-    (10 x 6 points, on the first blocks, about 1 000 measurements) seeds L-BFGS-B on all blocks from its
+    (at least 10 x 6 points, a factor 1.7 or less apart in sigma_l however wide the bounds, on the first
+    blocks, about 1 000 measurements) seeds L-BFGS-B on all blocks from its
     best local minima, at most ``1 + restarts`` of them. Above ``max_points`` measurements the fit uses all
     the measurements of randomly chosen tiles (see the module docstring). ``rng`` draws the tiles and the
     first block of the maximin order.
@@ -632,7 +634,7 @@ def fit_hyperparameters_vecchia(
     lo_l, hi_l = np.log(b["length_scale2"])
     lo_r = math.log(b["noise_var"][0] / b["sigma_f2"][1])
     hi_r = math.log(b["noise_var"][1] / b["sigma_f2"][0])
-    grid_l = np.linspace(lo_l, hi_l, 10)
+    grid_l = np.linspace(lo_l, hi_l, max(10, int(math.ceil((hi_l - lo_l) / _GRID_STEP_L2)) + 1))
     grid_r = np.clip(np.log(np.logspace(-6, 0, 6)), lo_r, hi_r)
     blocks = max(1, _GRID_POINTS // VECCHIA_BLOCK)
     with task("cost map: likelihood grid", len(grid_l) * len(grid_r), "evaluations") as bar:

@@ -23,6 +23,10 @@ and each offering its plans to the incumbent (the cheapest feasible plan so far,
    ``lattice-astar-refined`` runs next (``lattice_passes``: "coarse" then "fine": 32 heading bins and
    0.3 m cells on the geodesic's own field, then lattice-astar's 64 bins and 0.15 m cells on a 0.1 m
    field), each plan refined like the geodesic's. These take seconds; they are what a 10 s budget buys.
+   When the refined geodesic plan still costs more than ``route_doubt`` = 0.5 % above the field's value at
+   the start, the relaxation is not drivable (a slalom's U-turns are all wider than the geodesic's): the
+   lattice passes, each plan refined, run right after the refinement, and the deep refinement comes last,
+   the cheapest plan first.
 
 Every phase checks the budget before each of its steps (an L-BFGS evaluation, a batch of lattice
 expansions) with the time the step takes, and a long step that cannot end in time (the 0.1 m field) is not
@@ -92,6 +96,9 @@ class GeodesicParams:
     away_angle_deg (degrees): when the start heading is further than this from the geodesic's first
     ``AWAY_LOOK_M`` (the start faces away from the route) and the full-rate turn towards it leaves the
     free space, the coarse lattice pass runs first;
+    route_doubt: when the refined geodesic plan costs more than (1 + route_doubt) times the field's value at
+    the start (the relaxation is not drivable: the turning limit binds along the route), the lattice passes
+    run before the deep refinement, which then refines the cheapest plan found;
     reserve_s (s): kept at the end of the budget for returning the plan."""
 
     field_resolution: float = 0.2
@@ -101,6 +108,7 @@ class GeodesicParams:
     deep_blocks: tuple[int, ...] = (2, 1)
     lattice_passes: str = "coarse,fine"
     away_angle_deg: float = 90.0
+    route_doubt: float = 0.005
     reserve_s: float = 0.05
 
     RANGES: ClassVar[dict] = {
@@ -108,6 +116,7 @@ class GeodesicParams:
         "clearances": NON_NEGATIVE,
         "reserve_s": NON_NEGATIVE,
         "away_angle_deg": Range(0.0, 180.0),
+        "route_doubt": NON_NEGATIVE,
         "lattice_passes": ("coarse,fine", "coarse", "fine", "none"),
     }
 
@@ -163,8 +172,9 @@ class GeodesicRefined:
 
         passes = [] if p.lattice_passes == "none" else p.lattice_passes.split(",")
 
-        def lattice_pass(which: str) -> None:
-            """One lattice pass; its plan, when feasible, offered, refined and deep refined."""
+        def lattice_pass(which: str, deep: bool = True) -> np.ndarray | None:
+            """One lattice pass; its plan, when feasible, offered, refined and (``deep``) deep refined; the
+            pass's last plan (None: none)."""
             ts = budget.elapsed()
             controls = self._lattice(scenario, which, field, field_s, clock)
             phase(f"lattice {which}", ts)
@@ -172,7 +182,8 @@ class GeodesicRefined:
                 m = obj.plan_metrics(start, controls)
                 if m.feasible and m.reached_goal:  # refined on its own: it may be on another route
                     offer(controls, m.cost, f"lattice {which}")
-                    self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase)
+                    return self._improve(scenario, controls, offer, clock, f"lattice {which} ", False, phase, deep)
+            return None
 
         # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone); when the
         # start faces away from it, no tracker can follow it out of a tight start: the coarse lattice first
@@ -228,9 +239,25 @@ class GeodesicRefined:
                 if clock.expired():
                     break
 
-        # 2. and 3. the geodesic plan's refinement (unless the repair was it), then deep refinement
+        # 2. and 3. the geodesic plan's refinement (unless the repair was it), then deep refinement; when the
+        # refined plan stays well above the field's start value, the turning limit binds along the route:
+        # the lattices search other routes first, and the deep refinement takes the cheapest plan at the end
         if geodesic_u is not None and not clock.expired():
-            self._improve(scenario, geodesic_u, offer, clock, "", refined, phase)
+            geodesic_u = self._improve(scenario, geodesic_u, offer, clock, "", refined, phase, deep=False)
+            v0 = field.at(float(start[0]), float(start[1]))
+            stats["route_doubtful"] = bool(v0 > 0 and inc.cost > (1.0 + p.route_doubt) * v0)
+            plans = [("", geodesic_u)]
+            if stats["route_doubtful"]:
+                while passes and not clock.expired():
+                    which = passes.pop(0)
+                    u = lattice_pass(which, deep=False)
+                    if u is not None:
+                        plans.append((f"lattice {which} ", u))
+                plans.sort(key=lambda lu: obj.plan_metrics(start, lu[1]).cost)  # the cheapest deep refined first
+            for label, u in plans:
+                if clock.expired():
+                    break
+                self._improve(scenario, u, offer, clock, label, True, phase)
 
         # 4. lattice passes (those not run yet), each plan refined and deep refined
         for which in passes:
@@ -252,9 +279,18 @@ class GeodesicRefined:
         )
 
     def _improve(
-        self, scenario, controls: np.ndarray, offer, clock: AnytimeBudget, label: str, refined: bool, phase
-    ) -> None:
-        """Refine ``controls`` (unless ``refined``), then deep refine the result."""
+        self,
+        scenario,
+        controls: np.ndarray,
+        offer,
+        clock: AnytimeBudget,
+        label: str,
+        refined: bool,
+        phase,
+        deep: bool = True,
+    ) -> np.ndarray:
+        """Refine ``controls`` (unless ``refined``), then (``deep``) deep refine the result; the last
+        controls it offered (``controls`` when none)."""
         p = self.params
         budget = clock.budget
         best = {"u": controls}
@@ -267,16 +303,17 @@ class GeodesicRefined:
             ts = budget.elapsed()
             self._refine(scenario, controls, take, clock, self.refine_params(), label + "refined")
             phase(label + "refine", ts)
-        if p.deep_iterations:
+        if deep and p.deep_iterations:
             ts = budget.elapsed()
-            deep = dataclasses.replace(
+            deep_params = dataclasses.replace(
                 self.refine_params(),
                 blocks=tuple(p.deep_blocks),
                 iterations=p.deep_iterations,
                 polish_iterations=p.deep_iterations,
             )
-            self._refine(scenario, best["u"], take, clock, deep, label + "deep refined")
+            self._refine(scenario, best["u"], take, clock, deep_params, label + "deep refined")
             phase(label + "deep refine", ts)
+        return best["u"]
 
     @staticmethod
     def _refine(
