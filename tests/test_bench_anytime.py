@@ -13,7 +13,7 @@ from scenario_helpers import scenario_dict
 from planner.planners import make_planner, planner_names
 from planner.planners.base import BUDGET_USES, budget_use
 from planner.protocol import run_until
-from sim.app.bench.anytime import Task, estimate_wall_s, plan_tasks, run_task, summarize
+from sim.app.bench.anytime import Task, estimate_wall_s, make_report, plan_tasks, run_task, summarize
 from sim.app.cli import main
 
 
@@ -111,6 +111,45 @@ def test_summary_counts_successes_and_routes():
     assert cell["p"]["best_route"] == "(1,)" and cell["p"]["best_route_hits"] == 1
     assert cell["p"]["distinct_routes"] == 2 and cell["q"]["best_route_hits"] == 1
     assert summary["planners"]["p"]["1"]["all_seeds"] == 0 and summary["planners"]["q"]["1"]["all_seeds"] == 1
+
+
+def test_report_sets_the_best_peer_against_the_default_planner(tmp_path):
+    """The report's peer section divides the cheapest peer's median by the default planner's, per kind
+    (refined, plain), and counts the cells a peer wins; the plots draw J / bound - 1 on a log axis."""
+    costs = {  # planner: J per seed, at both budgets; lower bound 10
+        "geodesic-refined": [10.1, 10.1, 10.2],
+        "ompl-rrtstar": [12.0, 11.0, 13.0],
+        "ompl-bitstar": [10.5, 10.6, 10.4],
+        "ompl-bitstar-refined": [10.05, 10.0, 10.1],
+        "ompl-fmt-refined": [10.3, 10.3, 10.3],
+    }
+    rows = [
+        {
+            "scenario": "s",
+            "planner": planner,
+            "seed": seed,
+            "budget_s": budget,
+            "cost": cost,
+            "ratio": cost / 10.0,
+            "route": "()",
+            "load_avg_1min": 1.0,
+            "lower_bound": 10.0,
+            "task": f"s|{planner}|{seed}",
+        }
+        for planner, js in costs.items()
+        for seed, cost in enumerate(js)
+        for budget in (1.0, 10.0)
+    ]
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (tmp_path / "bounds.json").write_text(json.dumps({"s": {"lower_bound": 10.0, "correction": -0.02}}))
+    made = make_report(tmp_path)
+    table = (tmp_path / "table.md").read_text()
+    section = table[table.index("## The best OMPL peer against geodesic-refined") :].split("\n## ")[0]
+    row = next(line for line in section.splitlines() if line.startswith("| s |"))
+    # refined: bitstar-refined's median 10.05 over 10.1; plain: bitstar's 10.5 over 10.1
+    assert row == "| s | 0.9950 (bitstar) | 0.9950 (bitstar) | 1.0396 (bitstar) | 1.0396 (bitstar) |"
+    assert "refined 2 of 2, plain 0 of 2" in section
+    assert (tmp_path / "plots" / "overview.png").is_file() and len(made["plots"]) == 2
 
 
 def test_run_task_rows_per_budget(tiny_toml):

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from planner import DEFAULT_PLANNER
 from planner.bounds import lower_bound_estimate
 from planner.model.routes import route_signature
 from planner.model.scenario import load_scenario
@@ -103,6 +104,7 @@ RESULTS = "results.jsonl"
 BOUNDS = "bounds.json"
 CONFIG = "config.json"  # every invocation's scenarios, planners, budgets, seeds and workers
 PINNED = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+PLOT_FLOOR = 1e-5  # J / lower bound - 1 at or below this is drawn at it (the log axis has no 0)
 TASK_OVERHEAD_S = 1.5  # measured per task: scenario and planner set-up, OMPL process start, scoring
 
 
@@ -605,6 +607,7 @@ def _table(
             lines.append(f"| {s} | {lb:.3f} | " if lb is not None else f"| {s} | - | ")
             lines[-1] += " | ".join(cols) + " |"
         lines.append("")
+    lines += _peers_against_default(get, planners, scenarios, budgets, broken)
     routes = [c for c in cells if c["best_route"] not in (None, "()")]
     if routes:
         lines += [
@@ -629,9 +632,69 @@ def _table(
     return "\n".join(lines)
 
 
-def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
-    """One PNG per scenario and an overview: median J / lower bound (min-max band over seeds) against the
-    budget, log x, one line per planner. Needs matplotlib (the bench extra)."""
+def _peers_against_default(
+    get: dict[tuple[str, str, float], dict[str, Any]],
+    planners: list[str],
+    scenarios: list[str],
+    budgets: list[float],
+    broken: dict[str, str | None],
+) -> list[str]:
+    """The table's section comparing the best OMPL peer, refined and plain, with the default planner: per
+    scenario and budget, the peer's median J over the default planner's (below 1: the peer wins)."""
+    if DEFAULT_PLANNER not in planners:
+        return []
+    kinds = {
+        "refined": [p for p in planners if p.startswith("ompl-") and p.endswith("-refined") and not broken[p]],
+        "plain": [p for p in planners if p.startswith("ompl-") and not p.endswith("-refined") and not broken[p]],
+    }
+    kinds = {k: v for k, v in kinds.items() if v}
+    if not kinds:
+        return []
+    lines = [
+        f"## The best OMPL peer against {DEFAULT_PLANNER}",
+        "",
+        f"Per scenario and budget: the lowest median J of the peers of each kind over {DEFAULT_PLANNER}'s "
+        "median J (below 1: the peer's plan is cheaper), with the peer's name; `-`: no plan from one side.",
+        "",
+        "| scenario | " + " | ".join(f"{k} {b:g} s" for k in kinds for b in budgets) + " |",
+        "|---|" + "---|" * (len(kinds) * len(budgets)),
+    ]
+    wins = {k: 0 for k in kinds}
+    cells = {k: 0 for k in kinds}
+    for sc in scenarios:
+        cols = []
+        for kind, peers in kinds.items():
+            for b in budgets:
+                ours = get.get((DEFAULT_PLANNER, sc, b), {}).get("median_ratio")
+                theirs = [
+                    (get[(p, sc, b)]["median_ratio"], p)
+                    for p in peers
+                    if get.get((p, sc, b), {}).get("median_ratio") is not None
+                ]
+                if ours is None or not theirs:
+                    cols.append("-")
+                    continue
+                best, peer = min(theirs)
+                cells[kind] += 1
+                wins[kind] += best < ours
+                cols.append(f"{best / ours:.4f} ({peer.removeprefix('ompl-').removesuffix('-refined')})")
+        lines.append(f"| {sc} | " + " | ".join(cols) + " |")
+    lines += [
+        "",
+        "Cells where a peer's median plan is cheaper than the default planner's: "
+        + ", ".join(f"{k} {wins[k]} of {cells[k]}" for k in kinds)
+        + ".",
+        "",
+    ]
+    return lines
+
+
+def _plots(summary: dict[str, Any], folder: Path, bounds: dict[str, Any] | None = None) -> list[str]:
+    """One PNG per scenario and an overview: median (J / lower bound - 1) with its min-max band over the
+    seeds against the budget, both axes log, one line per planner, so that near-optimal planners are told
+    apart. Values at or below PLOT_FLOOR are drawn at it; the grey band is the bound's own resolution
+    (its Richardson correction relative to it, from ``bounds``): gaps inside it are not resolved. Needs
+    matplotlib (the bench extra)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -654,28 +717,34 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             xs = [c["budget_s"] for c in cs if c["median_ratio"] is not None]
             if not xs:
                 continue
-            med = [c["median_ratio"] for c in cs if c["median_ratio"] is not None]
-            lo = [c["best_ratio"] for c in cs if c["median_ratio"] is not None]
-            hi = [c["worst_ratio"] for c in cs if c["median_ratio"] is not None]
+
+            def gap(key: str, cs: list[dict[str, Any]] = cs) -> list[float]:
+                return [max(c[key] - 1.0, PLOT_FLOOR) for c in cs if c["median_ratio"] is not None]
+
             style = "--" if p.startswith("ompl-") else "-"  # OMPL peers dashed
-            ax.plot(xs, med, style, marker="o", ms=3, lw=1.2, color=colours[p], label=p)
-            ax.fill_between(xs, lo, hi, color=colours[p], alpha=0.12, lw=0)
+            ax.plot(xs, gap("median_ratio"), style, marker="o", ms=3, lw=1.2, color=colours[p], label=p)
+            ax.fill_between(xs, gap("best_ratio"), gap("worst_ratio"), color=colours[p], alpha=0.12, lw=0)
+        resolution = _bound_resolution((bounds or {}).get(scenario, {}))
+        if resolution:
+            ax.axhspan(PLOT_FLOOR, max(resolution, PLOT_FLOOR), color="0.5", alpha=0.15, lw=0)
         ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=PLOT_FLOOR / 1.5)
         ax.set_xlim(budgets[0] / 1.3, budgets[-1] * 1.3)
         ax.set_xticks(budgets, [f"{b:g}" for b in budgets])
         ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
-        ax.axhline(1.0, color="k", lw=0.6)
         ax.set_title(scenario, fontsize=9)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="both", lw=0.3, alpha=0.5)
 
     for s in scenarios:
-        fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=90)
+        fig, ax = plt.subplots(figsize=(6.8, 3.4), dpi=90)
         draw(ax, s)
         ax.set_xlabel("budget (s)", fontsize=8)
-        ax.set_ylabel("J / lower bound", fontsize=8)
+        ax.set_ylabel("J / lower bound - 1", fontsize=8)
+        ax.set_title(f"{s}: median, min-max over seeds; grey: the bound's resolution", fontsize=9)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=6, ncol=2, loc="upper right")
+            ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)  # beside the curves
         fig.tight_layout()
         path = folder / f"{s}.png"
         _save_png(fig, path)
@@ -703,13 +772,25 @@ def _plots(summary: dict[str, Any], folder: Path) -> list[str]:
             fontsize=7,
             frameon=False,
         )
-    fig.suptitle("J / lower bound against the budget (s, log scale): median over seeds, band min-max", fontsize=9)
+    fig.suptitle(
+        "J / lower bound - 1 against the budget (s), both log: median over seeds, band min-max; grey: the "
+        f"bound's resolution; at or below {PLOT_FLOOR:g}: drawn at it",
+        fontsize=9,
+    )
     fig.tight_layout(rect=(0, 0.13 if rows_ == 1 else 0.07, 1, 1))
     path = folder / "overview.png"
     _save_png(fig, path)
     plt.close(fig)
     made.append(str(path))
     return made
+
+
+def _bound_resolution(bound: dict[str, Any]) -> float | None:
+    """The lower bound's resolution relative to it: |its Richardson correction| / the bound (None: unknown)."""
+    lb, corr = bound.get("lower_bound"), bound.get("correction")
+    if lb is None or corr is None or not lb > 0:
+        return None
+    return abs(float(corr)) / float(lb)
 
 
 def _save_png(fig, path: Path) -> None:
@@ -730,7 +811,7 @@ def make_report(out: str | Path) -> dict[str, Any]:
     with atomic_output(out / "table.md") as table:
         table.tmp.write_text(_table(summary, bounds, rows, config))
     try:
-        plots = _plots(summary, out / "plots")
+        plots = _plots(summary, out / "plots", bounds)
     except ImportError:
         plots = []
     return {"rows": len(rows), "table": str(out / "table.md"), "plots": plots}
