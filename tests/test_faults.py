@@ -32,7 +32,7 @@ from planner.maps.source import build_costmap
 from planner.maps.spec import MapSourceError
 from planner.methods.fields import fmm_estimate
 from planner.model.scenario import _dump_toml, load_scenario, parse_scenario
-from planner.model.sizes import map_estimates, rollout_estimates
+from planner.model.sizes import map_estimates, rollout_estimates, screen_estimates
 from planner.planners import make_planner
 from planner.planners.base import REGISTRY, ParamError
 from planner.planners.sizes import planner_estimates
@@ -303,9 +303,9 @@ def test_size_estimates_match_what_is_built():
     from planner.methods.fields import cost_to_go
 
     sc = load_scenario("smooth-1")
-    est = {e.key: e for e in map_estimates(sc.costmap_spec, sc.workspace.extent)}
+    est = {e.key: e for e in map_estimates(sc.costmap_spec, sc.workspace.extent) + screen_estimates(sc.world)}
     assert est["costmap.resolution"].count == sc.costmap.nx * sc.costmap.ny
-    assert est["workspace"].count == sc.world.distance_grid.grid.size
+    assert est["workspace"].count == sc.world.screen.nodes
     assert est["costmap.site_spacing"].count == len(sc.costmap.model.xs)
     (roll,) = rollout_estimates(sc.car.speed, sc.car.ts, sc.workspace.extent)
     diag = np.hypot(*sc.workspace.size)

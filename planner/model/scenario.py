@@ -38,7 +38,7 @@ from planner.maps.tiled import TiledCostMap, TileSpec, build_tiled_costmap
 from planner.model.dubins import DubinsCar
 from planner.model.objective import Objective
 from planner.model.robot import RobotModelSpec, builtin_robots, robot_model_path
-from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estimates
+from planner.model.sizes import map_estimates, obstacle_estimates, rollout_estimates, screen_estimates
 from planner.model.terrain import TerrainError, TerrainSpec, load_terrain, terrain_estimates
 from planner.model.world import CircleObstacle, RectObstacle, Workspace, World
 from planner.util import sizes as size_limits
@@ -399,6 +399,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<memory>", base_dir: Pat
         + rollout_estimates(car.speed, car.ts, workspace.extent)
         + obstacle_estimates(len(obstacles))
     )
+    sc.check_sizes(screen_estimates(world))  # counted over the obstacles, once their number is within its limit
     return sc
 
 

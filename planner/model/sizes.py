@@ -1,4 +1,4 @@
-"""Size estimates the problem itself implies: the world's signed-distance grid, the cost nodes of a plan
+"""Size estimates the problem itself implies: the world's signed-distance screen, the cost nodes of a plan
 across the workspace (and of a plan file's controls), the obstacle count; with the cost map's own
 (:mod:`planner.maps.sizes`), what a scenario checks on load and before its map is built."""
 
@@ -9,28 +9,33 @@ from typing import Any
 
 from planner.maps.sizes import costmap_estimates
 from planner.model.objective import EVAL_RESOLUTION_M
-from planner.model.world import DISTANCE_GRID_M
-from planner.util.sizes import SizeEstimate, axis_nodes, count_text, side_text
+from planner.model.screen import DISTANCE_GRID_M, SCREEN_CLAMP_M, screen_nodes
+from planner.util.sizes import SizeEstimate, count_text, side_text
 
-__all__ = ["map_estimates", "obstacle_estimates", "plan_estimates", "rollout_estimates"]
+__all__ = ["map_estimates", "obstacle_estimates", "plan_estimates", "rollout_estimates", "screen_estimates"]
 
 
 def map_estimates(
     spec: Any, workspace: tuple[float, float, float, float], data_shape: tuple[int, ...] | None = None
 ) -> list[SizeEstimate]:
-    """The cost map's sizes (:func:`planner.maps.sizes.costmap_estimates`) with the world's
-    ``DISTANCE_GRID_M`` signed-distance grid after its node grid."""
-    xmin, xmax, ymin, ymax = workspace
-    nodes = axis_nodes(xmin, xmax, DISTANCE_GRID_M) * axis_nodes(ymin, ymax, DISTANCE_GRID_M)
-    grid = SizeEstimate(
-        "grid_nodes",
-        "workspace",
-        f"the {side_text(workspace)} workspace needs a {DISTANCE_GRID_M:g} m signed-distance grid of {{n}} nodes",
-        nodes,
-        8.0 * nodes,
-    )
-    out = costmap_estimates(spec, workspace, data_shape)
-    return [out[0], grid, *out[1:]]
+    """The cost map's sizes (:func:`planner.maps.sizes.costmap_estimates`)."""
+    return costmap_estimates(spec, workspace, data_shape)
+
+
+def screen_estimates(world: Any) -> list[SizeEstimate]:
+    """The nodes of the world's signed-distance screen (:mod:`planner.model.screen`: the tiles near the
+    obstacles of a ``DISTANCE_GRID_M`` grid, and its tile table), counted without building it."""
+    nodes = screen_nodes(world, world.zone_radius + SCREEN_CLAMP_M)
+    return [
+        SizeEstimate(
+            "grid_nodes",
+            "workspace",
+            f"the {side_text(world.workspace.extent)} workspace's obstacles need a {DISTANCE_GRID_M:g} m "
+            "signed-distance screen of {n} nodes",
+            nodes,
+            8.0 * nodes,
+        )
+    ]
 
 
 def _nodes_per_period(step_m: float) -> int:

@@ -25,11 +25,10 @@ from functools import cached_property
 
 import numpy as np
 
-from planner.maps.costmap import CostMap
+from planner.model.screen import SCREEN_CLAMP_M, DistanceScreen
 
 __all__ = ["CircleObstacle", "RectObstacle", "Workspace", "World"]
 
-DISTANCE_GRID_M = 0.1  # spacing of the cached signed-distance grid that screens feasibility queries
 BORDER_MARGIN_M = 0.25  # free states stay this far inside the workspace border (module docstring)
 
 
@@ -119,16 +118,18 @@ class World:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         best = np.full(x.shape, np.inf)
-        for cx, cy, r in self._circles:
-            np.minimum(best, np.hypot(x - cx, y - cy) - r, out=best)
-        for cx, cy, hx, hy, c, s in self._rects:
-            dx, dy = x - cx, y - cy
-            qx = np.abs(c * dx + s * dy) - hx
-            qy = np.abs(-s * dx + c * dy) - hy
-            outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
-            inside = np.minimum(np.maximum(qx, qy), 0.0)
-            np.minimum(best, outside + inside, out=best)
+        for circle in self._circles:
+            np.minimum(best, _circle_distance(x, y, *circle), out=best)
+        for rect in self._rects:
+            np.minimum(best, _rect_distance(x, y, *rect), out=best)
         return best
+
+    def obstacle_distance_xy(self, k: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Signed distance (m) to obstacle ``k`` of ``obstacles`` alone (negative inside)."""
+        o = self.obstacles[k]
+        if isinstance(o, CircleObstacle):
+            return _circle_distance(x, y, o.cx, o.cy, o.radius)
+        return _rect_distance(x, y, o.cx, o.cy, o.half_x, o.half_y, np.cos(o.angle), np.sin(o.angle))
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance (m) to the nearest obstacle for points (..., 2)."""
@@ -151,18 +152,23 @@ class World:
         """True where a point is at least ``border_margin`` inside the workspace and outside every
         soft-obstacle zone.
 
-        Exact, but fast: the signed distance is 1-Lipschitz, so its bilinear interpolation on a grid of
-        spacing h is within h / sqrt(2) of the truth. Points whose interpolated distance is more than h
-        from the zone's edge are decided by the grid; only the few in that band get the exact distance.
+        Exact, but fast: the clamped signed distance of :attr:`screen` is 1-Lipschitz, so its bilinear
+        interpolation on a grid of spacing h is within h / sqrt(2) of it. Points whose interpolated distance
+        is more than h from the zone's edge are decided by the screen; only the few in that band get the
+        exact distance (and, for a zone wider than the screen's clamp, those where it is clamped).
         """
         free = self.inside_xy(x, y)
         if not len(self.obstacles):
             return free
-        grid = self.distance_grid
-        approx = grid.values_xy(x, y)
-        h = max(grid.hx, grid.hy)
-        free &= approx > self.zone_radius
-        band = np.abs(approx - self.zone_radius) <= h
+        screen = self.screen
+        approx = screen.values_xy(x, y)
+        h = max(screen.hx, screen.hy)
+        zr = self.zone_radius
+        clamped = approx >= screen.clamp - h
+        free &= (approx > zr) | clamped
+        band = np.abs(approx - zr) <= h
+        if zr >= screen.clamp - 2.0 * h:
+            band |= clamped
         if band.any():
             free[band] = self.inside_xy(x[band], y[band]) & (
                 self.signed_distance_xy(x[band], y[band]) > self.zone_radius
@@ -170,26 +176,21 @@ class World:
         return free
 
     @cached_property
-    def distance_grid(self) -> CostMap:
-        """The signed distance (m) on a ``DISTANCE_GRID_M`` node grid over the workspace, interpolated
-        bilinearly (a :class:`~planner.maps.costmap.CostMap` used as a grid interpolator): the cheap
-        screen of :meth:`is_free_xy`. Built on first use."""
-        ws = self.workspace
-        nx = int(np.ceil((ws.xmax - ws.xmin) / DISTANCE_GRID_M)) + 1
-        ny = int(np.ceil((ws.ymax - ws.ymin) / DISTANCE_GRID_M)) + 1
-        gx, gy = np.meshgrid(np.linspace(ws.xmin, ws.xmax, nx), np.linspace(ws.ymin, ws.ymax, ny))
-        return CostMap(self.signed_distance_xy(gx, gy), ws.extent)
+    def screen(self) -> DistanceScreen:
+        """The signed distance (m) clamped at the zone radius plus ``SCREEN_CLAMP_M``, on the tiled node grid
+        of :mod:`planner.model.screen`: the cheap screen of :meth:`is_free_xy`. Built on first use."""
+        return DistanceScreen(self, self.zone_radius + SCREEN_CLAMP_M)
 
     def with_clearance(self, clearance: float) -> World:
         """This world with every zone and the border margin grown by ``clearance`` (m); the same obstacles,
-        so the signed-distance grid is shared."""
+        so the distance screen is shared."""
         if clearance == 0:
             return self
         grown = dataclasses.replace(
             self, zone_radius=self.zone_radius + clearance, border_margin=self.border_margin + clearance
         )
         if self.obstacles:
-            grown.__dict__["distance_grid"] = self.distance_grid  # the cached_property's slot
+            grown.__dict__["screen"] = self.screen  # the cached_property's slot
         return grown
 
     def is_free(self, points: np.ndarray) -> np.ndarray:
@@ -213,3 +214,19 @@ class World:
             cand = np.column_stack([rng.uniform(ws.xmin, ws.xmax, m), rng.uniform(ws.ymin, ws.ymax, m)])
             out = np.vstack([out, cand[self.is_free(cand)]])
         return out[:n]
+
+
+def _circle_distance(x: np.ndarray, y: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
+    """Signed distance (m) to the disc of centre (cx, cy) and radius r."""
+    return np.hypot(x - cx, y - cy) - r
+
+
+def _rect_distance(
+    x: np.ndarray, y: np.ndarray, cx: float, cy: float, hx: float, hy: float, c: float, s: float
+) -> np.ndarray:
+    """Signed distance (m) to the rectangle of centre (cx, cy), half sides hx, hy, axes rotated by the angle
+    of cosine c and sine s."""
+    dx, dy = x - cx, y - cy
+    qx = np.abs(c * dx + s * dy) - hx
+    qy = np.abs(-s * dx + c * dy) - hy
+    return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)

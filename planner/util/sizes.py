@@ -34,7 +34,7 @@ __all__ = [
 
 # The default limits and what each bounds. The memory figures are for one float64 array of that many nodes.
 DEFAULT_LIMITS: dict[str, float] = {
-    "grid_nodes": 1.5e8,  # cost-map node grid and the 0.1 m signed-distance grid (1.2 GB per array)
+    "grid_nodes": 1.5e8,  # cost-map node grid and the 0.1 m signed-distance screen (1.2 GB per array)
     "gp_sites": 5e3,  # scattered sites of an exact GP prior draw (dense n x n kernel, O(n^3))
     "gp_lattice_axis": 2.5e3,  # sites along one axis of a lattice GP (gp-prior lattice, raster "gp"), O(n^3)
     "measurements": 5e6,  # rows of a measurements CSV
@@ -50,7 +50,7 @@ DEFAULT_LIMITS: dict[str, float] = {
     "tile_disk_bytes": 2e10,  # bytes of a tiled cost map's tiles and pyramid on disk once every tile is touched
 }
 LIMIT_DOCS: dict[str, str] = {
-    "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance grid",
+    "grid_nodes": "nodes of the cost map's node grid and of the 0.1 m signed-distance screen's tiles",
     "gp_sites": 'scattered sites of an exact GP prior draw (costmap.sites = "random")',
     "gp_lattice_axis": 'sites along one axis of a lattice GP (gp-prior lattice, raster with interpolation "gp")',
     "measurements": "rows of a measurements CSV",
@@ -68,7 +68,6 @@ LIMIT_DOCS: dict[str, str] = {
     "tile_disk_bytes": "bytes of a tiled cost map's cache entry (tiles and pyramid) once every tile is touched",
 }
 
-DISTANCE_GRID_M = 0.1  # planner.model.world's signed-distance grid spacing (m)
 EVAL_RESOLUTION_M = 0.05  # planner.model.objective's spacing of cost-evaluation nodes along a trajectory (m)
 BOUND_RESOLUTIONS_M = (0.2, 0.1, 0.05)  # planner.methods.fields's fast-marching solves (check, coarse, fine)
 
