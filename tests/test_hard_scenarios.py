@@ -74,3 +74,35 @@ def test_where_the_relaxation_is_not_drivable_the_lattices_come_before_the_deep_
     )
     assert not smooth.stats["route_doubtful"]
     assert [p["phase"] for p in smooth.stats["phases"]] == ["geodesic", "refine", "deep refine"]
+
+
+def test_on_a_large_field_the_geodesic_coarsens_and_passes_too_large_for_the_limits_are_left_out():
+    """A 400 m field: the geodesic field is coarsened to field_nodes (1e6 nodes: 0.4 m), and the lattice
+    passes that the scenario's limits refuse are skipped (named in the stats), not failed."""
+    from scenario_helpers import scenario_dict
+
+    from planner.model.scenario import parse_scenario
+
+    data = scenario_dict(
+        workspace={"xmin": -200.0, "xmax": 200.0, "ymin": -200.0, "ymax": 200.0},
+        start={"x": -190.0, "y": -185.0, "theta": 0.7},
+        goal={"x": 185.0, "y": 190.0, "radius": 1.0},
+        costmap={"source": "gp-prior", "seed": 4, "length_scale2": 400.0, "site_spacing": 10.0, "resolution": 0.5},
+        obstacles=[
+            {"type": "circle", "x": -60.0, "y": -50.0, "radius": 12.0},
+            {"type": "circle", "x": 40.0, "y": 60.0, "radius": 20.0},
+        ],
+        limits={"lattice_keys": 1e7, "fmm_nodes": 1e7},
+    )
+    sc = parse_scenario(data, "large.toml").prepare()
+    planner = make_planner("geodesic-refined", deep_iterations=0)
+    assert planner.field_spacing(sc) == pytest.approx(0.4)
+    r = planner.plan(sc, np.random.default_rng(0))
+    assert r.success and r.feasible
+    assert r.stats["field_resolution_m"] == pytest.approx(0.4)
+    skipped = r.stats["skipped_passes"]
+    assert set(skipped) == {"coarse", "fine"}
+    assert all("above the limit limits.lattice_keys" in why for why in skipped.values())
+    assert [p["phase"] for p in r.stats["phases"]][:2] == ["geodesic", "refine"]
+    # a 90 m scenario keeps its 0.2 m field
+    assert make_planner("geodesic-refined").field_spacing(load_scenario("smooth-1")) == 0.2

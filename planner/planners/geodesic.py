@@ -57,6 +57,7 @@ from planner.model.result import PlanResult, result_from_controls
 from planner.planners.base import NON_NEGATIVE, Range, register
 from planner.planners.lattice import LatticeAStar, LatticeParams
 from planner.planners.refined import RefinedLatticeParams
+from planner.util import sizes as size_limits
 
 __all__ = ["AWAY_LOOK_M", "GeodesicRefined", "GeodesicRefinedParams", "start_heading_gap", "turn_is_blocked"]
 
@@ -88,7 +89,8 @@ def turn_is_blocked(scenario, gap: float) -> bool:
 
 @dataclass(frozen=True)
 class GeodesicParams:
-    """field_resolution (m): node spacing of the cost-to-go field the geodesic descends;
+    """field_resolution (m): node spacing of the cost-to-go field the geodesic descends, coarsened on a
+    workspace so large that the field would exceed field_nodes nodes (a 1 km field: 1 m);
     lookaheads (m): pure-pursuit look-ahead distances tried together;
     clearances (m): zone growths tried in turn when no tracked plan is feasible (0 first, always);
     deep_iterations: L-BFGS iterations per stage of the deep refinement (0: none); deep_blocks: its stages;
@@ -102,6 +104,7 @@ class GeodesicParams:
     reserve_s (s): kept at the end of the budget for returning the plan."""
 
     field_resolution: float = 0.2
+    field_nodes: float = 1e6
     lookaheads: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0)
     clearances: tuple[float, ...] = (0.3, 0.6, 1.0)
     deep_iterations: int = 300
@@ -113,6 +116,7 @@ class GeodesicParams:
 
     RANGES: ClassVar[dict] = {
         "deep_iterations": NON_NEGATIVE,
+        "field_nodes": Range(1e4, 1e9),
         "clearances": NON_NEGATIVE,
         "reserve_s": NON_NEGATIVE,
         "away_angle_deg": Range(0.0, 180.0),
@@ -176,7 +180,7 @@ class GeodesicRefined:
             """One lattice pass; its plan, when feasible, offered, refined and (``deep``) deep refined; the
             pass's last plan (None: none)."""
             ts = budget.elapsed()
-            controls = self._lattice(scenario, which, field, field_s, clock)
+            controls = self._lattice(scenario, which, field, field_s, clock, stats)
             phase(f"lattice {which}", ts)
             if controls is not None and not clock.expired():
                 m = obj.plan_metrics(start, controls)
@@ -188,9 +192,11 @@ class GeodesicRefined:
         # 1. the geodesic, tracked (repaired by the refinement when every tracked plan cut a zone); when the
         # start faces away from it, no tracker can follow it out of a tight start: the coarse lattice first
         field, field_s, refined, geodesic_u = None, 0.0, False, None
+        spacing = self.field_spacing(scenario)
+        stats["field_resolution_m"] = spacing
         if not clock.expired():  # a budget already over: nothing is started
             ts = budget.elapsed()
-            field = cost_to_go(scenario, p.field_resolution)
+            field = cost_to_go(scenario, spacing)
             field_s = budget.elapsed() - ts
             stats["field_time_s"] = field_s
             descent = descend(field, (float(start[0]), float(start[1])))  # clearance 0's geodesic, tracked below
@@ -204,7 +210,7 @@ class GeodesicRefined:
                 if clearance:
                     if clock.expired(ahead_s=field_s):
                         break
-                    f = cost_to_go(scenario, p.field_resolution, clearance=clearance)
+                    f = cost_to_go(scenario, spacing, clearance=clearance)
                 tg = budget.elapsed()
                 cands = geodesic_plans(scenario, f, p.lookaheads, path=None if clearance else descent)
                 feasible = [c for c in cands if c.feasible]
@@ -340,19 +346,38 @@ class GeodesicRefined:
             on_improve=lambda u, cost: offer(u, cost, label),
         )
 
-    def _lattice(self, scenario, which: str, field, field_s: float, clock: AnytimeBudget) -> np.ndarray | None:
-        """The coarse or fine lattice search's controls (None: none found, or the budget ended)."""
+    def field_spacing(self, scenario) -> float:
+        """The geodesic field's node spacing (m): ``field_resolution``, or coarser where the workspace would
+        need more than ``field_nodes`` nodes at it."""
+        width, height = scenario.workspace.size
+        return max(self.params.field_resolution, math.sqrt(width * height / self.params.field_nodes))
 
+    def _lattice(
+        self, scenario, which: str, field, field_s: float, clock: AnytimeBudget, stats: dict
+    ) -> np.ndarray | None:
+        """The coarse or fine lattice search's controls (None: none found, the budget ended, or the search
+        would exceed the scenario's size limits, which ``stats["skipped_passes"]`` then names)."""
+
+        spacing = self.field_spacing(scenario)  # the field's own (field.h is that, up to the grid's rounding)
         if which == "coarse":
             d = RefinedLatticeParams()
-            params = LatticeParams(
-                heading_bins=d.heading_bins, cell_size=d.cell_size, heuristic_resolution=self.params.field_resolution
-            )
-            heuristic = field
+            params = LatticeParams(heading_bins=d.heading_bins, cell_size=d.cell_size, heuristic_resolution=spacing)
         else:
             params = LatticeParams()
+        try:  # a pass too large for the scenario (a 1 km field's 0.1 m heuristic) is left out, not failed
+            size_limits.check(
+                params.size_estimates(scenario.workspace.extent, f"{self.name}'s {which} lattice pass"),
+                getattr(scenario, "limits", {}),
+                getattr(scenario, "source", "<memory>"),
+            )
+        except size_limits.SizeLimitError as exc:
+            stats.setdefault("skipped_passes", {})[which] = str(exc)
+            return None
+        if which == "coarse":
+            heuristic = field
+        else:
             # a finer field: ~(0.2 / 0.1)^2 = 4 times the nodes, ~5 times the time; not started if it cannot end
-            ratio = (self.params.field_resolution / params.heuristic_resolution) ** 2
+            ratio = (spacing / params.heuristic_resolution) ** 2
             if clock.expired(ahead_s=1.25 * ratio * field_s):
                 return None
             heuristic = cost_to_go(scenario, params.heuristic_resolution)
