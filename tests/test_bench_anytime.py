@@ -252,3 +252,15 @@ def test_dask_campaign_matches_the_local_one(tiny_toml, dask_scheduler, tmp_path
     capsys.readouterr()
     assert main([*args, "--scheduler", dask_scheduler, "--out", str(tmp_path / "dask"), "--resume"]) == 0
     assert "0 tasks run, 2 already done" in capsys.readouterr().out
+
+
+def test_a_worker_compiles_the_kernels_before_its_first_task():
+    """The first job of a process compiles (or loads) every kernel a planner would otherwise compile at its
+    first use inside a deadline; later jobs do not repeat it."""
+    from planner.model import kernel
+    from sim.app.bench import anytime
+
+    anytime._warm_up()
+    assert set(kernel.WARM_PARTS) <= set(kernel._WARM) and anytime._WARMED == [True]
+    anytime._warm_up()
+    assert anytime._WARMED == [True]

@@ -18,7 +18,15 @@ import numpy as np
 
 from planner.model.kernel import jit
 
-__all__ = ["DISTANCE_GRID_M", "SCREEN_CLAMP_M", "SCREEN_TILE", "DistanceScreen", "screen_layout", "screen_nodes"]
+__all__ = [
+    "DISTANCE_GRID_M",
+    "SCREEN_CLAMP_M",
+    "SCREEN_TILE",
+    "DistanceScreen",
+    "screen_layout",
+    "screen_nodes",
+    "warm_up",
+]
 
 DISTANCE_GRID_M = 0.1  # node spacing (m) of the screen
 SCREEN_TILE = 64  # cells per tile side (a power of 2: a node's tile and place in it are a shift and a mask)
@@ -149,3 +157,11 @@ def screen_nodes(world, clamp: float) -> int:
         return 0
     table, _ = _tile_table(world, clamp)
     return (int((table >= 0).sum()) + 2) * (SCREEN_TILE + 1) ** 2 + table.size
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) the screen's lookup, outside any budget."""
+    _interpolate(np.zeros(1), np.zeros(1), np.zeros((SCREEN_TILE + 1) ** 2), np.zeros((1, 1), dtype=np.int64), _TINY)
+
+
+_TINY = np.array([0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 2.0, 2.0])  # a one-cell grid: (xmin, xmax, ymin, ymax, hx, hy, nx, ny)

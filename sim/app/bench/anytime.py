@@ -319,8 +319,31 @@ def _write_json(path: Path, data: Any) -> None:
 
 
 def _run_job(job: tuple[Task, float, str]) -> list[dict[str, Any]]:
-    """:func:`run_task` of a (task, lower bound, scenario source) job: what a cluster's worker is sent."""
+    """:func:`run_task` of a (task, lower bound, scenario source) job: what a cluster's worker is sent.
+    The process's first job compiles (or loads) the compiled kernels first, outside the task's budget."""
+    _warm_up()
     return run_task(*job)
+
+
+_WARMED: list[bool] = []
+
+
+def _warm_up() -> None:
+    """Compile or load every compiled kernel a planner may use at its first use inside a deadline (the
+    refinement's gradients, the CE extension, the tracker, the distance screen), once per process: with a
+    cold numba cache (a fresh install) the first task would otherwise time compilation, not planning."""
+    if _WARMED:
+        return
+    from planner.methods import ce
+    from planner.methods.geodesic import warm_up as warm_up_tracker
+    from planner.model import kernel
+    from planner.model.screen import warm_up as warm_up_screen
+
+    kernel.warm_up()
+    ce.warm_up()
+    warm_up_tracker()
+    warm_up_screen()
+    _WARMED.append(True)
 
 
 def _bound_job(job: tuple[str, str]) -> dict[str, Any]:
