@@ -248,3 +248,34 @@ def test_costmap_estimate_is_the_lattice_the_map_source_solves(tmp_path):
     assert est.bytes == ski_solve_bytes(3000, mx, my, 1.0 / (model.ux[1] - model.ux[0]))
     with pytest.raises(SizeLimitError, match="limits.ski_nodes"):
         check([est], {"ski_nodes": mx * my - 1}, "s.toml")
+
+
+def test_fft_threads_and_recycled_heap_blocks_change_no_bit(monkeypatch):
+    """Threads split an FFT's 1-D transforms among them and each transform is computed alike; recycling
+    heap blocks changes where arrays live, not their values: the solve agrees bit for bit either way."""
+    import contextlib
+
+    import planner.maps.lattice_factor as lattice_factor
+    import planner.maps.scalable_gp as scalable_gp
+
+    pts, y = survey("uniform", 2000, 30.0, 20.0, seed=4)
+    hyp = Hyperparameters(1.0, 1.0, 0.01)
+    ski = SKIGaussianProcess(pts, y, hyp, float(y.mean()), max_iterations=2)
+    results = []
+    for workers, heap in [(1, contextlib.nullcontext), (2, scalable_gp.reused_large_blocks)]:
+        monkeypatch.setattr(lattice_factor, "FFT_WORKERS", workers)
+        monkeypatch.setattr(scalable_gp, "reused_large_blocks", heap)
+        results.append(ski._solve(1e-10, 40, "fft"))
+    assert results[0][1] == results[1][1] == 40
+    assert np.array_equal(results[0][0], results[1][0])
+
+
+def test_each_solve_path_stops_at_its_own_tolerance():
+    """tol=None takes SKI_TOLERANCE of the path that solves."""
+    from planner.maps.scalable_gp import SKI_TOLERANCE
+
+    pts, y = survey("uniform", 2000, 30.0, 20.0, seed=5)
+    ski = SKIGaussianProcess(pts, y, Hyperparameters(1.0, 1.0, 0.01), float(y.mean()))
+    assert ski.relative_residual <= SKI_TOLERANCE["kronecker"]
+    _, _, res = ski._solve(None, 5000, "fft")
+    assert SKI_TOLERANCE["kronecker"] < res <= SKI_TOLERANCE["fft"]

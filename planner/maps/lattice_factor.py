@@ -28,8 +28,11 @@ import math
 import numpy as np
 from scipy import fft
 
+from planner.util.cpus import usable_cpus
+
 __all__ = ["BAND_RADII", "LatticeFactor", "factor_period", "gaussian_root_taps"]
 
+FFT_WORKERS = min(4, usable_cpus())  # threads of each FFT: the solve is FFT-bound and its threads do not spin
 BAND_RADII = 6.5  # the root filter is cut at ceil(BAND_RADII r) taps each side (r = sigma_l / h)
 
 
@@ -77,9 +80,9 @@ class LatticeFactor:
     def multiply(self, x: np.ndarray, multiplier: np.ndarray) -> np.ndarray:
         """The circulant operator whose DFT symbol is ``multiplier`` (Ny, Nx // 2 + 1) applied to real
         period arrays x (..., Ny, Nx)."""
-        out = fft.rfft2(x, norm="ortho")
+        out = fft.rfft2(x, norm="ortho", workers=FFT_WORKERS)
         out *= multiplier
-        return fft.irfft2(out, s=self.period, norm="ortho", overwrite_x=True)
+        return fft.irfft2(out, s=self.period, norm="ortho", overwrite_x=True, workers=FFT_WORKERS)
 
     def convolve(self, x: np.ndarray) -> np.ndarray:
         """G x: the separable convolution by the root filter (sigma_f g_y g_x) on the period."""

@@ -19,7 +19,8 @@ Why each method, and the accuracy and timings measured: docs/design/scalable-gp.
   lattice extended by ~6.5 sigma_l / h nodes each side, K_UU to ~1e-17; a step costs four FFTs of the
   extended lattice), preconditioned by a density-weighted circulant inverse (:class:`_FFTSystem`). Off
   the lattice the mean is interpolated like the data (cubic convolution). Lattice spacing sigma_l / 6
-  (:data:`LATTICE_RATIO`), relative residual 1e-8. Cubic convolution errs to third order in the spacing,
+  (:data:`LATTICE_RATIO`), relative residual 1e-8 on the Kronecker path and 1e-6 on the FFT path
+  (:data:`SKI_TOLERANCE`). Cubic convolution errs to third order in the spacing,
   where binning the measurements to cell centres would err to first order; the error grows as the noise
   vanishes (the kernel's interpolation error is amplified by up to sigma_f^2 / sigma_w^2).
 * **Hyperparameters: the grouped Vecchia approximation of the likelihood** (Vecchia 1988; Guinness
@@ -50,6 +51,7 @@ from __future__ import annotations
 
 import functools
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy import optimize, sparse
@@ -58,6 +60,8 @@ from threadpoolctl import threadpool_limits
 
 from planner.maps.gp import Hyperparameters, as_points, se_kernel_1d, sym_eig
 from planner.maps.lattice_factor import LatticeFactor, factor_period
+from planner.util.cpus import usable_cpus
+from planner.util.heap import reused_large_blocks
 from planner.util.progress import task
 
 __all__ = [
@@ -65,6 +69,7 @@ __all__ = [
     "LATTICE_RATIO",
     "MAX_LATTICE",
     "SCALABLE_ABOVE",
+    "SKI_TOLERANCE",
     "VARIANCE_NEIGHBOURS",
     "SKIGaussianProcess",
     "fit_hyperparameters_vecchia",
@@ -78,11 +83,16 @@ SCALABLE_ABOVE = 1000  # measurements; "auto" uses the exact GP up to this many,
 LATTICE_RATIO = 6.0  # SKI lattice spacing = sigma_l / LATTICE_RATIO
 MAX_LATTICE = 4096  # SKI lattice nodes per side at most (FFT path: a CG step costs six FFTs of ~MAX_LATTICE^2)
 KRONECKER_MAX = 700  # SKI lattice nodes a side up to which the Kronecker eigenbasis solves (~8 side^3 flops a step)
+# conjugate-gradient relative residual of each path: where the mean is converged well below the SKI
+# interpolation error (~4e-4 of the map's range; the FFT path at 1e-6 is within 3.3e-5 of its converged
+# mean, measured at 1 km: docs/design/scalable-gp.md), the FFT path's steps costing ~1 s at 3 000 a side
+SKI_TOLERANCE = {"kronecker": 1e-8, "fft": 1e-6}
 FIT_POINTS = 8000  # measurements used by the hyperparameter fit at most
 VECCHIA_BLOCK = 64  # Vecchia fit: points per block
 VECCHIA_CONDITIONING = 6  # Vecchia fit: earlier blocks each block is conditioned on (384 points)
 VARIANCE_NEIGHBOURS = 64
 _GRID_POINTS = 1024  # measurements of the coarse grid search that seeds the fit
+_SCREEN_POINTS = 2048  # measurements the fit's starts are screened on before the best is polished on all
 _GRID_STEP_L2 = 1.05  # the grid search's step in log(sigma_l^2): a factor 1.7 in sigma_l, whatever the bounds
 _CHUNK = 4096  # measurements interpolated at a time (bounds the temporaries of building W to ~1.5 MB)
 
@@ -326,7 +336,7 @@ class SKIGaussianProcess:
         extent: tuple[float, float, float, float] | None = None,
         *,
         ratio: float = LATTICE_RATIO,
-        tol: float = 1e-8,
+        tol: float | None = None,
         max_iterations: int = 5000,
     ) -> None:
         self.sites = as_points(sites, "sites")
@@ -364,7 +374,7 @@ class SKIGaussianProcess:
         return self
 
     @_one_blas_thread
-    def _solve(self, tol: float, max_iterations: int, method: str = "auto") -> tuple[np.ndarray, int, float]:
+    def _solve(self, tol: float | None, max_iterations: int, method: str = "auto") -> tuple[np.ndarray, int, float]:
         """The centred SKI mean at the lattice nodes, K_UU W^T (W K_UU W^T + s I)^-1 (y - prior), by
         preconditioned conjugate gradients on the whitened system (s I + L^T W^T W L) z = L^T W^T (y - prior),
         mean = L z, for a factor K_UU = L L^T: the dense Kronecker eigenbasis up to :data:`KRONECKER_MAX`
@@ -373,6 +383,8 @@ class SKIGaussianProcess:
         mx, my = len(self.ux), len(self.uy)
         if method == "auto":
             method = "kronecker" if max(mx, my) <= KRONECKER_MAX else "fft"
+        if tol is None:
+            tol = SKI_TOLERANCE[method]
         w = _interpolation_matrix(self.sites, self.ux, self.uy)
         b = (w.T @ (self.values - self.prior_mean)).reshape(my, mx)
         if method == "kronecker":
@@ -380,8 +392,9 @@ class SKIGaussianProcess:
         else:
             system = _FFTSystem(w, b, self.ux, self.uy, self.hyper)
         del b
-        z, it, res = _conjugate_gradients(system, tol, max_iterations)
-        return system.mean(z), it, res
+        with reused_large_blocks():  # a step's FFT temporaries are period-sized: recycled, not mapped afresh
+            z, it, res = _conjugate_gradients(system, tol, max_iterations)
+            return system.mean(z), it, res
 
     def mean(self, points: np.ndarray) -> np.ndarray:
         p = as_points(points)
@@ -606,10 +619,11 @@ def fit_hyperparameters_vecchia(
     sigma_l raised to at least LATTICE_RATIO spacings of a MAX_LATTICE lattice over the survey (the SKI
     solver's limit). sigma_f^2 is profiled out; a grid search over (sigma_l^2, sigma_w^2 / sigma_f^2)
     (at least 10 x 6 points, a factor 1.7 or less apart in sigma_l however wide the bounds, on the first
-    blocks, about 1 000 measurements) seeds L-BFGS-B on all blocks from its
-    best local minima, at most ``1 + restarts`` of them. Above ``max_points`` measurements the fit uses all
-    the measurements of randomly chosen tiles (see the module docstring). ``rng`` draws the tiles and the
-    first block of the maximin order.
+    blocks, about 1 000 measurements) seeds L-BFGS-B from its best local minima, at most ``1 + restarts``
+    of them, run side by side on the first blocks (about 2 000 measurements); the best result is then
+    polished on all blocks. Above ``max_points`` measurements the fit uses all the measurements of
+    randomly chosen tiles (see the module docstring). ``rng`` draws the tiles and the first block of the
+    maximin order.
     """
     pts = as_points(sites, "sites")
     vals = np.asarray(values, dtype=float).ravel()
@@ -653,19 +667,35 @@ def fit_hyperparameters_vecchia(
             starts.append(np.array([grid_l[i], grid_r[j]]))
     best: optimize.OptimizeResult | None = None
     evaluations = 0
-    # L-BFGS-B from each start on all the blocks: the bulk of the fit, its evaluations counted as they run
-    with task("cost map: hyperparameter fit", len(starts), "starts") as bar:
+    screen = max(blocks, _SCREEN_POINTS // VECCHIA_BLOCK)
+    polish = screen < len(vec.y)
+    # L-BFGS-B from each start on the first `screen` blocks (spread over the survey by the maximin order),
+    # then from the best of them on all the blocks: a start in a poor basin crawls for ~100 evaluations
+    # before it reaches the best one, and costs a quarter of that on a quarter of the blocks
+    with task("cost map: hyperparameter fit", len(starts) + polish, "starts") as bar:
 
-        def objective(th: np.ndarray) -> float:
+        def objective(th: np.ndarray, use: int | None) -> float:
             nonlocal evaluations
-            evaluations += 1
-            bar.describe(f"{evaluations} likelihood evaluations")
-            return vec.profile(th)[0]
+            evaluations += 1  # counted from the starts' threads: a progress figure, not an exact one
+            return vec.profile(th, use)[0]
 
-        for x0 in starts:
-            res = optimize.minimize(objective, x0, method="L-BFGS-B", bounds=[(lo_l, hi_l), (lo_r, hi_r)])
-            if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
-                best = res
+        box = [(lo_l, hi_l), (lo_r, hi_r)]
+
+        def descend(x0: np.ndarray, use: int | None) -> optimize.OptimizeResult:
+            return optimize.minimize(objective, x0, args=(use,), method="L-BFGS-B", bounds=box)
+
+        # the starts side by side (LAPACK releases the GIL), their results taken in start order
+        with ThreadPoolExecutor(max_workers=max(1, min(len(starts), usable_cpus()))) as pool:
+            futures = [pool.submit(descend, x0, screen) for x0 in starts]
+            for future in futures:
+                res = future.result()
+                if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+                    best = res
+                bar.update()
+                bar.describe(f"{evaluations} likelihood evaluations")
+        if best is not None and polish:
+            res = descend(best.x, None)
+            best = res if np.isfinite(res.fun) else None
             bar.update()
     if best is None:
         raise ValueError("hyperparameter fit failed: the Vecchia likelihood is not finite anywhere")
