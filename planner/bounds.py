@@ -28,18 +28,32 @@ from planner.methods.fields import CostToGo, cost_to_go, fmm_estimate
 from planner.model.scenario import load_scenario
 from planner.planners.lattice import LatticeAStar, LatticeParams
 from planner.util.progress import task
-from planner.util.sizes import SizeEstimate
+from planner.util.sizes import SizeEstimate, axis_nodes
 
 __all__ = [
+    "BOUND_MAX_NODES",
     "BOUND_RESOLUTIONS_M",
     "BoundEstimate",
+    "bound_resolutions",
     "lower_bound",
     "lower_bound_estimate",
     "reference_estimates",
     "reference_report",
 ]
 
-BOUND_RESOLUTIONS_M = (0.2, 0.1, 0.05)  # m: the fast-marching solves of the default estimate (check, coarse, fine)
+BOUND_RESOLUTIONS_M = (0.1, 0.05)  # m: the default estimate's (coarse, fine) solves; its check solve is at 0.2 m
+BOUND_MAX_NODES = 2.6e7  # nodes of the finest default solve (1 km at 0.2 m: 2.5e7 nodes, about 2.4 GB)
+
+
+def bound_resolutions(workspace: tuple[float, float, float, float]) -> tuple[float, float]:
+    """The (coarse, fine) spacings (m) of the default lower-bound estimate over ``workspace``:
+    :data:`BOUND_RESOLUTIONS_M`, both doubled until the fine grid has at most :data:`BOUND_MAX_NODES` nodes
+    (every 90 m field keeps (0.1, 0.05) m; a 1 km field gets (0.4, 0.2) m, and a larger correction)."""
+    coarse, fine = BOUND_RESOLUTIONS_M
+    xmin, xmax, ymin, ymax = workspace
+    while axis_nodes(xmin, xmax, fine) * axis_nodes(ymin, ymax, fine) > BOUND_MAX_NODES:
+        coarse, fine = 2.0 * coarse, 2.0 * fine
+    return coarse, fine
 
 
 def lower_bound(scenario, resolution: float, order: int = 2) -> float:
@@ -66,19 +80,30 @@ class BoundEstimate:
     check_value: float | None = None
     observed_order: float | None = None
 
+    @property
+    def error(self) -> float:
+        """The estimate's stated resolution error (cost x s): its Richardson correction, or, when the finest
+        value is chosen as converged, the last change between the two resolutions."""
+        if self.rule == "converged":
+            return abs(self.values[0] - self.values[1])
+        return abs(self.values[1] - self.chosen)
+
 
 def lower_bound_estimate(
     scenario,
-    resolutions: tuple[float, float] = (0.1, 0.05),
+    resolutions: tuple[float, float] | None = None,
     tolerance: float = 1e-3,
     check: bool = True,
     order: int = 2,
 ) -> tuple[BoundEstimate, dict[float, CostToGo]]:
     """The lower bound at two resolutions and the chosen value (see the module docstring for the rule).
 
-    Returns the estimate and the two fields by resolution (for a heuristic). ``check`` adds a solve at
-    twice the coarse spacing for the observed order.
+    Returns the estimate and the two fields by resolution (for a heuristic). ``resolutions`` (m, coarse and
+    fine) default to :func:`bound_resolutions` of the workspace. ``check`` adds a solve at twice the coarse
+    spacing for the observed order.
     """
+    if resolutions is None:
+        resolutions = bound_resolutions(scenario.workspace.extent)
     coarse, fine = resolutions
     if not fine < coarse:
         raise ValueError(f"resolutions: expected (coarse, fine) with fine < coarse, got {resolutions}")
@@ -115,9 +140,10 @@ def reference_report(
     scenario,
     quiet: bool = True,
     lattice_params: Any = None,
-    resolutions: tuple[float, float] = (0.1, 0.05),
+    resolutions: tuple[float, float] | None = None,
     diagnose_heading: bool = True,
     heading_resolutions: tuple[float, ...] | None = None,
+    lattice: bool = True,
 ) -> dict[str, Any]:
     """Lower bound and lattice A* reference of one scenario, as a JSON-ready dict (no printing).
 
@@ -130,27 +156,34 @@ def reference_report(
     The heading-free bound is an estimate: ``error`` is its Richardson correction (the distance of the
     finest value from the chosen one). ``heading_resolutions`` (m, coarse to fine) adds the heading-aware
     reference (:func:`planner.heading.heading_reference`): V(start) of the Dubins car's HJB equation on
-    those grids, extrapolated with its stated error, and the feedback plan's J, an upper bound.
+    those grids, extrapolated with its stated error, and the feedback plan's J, an upper bound. Without
+    ``lattice`` the lattice reference is left out (``reference`` None): on a square-kilometre field its
+    table would hold billions of keys, while the bound's solves are chosen to fit (:func:`bound_resolutions`).
     """
     if isinstance(scenario, str) or hasattr(scenario, "__fspath__"):
         scenario = load_scenario(scenario)
+    if resolutions is None:
+        resolutions = bound_resolutions(scenario.workspace.extent)
     t0 = time.perf_counter()
-    stages = 2 + bool(diagnose_heading) + bool(heading_resolutions)
+    stages = 1 + lattice * (1 + bool(diagnose_heading)) + bool(heading_resolutions)
     with task("reference", stages, "stages") as bar:
         bar.describe(f"fast-marching lower bound at {' and '.join(f'{r:g}' for r in resolutions)} m")
         est, fields = lower_bound_estimate(scenario, resolutions)
         bound_time = time.perf_counter() - t0
         bar.update()
-        bar.describe("lattice A*")
-        params = lattice_params if lattice_params is not None else LatticeParams()
-        planner = LatticeAStar(params, heuristic=fields.get(params.heuristic_resolution))
-        t1 = time.perf_counter()
-        result = planner.plan(scenario, np.random.default_rng(0), Budget(None))
-        lattice_time = time.perf_counter() - t1
-        bar.update()
-        gap = 100.0 * (result.cost - est.chosen) / est.chosen if result.success else None
+        result = planner = None
+        if lattice:
+            bar.describe("lattice A*")
+            params = lattice_params if lattice_params is not None else LatticeParams()
+            planner = LatticeAStar(params, heuristic=fields.get(params.heuristic_resolution))
+            t1 = time.perf_counter()
+            result = planner.plan(scenario, np.random.default_rng(0), Budget(None))
+            lattice_time = time.perf_counter() - t1
+            bar.update()
+        found = result is not None and result.success
+        gap = 100.0 * (result.cost - est.chosen) / est.chosen if found else None
         heading_free = None
-        if diagnose_heading and result.success:
+        if diagnose_heading and found:
             # The same lattice with the start heading free: what the heading costs, as part of the gap.
             bar.describe("lattice A* with the start heading free")
             t2 = time.perf_counter()
@@ -176,7 +209,7 @@ def reference_report(
             heading = heading_reference(scenario, tuple(heading_resolutions)).as_dict(controls=not quiet)
             heading["wall_time_s"] = time.perf_counter() - t3
             ref_j = heading["extrapolated"]
-            heading["lattice_ratio"] = result.cost / ref_j if result.success else None
+            heading["lattice_ratio"] = result.cost / ref_j if found else None
             heading["bound_ratio"] = est.chosen / ref_j
             bar.update()
     report: dict[str, Any] = {
@@ -189,13 +222,15 @@ def reference_report(
             "chosen": est.chosen,
             "rule": est.rule,
             "kind": "estimate",
-            "error": abs(est.values[1] - est.chosen),
+            "error": est.error,
             "check_resolution_m": est.check_resolution,
             "check_value": est.check_value,
             "observed_order": est.observed_order,
             "wall_time_s": bound_time,
         },
-        "reference": {
+        "reference": None
+        if result is None
+        else {
             "planner": planner.name,
             "success": result.success,
             "feasible": result.feasible,
@@ -213,7 +248,7 @@ def reference_report(
         "heading_aware": heading,
         "wall_time_s": time.perf_counter() - t0,
     }
-    if not quiet:
+    if not quiet and result is not None:
         report["reference"]["params"] = result.params
         report["reference"]["stats"] = {
             k: v for k, v in result.stats.items() if isinstance(v, int | float | str | bool | None)
@@ -223,9 +258,11 @@ def reference_report(
     return report
 
 
-def reference_estimates(workspace: tuple[float, float, float, float]) -> list[SizeEstimate]:
-    """The lower bound's finest fast-marching grid and the reference lattice's table and heuristic."""
-    return [
-        fmm_estimate("workspace", min(BOUND_RESOLUTIONS_M), workspace, "the lower bound's fast-marching grid"),
-        *LatticeParams().size_estimates(workspace, "the reference lattice", "workspace"),
-    ]
+def reference_estimates(workspace: tuple[float, float, float, float], lattice: bool = True) -> list[SizeEstimate]:
+    """The lower bound's finest fast-marching grid and (``lattice``) the reference lattice's table and heuristic."""
+    bound = fmm_estimate(
+        "workspace", min(bound_resolutions(workspace)), workspace, "the lower bound's fast-marching grid"
+    )
+    if not lattice:
+        return [bound]
+    return [bound, *LatticeParams().size_estimates(workspace, "the reference lattice", "workspace")]

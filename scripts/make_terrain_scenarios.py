@@ -60,9 +60,9 @@ GOAL = (40.0, 40.0)
 TRACKS = np.array([-30.0, 0.0, 30.0])  # m, the sparse survey's tracks
 
 
-def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]:
-    """The slope raster of the window (grid[iy, ix], iy = 0 south), its workspace extent and provenance (with
-    ``info["elevation"]``, the window's elevations in m on the same nodes)."""
+def slope_raster() -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The whole model's slope (m/m) and elevation (m) rasters (grid[iy, ix], iy = 0 south) and its cell
+    sizes dx (east-west) and dy (north-south) in m."""
     from matplotlib import cbook
 
     dem = cbook.get_sample_data("jacksboro_fault_dem.npz")
@@ -71,7 +71,13 @@ def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]
     dy = 111_200.0 * float(dem["dy"])  # m per cell, north-south (the matplotlib hillshading example's)
     dx = 111_200.0 * float(dem["dx"]) * math.cos(lat)  # m per cell, east-west
     gy, gx = np.gradient(z, dy, dx)
-    slope = np.hypot(gx, gy)
+    return np.hypot(gx, gy), z, dx, dy
+
+
+def slope_window() -> tuple[np.ndarray, tuple[float, float, float, float], dict]:
+    """The slope raster of the window (grid[iy, ix], iy = 0 south), its workspace extent and provenance (with
+    ``info["elevation"]``, the window's elevations in m on the same nodes)."""
+    slope, z, dx, dy = slope_raster()
     c0, r0, nc, nr = WINDOW
     win = slope[r0 : r0 + nr, c0 : c0 + nc]
     half_x = (nc - 1) * dx / SCALE_M / 2

@@ -139,18 +139,22 @@ def test_bilinear_map_and_gradient():
 
 @pytest.mark.parametrize("name", list(builtin_scenarios()))
 def test_builtin_maps_normalised_and_interpolation_bounded(name):
-    """The bilinear node grid (<= 0.1 m) is within 1e-3 of the exact GP surface on every built-in GP map.
+    """The bilinear node grid (<= 0.1 m) is within 1e-3 of the exact GP surface on every built-in GP map of
+    90 m or less; the 1 km field maps use 0.5 m nodes, within 2e-2 (measured 9.8e-3 at sigma_l = 2 m).
 
-    A raster used as-is (``terrain-slope``) has no GP: its node grid resamples the raster's own bilinear
-    surface, whose kinks every 0.5-0.6 m cost up to about 0.015 at 0.05 m nodes (bound 0.03).
+    A raster used as-is (``terrain-slope``, ``field-dem``) has no GP: its node grid resamples the raster's
+    own bilinear surface, whose kinks every raster cell cost up to about 0.015 at 0.05 m nodes (cells of
+    0.5-0.6 m) and 0.025 at 0.5 m nodes (cells of 2.5-3.1 m): bound 0.03.
     """
     sc = load_scenario(name)
     cmap = sc.costmap
     lo, hi = cmap.value_range
     assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(1.0, abs=1e-12)
-    assert cmap.hx <= 0.1 + 1e-12
+    large = max(sc.workspace.size) > 100
+    assert cmap.hx <= (0.5 if large else 0.1) + 1e-12
     as_is = sc.costmap_spec.source == "raster" and sc.costmap_spec.interpolation == "bilinear"
-    assert cmap.interpolation_error(np.random.default_rng(0), 5000) < (3e-2 if as_is else 1e-3)
+    bound = 3e-2 if as_is else 2e-2 if large else 1e-3
+    assert cmap.interpolation_error(np.random.default_rng(0), 5000) < bound
 
 
 def test_measurement_csv_source(tmp_path):

@@ -543,3 +543,48 @@ def test_default_recording_path():
     assert default_recording_path("paper-1", "ce-rrt", 3, now=now) != default_recording_path(
         "paper-1", "ce-rrt", 3, now=now
     )
+
+
+def test_large_map_gets_full_resolution_tiles_along_the_path(tmp_path):
+    """A 1 km x 600 m map at 0.5 m is shown at 2 m (512 cells a side at most); the tiles of 256 nodes within
+    20 m of the plan carry the map's own nodes, and no other tile is logged."""
+    from scenario_helpers import scenario_dict
+
+    from planner.model.scenario import parse_scenario
+    from sim.recording.scene import DETAIL_REACH_M, DETAIL_TILE_NODES
+
+    rng = np.random.default_rng(3)
+    np.save(tmp_path / "r.npy", rng.uniform(size=(31, 51)))
+    data = scenario_dict(
+        workspace={"xmin": -500.0, "xmax": 500.0, "ymin": -300.0, "ymax": 300.0},
+        start={"x": -480.0, "y": -280.0, "theta": 0.5},
+        goal={"x": 400.0, "y": 200.0, "radius": 1.0},
+        costmap={"source": "raster", "file": str(tmp_path / "r.npy"), "interpolation": "bilinear", "resolution": 0.5},
+        obstacles=None,
+    )
+    sc = parse_scenario(data, "big.toml")
+    plan = result_from_controls("test-planner", {}, sc, np.zeros(600), stats={})  # 120 m straight ahead
+    out = write_recording(tmp_path / "big.rrd", sc, plan=plan)
+    coarse = logs.read_costmap(out)
+    assert coarse["hx"] == pytest.approx(2.0)
+    grid, t = sc.costmap.grid, DETAIL_TILE_NODES
+    xy = plan.states[:, :2]
+    want = set()
+    for r in range(0, (grid.shape[0] - 1) // t + 1):
+        for c in range(0, (grid.shape[1] - 1) // t + 1):
+            x0, y0 = -500.0 + c * t * 0.5, -300.0 + r * t * 0.5
+            x1, y1 = x0 + t * 0.5, y0 + t * 0.5
+            dx = np.maximum(np.maximum(x0 - xy[:, 0], xy[:, 0] - x1), 0.0)
+            dy = np.maximum(np.maximum(y0 - xy[:, 1], xy[:, 1] - y1), 0.0)
+            if np.min(np.maximum(dx, dy)) <= DETAIL_REACH_M:  # the reach along either axis, as logged
+                want.add(f"/world/costmap/detail/{r}_{c}")
+    got = {e["entity"] for e in logs.show_recording(out)["entities"] if e["entity"].startswith("/world/costmap/detail")}
+    assert got == want and 2 <= len(got) <= 6
+    for name in got:
+        r, c = (int(v) for v in name.rsplit("/", 1)[1].split("_"))
+        g = logs.read_grid_map(out, name)
+        block = grid[r * t : (r + 1) * t + 1, c * t : (c + 1) * t + 1]
+        np.testing.assert_allclose(g["data"][::-1], block, atol=1e-6)  # C_map itself, rows top-down
+        assert g["cell_size"] == pytest.approx(0.5)
+        assert g["translation"][:2] == pytest.approx([-500.0 + c * t * 0.5 - 0.25, -300.0 + r * t * 0.5 - 0.25])
+    assert f"{len(got)} tiles" in logs.read_text(out, "/info/legend")

@@ -9,12 +9,20 @@ import numpy as np
 import pytest
 from scenario_helpers import constant_scenario
 
-from planner.bounds import lower_bound, lower_bound_estimate, reference_report
+from planner.bounds import (
+    BOUND_MAX_NODES,
+    BOUND_RESOLUTIONS_M,
+    bound_resolutions,
+    lower_bound,
+    lower_bound_estimate,
+    reference_report,
+)
 from planner.methods.budget import Budget
 from planner.methods.fields import cost_to_go
 from planner.model.scenario import load_scenario
 from planner.planners import make_planner, planner_names
 from planner.planners.lattice import LatticeAStar, LatticeParams
+from sim.app.cli import main
 
 PAPER = [f"paper-{i}{suffix}" for suffix in ("", "-obstacles") for i in range(1, 6)]
 COARSE = LatticeParams(heading_bins=32, cell_size=0.25)  # quick lattice for the small scenarios
@@ -249,3 +257,34 @@ def test_refinement_gradient_and_acceptance(tmp_path):
     res = refined.plan(sc, np.random.default_rng(0))
     assert res.success and res.cost <= ref.cost
     assert res.stats["unrefined_cost"] == pytest.approx(ref.cost)
+
+
+def test_bound_resolutions_fit_the_field():
+    """Every 90 m field keeps the default (0.1, 0.05) m; a 1 km field doubles them until the fine grid fits."""
+    assert bound_resolutions((-45.0, 45.0, -45.0, 45.0)) == BOUND_RESOLUTIONS_M
+    assert bound_resolutions((-500.0, 500.0, -500.0, 500.0)) == (0.4, 0.2)
+    coarse, fine = bound_resolutions((0.0, 3000.0, 0.0, 2000.0))
+    assert coarse == 2 * fine and (3000 / fine + 1) * (2000 / fine + 1) <= BOUND_MAX_NODES
+    assert lower_bound_estimate.__defaults__[0] is None  # the default follows the field
+
+
+@pytest.mark.parametrize("name", ["paper-1", "paper-2-obstacles", "hard-maze"])
+def test_coarse_bound_within_its_stated_error(name):
+    """The estimate at the (0.4, 0.2) m a 1 km field gets, on 90 m fields: within its own stated error of the
+    default (0.1, 0.05) m estimate (measured: 0.0014 of 0.0145, 0.008 of 0.199, 0.140 of 0.308)."""
+    sc = load_scenario(name)
+    fine = lower_bound_estimate(sc, check=False)[0]
+    coarse = lower_bound_estimate(sc, (0.4, 0.2), check=False)[0]
+    assert coarse.error > 0
+    assert abs(coarse.chosen - fine.chosen) <= coarse.error
+
+
+def test_reference_without_the_lattice(capsys):
+    """``--no-lattice`` reports the bound alone; a lattice too large for the limits names the flag."""
+    assert main(["reference", "paper-1", "--no-heading", "--no-lattice", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["reference"] is None and rep["gap_percent"] is None and rep["heading_free"] is None
+    assert rep["lower_bound"]["chosen"] > 0 and rep["lower_bound"]["error"] > 0
+    assert main(["reference", "field-survey", "--no-heading"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "limits.lattice_keys" in err and "--no-lattice" in err

@@ -24,9 +24,9 @@ from sim.app.cli import main
 
 def test_builtin_sets():
     sets = scenario_sets()
-    assert sorted(sets) == ["hard", "paper", "smooth", "terrain"]
+    assert sorted(sets) == ["field", "hard", "paper", "smooth", "terrain"]
     assert len(sets["paper"]) == 10 and len(sets["smooth"]) == 3 and len(sets["terrain"]) == 4
-    assert len(sets["hard"]) == 9
+    assert len(sets["hard"]) == 9 and len(sets["field"]) == 2
     for k in range(1, 6):  # each paper map with and without obstacles, same map
         free, obst = load_scenario(f"paper-{k}"), load_scenario(f"paper-{k}-obstacles")
         assert not free.has_obstacles and obst.has_obstacles

@@ -1,6 +1,7 @@
 """Size estimates of building a cost map: its node grid, the GP it is solved from (lattice axes, scattered
-sites, measurement rows, raster nodes), read from the numbers and the data files' headers alone; and of a
-tiled map (:mod:`planner.maps.tiled`): its pyramid, the tiles it holds in memory and its cache entry."""
+sites, measurement rows, raster nodes, a synthetic survey's field lattice), read from the numbers and the
+data files' headers alone; and of a tiled map (:mod:`planner.maps.tiled`): its pyramid, the tiles it holds
+in memory and its cache entry."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from planner.maps.scalable_gp import LATTICE_RATIO, MAX_LATTICE, SCALABLE_ABOVE, ski_lattice, ski_solve_bytes
+from planner.maps.synthetic import field_lattice, survey_bytes
 from planner.maps.tile_layout import level_shape, tile_file_bytes
 from planner.util.sizes import SizeEstimate, axis_nodes, side_text
 
@@ -69,6 +71,29 @@ def costmap_estimates(
         )
         if spec.solver == "scalable" or (spec.solver == "auto" and data_shape[0] > SCALABLE_ABOVE):
             out.extend(_ski_estimate(spec, workspace, data_shape[0]))
+    elif spec.source == "synthetic-survey":
+        xs, ys = field_lattice(workspace, spec.length_scale2)
+        out.append(
+            SizeEstimate(
+                "grid_nodes",
+                "costmap.length_scale2",
+                f"sigma_l = {np.sqrt(spec.length_scale2):.3g} m over the {side_text(workspace)} workspace gives the "
+                "synthetic survey's field lattice of {n} nodes",
+                len(xs) * len(ys),
+                float(survey_bytes(spec.n_sites, workspace, spec.length_scale2)),
+            )
+        )
+        out.append(
+            SizeEstimate(
+                "measurements",
+                "costmap.n_sites",
+                "the synthetic survey has {n} measurements",
+                spec.n_sites,
+                24.0 * spec.n_sites,
+            )
+        )
+        if spec.solver == "scalable" or (spec.solver == "auto" and spec.n_sites > SCALABLE_ABOVE):
+            out.extend(_ski_estimate(spec, workspace, spec.n_sites))
     elif spec.source == "raster" and data_shape is not None:
         ny, nx = (data_shape + (1, 1))[:2]
         out.append(
@@ -146,7 +171,7 @@ def _ski_estimate(spec: Any, workspace: tuple[float, float, float, float], n: in
     (:func:`~planner.maps.scalable_gp.ski_solve_bytes`): with a given length scale, the lattice over the
     workspace and the 6 sigma_l reach around it the map source keeps measurements from (a survey spanning
     the reach gives exactly this lattice); with a fitted one, the largest the solver builds."""
-    hyper = spec.hyperparameters
+    hyper = spec.regression_hyperparameters
     if hyper is None:
         side = MAX_LATTICE
         count, ratio = side * side, LATTICE_RATIO

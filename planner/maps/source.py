@@ -1,4 +1,4 @@
-"""The three ways a user gets a cost map, all producing the same :class:`~planner.maps.costmap.CostMap`.
+"""The four ways a user gets a cost map, all producing the same :class:`~planner.maps.costmap.CostMap`.
 
 * ``gp-prior``: a draw from the GP prior (synthetic scenarios; the paper uses sigma_f^2 = 1.0,
   sigma_l^2 = 5.0). The prior is sampled exactly at a lattice of sites (or at random sites), and the map
@@ -10,6 +10,10 @@
   :data:`~planner.maps.scalable_gp.SCALABLE_ABOVE` measurements (``solver = "auto"``) the exact GP
   regresses them; above, the scalable one of :mod:`planner.maps.scalable_gp` (SKI posterior mean, Vecchia
   hyperparameters); ``solver = "exact"`` or ``"scalable"`` forces either.
+* ``synthetic-survey``: a drone survey generated at build time, ``n_sites`` noisy measurements of one
+  draw of the GP prior along lawnmower lines ``site_spacing`` apart or at uniform points
+  (:mod:`planner.maps.synthetic`), then regressed like a measurements file; for large test fields whose
+  survey would be tens of MB on disk.
 * ``raster``: a ``.npy`` array ``grid[iy, ix]`` on a node grid over ``extent``, either smoothed by the same
   GP regression (``interpolation = "gp"``) or used as-is with bilinear interpolation (``"bilinear"``).
 
@@ -44,6 +48,7 @@ from planner.maps.readers import read_measurements, read_raster
 from planner.maps.scalable_gp import SCALABLE_ABOVE, SKIGaussianProcess, fit_hyperparameters_vecchia
 from planner.maps.sizes import costmap_estimates, data_shape
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.maps.synthetic import synthetic_survey
 from planner.util.interruptible import call_interruptibly
 from planner.util.sizes import is_long
 
@@ -90,6 +95,8 @@ def build_model(spec: CostMapSpec, workspace: tuple[float, float, float, float])
         model = _prior_model(spec, workspace)
     elif spec.source == "measurements":
         model = _measurement_model(spec, workspace)
+    elif spec.source == "synthetic-survey":
+        model = _synthetic_model(spec, workspace)
     elif spec.source == "raster":
         raster, extent = read_raster(spec, workspace)
         if spec.interpolation == "bilinear":
@@ -175,20 +182,52 @@ def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGau
             "costmap.file",
             f"{spec.file}: all {n} measurements are at one point; a GP needs measurements spread over the workspace",
         )
+    return _regression(spec, workspace, data, "costmap.file", spec.file)
+
+
+def _synthetic_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGaussianProcess:
+    """The map of a synthetic survey: ``n_sites`` noisy measurements of one draw of the prior (``sigma_f2``,
+    ``length_scale2``, ``noise_var``) over the workspace (:func:`~planner.maps.synthetic.synthetic_survey`),
+    regressed like a measurements file: the hyperparameters learned from the survey (``fit``) or the true ones."""
+    try:
+        survey = synthetic_survey(
+            spec.n_sites,
+            tuple(workspace),
+            spec.sigma_f2,
+            spec.length_scale2,
+            spec.noise_var,
+            np.random.default_rng(spec.seed),
+            pattern=spec.sites,
+            line_spacing=spec.site_spacing,
+        )
+    except ValueError as exc:
+        name, _, rest = str(exc).partition(": ")
+        key = {"n": "n_sites", "pattern": "sites", "line_spacing": "site_spacing"}.get(name, name)
+        raise MapSourceError(f"costmap.{key}", rest or str(exc)) from None
+    data = np.column_stack([survey.points, survey.values])
+    return _regression(spec, workspace, data, "costmap.n_sites", f"the synthetic survey of {spec.n_sites} measurements")
+
+
+def _regression(
+    spec: CostMapSpec, workspace, data: np.ndarray, key: str, what: str
+) -> GaussianProcess | SKIGaussianProcess:
+    """The GP of the (n, 3) measurements ``data`` (x, y m; value): the exact GP or the scalable one by
+    ``spec.solver`` and n, hyperparameters given or fitted. ``key`` and ``what`` name the data in errors."""
+    n = len(data)
     scalable = spec.solver == "scalable" or (spec.solver == "auto" and n > SCALABLE_ABOVE)
     if not scalable and n > EXACT_MAX_SITES:
         raise MapSourceError(
             "costmap.solver",
             f"the exact GP takes at most {EXACT_MAX_SITES} measurements, "
-            f'{spec.file} has {n} (use solver = "auto" or "scalable")',
+            f'{what} has {n} (use solver = "auto" or "scalable")',
         )
     rng = np.random.default_rng(spec.seed)
     sites, values, prior_mean = data[:, :2], data[:, 2], float(np.mean(data[:, 2]))
-    hyper = spec.hyperparameters
+    hyper = spec.regression_hyperparameters
     if hyper is None and np.ptp(values) == 0:
         raise MapSourceError(
-            "costmap.file",
-            f"{spec.file}: all {n} measurements have the value {values[0]:g}: "
+            key,
+            f"{what}: all {n} measurements have the value {values[0]:g}: "
             "there is nothing to learn hyperparameters from (give sigma_f2, length_scale2 "
             "and noise_var)",
         )
@@ -200,9 +239,10 @@ def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGau
         if hyper is None:
             hyper = fit_hyperparameters_vecchia(sites, values, rng, spec.restarts)
     except ValueError as exc:
-        raise MapSourceError("costmap.file", f"{spec.file}: {exc}") from None
+        raise MapSourceError(key, f"{what}: {exc}") from None
     # Measurements farther than 6 sigma_l from the workspace change the map there by < 2e-8 of their
     # weight: leave them out, so that a regional survey does not stretch the lattice beyond the workspace.
+    xmin, xmax, ymin, ymax = workspace
     reach = 6.0 * float(np.sqrt(hyper.length_scale2))
     near = (
         (data[:, 0] >= xmin - reach)
@@ -219,7 +259,7 @@ def _measurement_model(spec: CostMapSpec, workspace) -> GaussianProcess | SKIGau
 def _raster_model(spec: CostMapSpec, raster: np.ndarray, extent) -> LatticeGaussianProcess:
     xs = np.linspace(extent[0], extent[1], raster.shape[1])
     ys = np.linspace(extent[2], extent[3], raster.shape[0])
-    hyper = spec.hyperparameters
+    hyper = spec.regression_hyperparameters
     if hyper is None:
         hyper = fit_hyperparameters((xs, ys), raster, np.random.default_rng(spec.seed), spec.restarts)
     return LatticeGaussianProcess(xs, ys, raster, hyper, prior_mean=float(np.mean(raster)))

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.maps.lattice_factor import LatticeFactor
+from planner.maps.lattice_factor import LatticeFactor, factor_period
 from planner.maps.scalable_gp import _interpolation_1d, _lattice_axis
 
-__all__ = ["FIELD_RATIO", "PATTERNS", "SyntheticSurvey", "synthetic_survey"]
+__all__ = ["FIELD_RATIO", "PATTERNS", "SyntheticSurvey", "field_lattice", "survey_bytes", "synthetic_survey"]
 
 FIELD_RATIO = 8.0  # the field's lattice spacing = sigma_l / FIELD_RATIO
 PATTERNS = ("lawnmower", "uniform")
@@ -39,6 +39,23 @@ class SyntheticSurvey:
     xs: np.ndarray
     ys: np.ndarray
     field: np.ndarray
+
+
+def field_lattice(extent: tuple[float, float, float, float], length_scale2: float) -> tuple[np.ndarray, np.ndarray]:
+    """The axes (xs, ys; m) of the lattice the field is drawn on over ``extent``: spacing sigma_l / FIELD_RATIO."""
+    h = math.sqrt(length_scale2) / FIELD_RATIO
+    return _lattice_axis(extent[0], extent[1], h), _lattice_axis(extent[2], extent[3], h)
+
+
+def survey_bytes(n: int, extent: tuple[float, float, float, float], length_scale2: float) -> int:
+    """Peak bytes :func:`synthetic_survey` allocates: drawing the field, the factor's real symbol (half a
+    period), the white noise, its half spectrum and the filtered period (3.5 real period arrays), then the
+    lattice cut from it; measuring it, the field beside the survey's sites, their jitter, track coordinates,
+    interpolation indices and weights and the sums (26 doubles a measurement)."""
+    xs, ys = field_lattice(extent, length_scale2)
+    _, (ny, nx) = factor_period(len(ys), len(xs), FIELD_RATIO)
+    real, lattice = 8 * ny * nx, 8 * len(xs) * len(ys)
+    return int(max(3.5 * real, 2.5 * real + lattice, lattice + 26 * 8 * n))
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:
@@ -84,8 +101,7 @@ def synthetic_survey(
         raise ValueError(f"pattern: expected one of {', '.join(PATTERNS)}, got {pattern!r}")
     ell = math.sqrt(length_scale2)
     spacing = ell if line_spacing is None else _positive("line_spacing", line_spacing)
-    h = ell / FIELD_RATIO
-    xs, ys = _lattice_axis(xmin, xmax, h), _lattice_axis(ymin, ymax, h)
+    xs, ys = field_lattice((xmin, xmax, ymin, ymax), length_scale2)
     if len(xs) * len(ys) > 4e8:
         raise ValueError(
             f"length_scale2: sigma_l = {ell:.3g} m needs a field lattice of {len(xs)} x {len(ys)} nodes over "

@@ -34,6 +34,7 @@ from planner.maps.costmap import CostMap
 from planner.maps.sizes import data_shape
 from planner.maps.source import build_costmap
 from planner.maps.spec import CostMapSpec, MapSourceError
+from planner.maps.synthetic import PATTERNS as SURVEY_PATTERNS
 from planner.maps.tiled import TiledCostMap, TileSpec, build_tiled_costmap
 from planner.model.dubins import DubinsCar
 from planner.model.objective import Objective
@@ -197,6 +198,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "interpolation": (str, "gp"),
         "solver": (str, "auto"),
         "risk_kappa": (_NUM, 0.0),
+        "fit": (bool, True),
     },
     "planner": {"name": (str, None), "deadline_s": (_NUM, 10.0), "runs": (int, None), "seed": (int, 0)},
     "terrain": {"file": (str, None), "array": (str, None), "scale": (_NUM, 1.0), "extent": (list, None)},
@@ -243,6 +245,7 @@ NON_NEGATIVE = {
 }
 MAX_ANGLE_RAD = 2 * math.pi  # start.theta and obstacles[i].angle: larger is a typo or degrees, not a heading
 PRIOR_DEFAULTS = {"sigma_f2": 1.0, "length_scale2": 5.0, "noise_var": 1e-4}
+SOURCES = ("gp-prior", "measurements", "raster", "synthetic-survey")
 
 
 def _typename(t: Any) -> str:
@@ -507,27 +510,39 @@ def _parse_obstacles(src: str, items: Any) -> list[CircleObstacle | RectObstacle
 
 def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: dict[str, Any]) -> CostMapSpec:
     source = cm["source"]
-    if source not in ("gp-prior", "measurements", "raster"):
-        raise ScenarioError(src, "costmap.source", f'expected "gp-prior", "measurements" or "raster", got {source!r}')
+    if source not in SOURCES:
+        expected = ", ".join(f'"{s}"' for s in SOURCES[:-1]) + f' or "{SOURCES[-1]}"'
+        raise ScenarioError(src, "costmap.source", f"expected {expected}, got {source!r}")
     hyper_keys = ("sigma_f2", "length_scale2", "noise_var")
     given_hyper = [k for k in hyper_keys if cm[k] is not None]
-    if source == "gp-prior":
+    drawn = source in ("gp-prior", "synthetic-survey")  # the field is a prior draw: its hyperparameters are known
+    if drawn:
         for k in hyper_keys:
             if cm[k] is None:
                 cm[k] = PRIOR_DEFAULTS[k]
-        if cm["sites"] not in ("lattice", "random"):
-            raise ScenarioError(src, "costmap.sites", f'expected "lattice" or "random", got {cm["sites"]!r}')
-    elif given_hyper and len(given_hyper) != 3:
+    if source == "gp-prior" and cm["sites"] not in ("lattice", "random"):
+        raise ScenarioError(src, "costmap.sites", f'expected "lattice" or "random", got {cm["sites"]!r}')
+    if source == "synthetic-survey":
+        if "sites" not in given:
+            cm["sites"] = "lawnmower"
+        if cm["sites"] not in SURVEY_PATTERNS:
+            expected = " or ".join(f'"{p}"' for p in SURVEY_PATTERNS)
+            raise ScenarioError(src, "costmap.sites", f"expected {expected}, got {cm['sites']!r}")
+        if "site_spacing" not in given:  # flight lines one length scale apart
+            cm["site_spacing"] = math.sqrt(cm["length_scale2"])
+    elif "fit" in given:
+        raise ScenarioError(src, "costmap.fit", 'only used by source "synthetic-survey"')
+    if not drawn and given_hyper and len(given_hyper) != 3:
         missing = [k for k in hyper_keys if cm[k] is None]
         raise ScenarioError(
             src,
             f"costmap.{missing[0]}",
             "give all of sigma_f2, length_scale2 and noise_var, or none of them to learn them from the data",
         )
-    if source == "gp-prior":
+    if drawn:
         for k in ("file", "extent"):
             if k in given:
-                raise ScenarioError(src, f"costmap.{k}", 'not used by source "gp-prior"')
+                raise ScenarioError(src, f"costmap.{k}", f'not used by source "{source}"')
     else:
         if cm["file"] is None:
             raise ScenarioError(src, "costmap.file", f'source "{source}" needs a data file')
@@ -542,8 +557,10 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
         raise ScenarioError(src, "costmap.interpolation", f'expected "gp" or "bilinear", got {cm["interpolation"]!r}')
     if cm["solver"] not in ("auto", "exact", "scalable"):
         raise ScenarioError(src, "costmap.solver", f'expected "auto", "exact" or "scalable", got {cm["solver"]!r}')
-    if "solver" in given and source != "measurements":
-        raise ScenarioError(src, "costmap.solver", f'only used by source "measurements", not "{source}"')
+    if "solver" in given and source not in ("measurements", "synthetic-survey"):
+        raise ScenarioError(
+            src, "costmap.solver", f'only used by sources "measurements" and "synthetic-survey", not "{source}"'
+        )
     if cm["risk_kappa"] > 0 and source == "raster" and cm["interpolation"] == "bilinear":
         raise ScenarioError(
             src,
@@ -571,6 +588,7 @@ def _parse_costmap(src: str, cm: dict[str, Any], base_dir: Path | None, given: d
         interpolation=cm["interpolation"],
         solver=cm["solver"],
         risk_kappa=cm["risk_kappa"],
+        fit=cm["fit"],
     )
 
 
@@ -590,6 +608,9 @@ def _canonical(data, tables, spec: CostMapSpec, obstacles) -> dict[str, Any]:
             cm.pop("n_sites", None)
         else:
             cm.pop("site_spacing", None)
+    elif spec.source == "synthetic-survey":
+        for k in ("file", "extent", "interpolation"):
+            cm.pop(k, None)
     else:
         for k in ("sites", "site_spacing", "n_sites"):
             cm.pop(k, None)
@@ -598,8 +619,10 @@ def _canonical(data, tables, spec: CostMapSpec, obstacles) -> dict[str, Any]:
             cm.pop("extent", None)
         elif spec.interpolation == "bilinear":
             cm.pop("risk_kappa", None)
-    if spec.source != "measurements":
+    if spec.source not in ("measurements", "synthetic-survey"):
         cm.pop("solver", None)
+    if spec.source != "synthetic-survey":
+        cm.pop("fit", None)
     out["costmap"] = {k: v for k, v in cm.items() if v is not None}
     out["planner"] = {k: v for k, v in tables["planner"].items() if v is not None}
     limits = {k: v for k, v in tables["limits"].items() if v is not None}

@@ -69,7 +69,6 @@ LIMIT_DOCS: dict[str, str] = {
 }
 
 EVAL_RESOLUTION_M = 0.05  # planner.model.objective's spacing of cost-evaluation nodes along a trajectory (m)
-BOUND_RESOLUTIONS_M = (0.2, 0.1, 0.05)  # planner.methods.fields's fast-marching solves (check, coarse, fine)
 
 
 class SizeLimitError(ValueError):

@@ -182,7 +182,10 @@ def _log_run(
     rec.log("/info/meta", json_text(_meta(scenario, plan, protocol, sim, summary, params, created)), static=True)
     log_inputs(rec, scenario, plan, params)
     lay = layout(scenario)
-    log_legend(rec, log_scene(rec, scenario, lay))
+    paths = [
+        a for a in (plan.states if plan is not None else None, sim.pose if sim is not None else None) if a is not None
+    ]
+    log_legend(rec, log_scene(rec, scenario, lay, paths))
     log_robot_info(rec, scenario.robot)
     log_planning(rec, plan, protocol, sim, reference)
     ranges = log_sim(rec, scenario, sim, running_cost, lay) if sim is not None else {}

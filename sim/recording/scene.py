@@ -9,6 +9,7 @@ labels along the map's edges stand in.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -20,18 +21,30 @@ from planner.model.world import CircleObstacle, RectObstacle
 from sim.recording.geometry import Layout, circle, rounded_rect, xyz, yaw_quat
 from sim.recording.style import COLORS, OBSTACLE_HEIGHT_M, Z, ui
 
-__all__ = ["COLORBAR_ROWS", "MAX_MAP_CELLS", "log_scene", "nice_ticks"]
+__all__ = ["COLORBAR_ROWS", "DETAIL_ABOVE_M", "MAX_MAP_CELLS", "log_scene", "nice_ticks"]
 
 COLORBAR_ROWS = 128
 MAX_MAP_CELLS = 512  # per side of the displayed cost map: finer than the screen, and a bounded file size
+DETAIL_ABOVE_M = (
+    1.0  # m: a displayed cell coarser than this (a 1 km map's 2 m) gets full-resolution tiles along the paths
+)
+DETAIL_TILE_NODES = 256  # nodes per side of a full-resolution tile
+DETAIL_REACH_M = 20.0  # m: the tiles within this distance of a path are logged
 
 
-def log_scene(rec: rr.RecordingStream, scenario: Scenario, lay: Layout) -> dict[str, Any]:
+def log_scene(
+    rec: rr.RecordingStream, scenario: Scenario, lay: Layout, paths: Sequence[np.ndarray] = ()
+) -> dict[str, Any]:
     """Log the static scene of ``scenario``; returns what the map legend says about the cost map (its value
-    range, whether the cells hold C_map itself, the displayed cells and the extent)."""
+    range, whether the cells hold C_map itself, the displayed cells and the extent). ``paths`` ((N, 2+)
+    positions in m: the plan, the simulated run) get the map's own nodes around them where the displayed
+    map is coarser than :data:`DETAIL_ABOVE_M` (:func:`_log_costmap_detail`)."""
     _log_world(rec, scenario, lay)
     _log_axes(rec, lay)
-    return _log_costmap(rec, scenario.costmap, lay)
+    legend = _log_costmap(rec, scenario.costmap, lay)
+    if max(legend["hx"], legend["hy"]) > DETAIL_ABOVE_M and len(paths):
+        legend["detail_tiles"] = _log_costmap_detail(rec, scenario.costmap, legend, paths)
+    return legend
 
 
 def _log_world(rec: rr.RecordingStream, scenario: Scenario, lay: Layout) -> None:
@@ -251,6 +264,47 @@ def _log_costmap(rec: rr.RecordingStream, cmap: CostMap, lay: Layout) -> dict[st
     labels.append("C_map")
     _log_ticks(rec, "/world/legend/colorbar_ticks", strips, anchors, labels)
     return {"lo": lo, "hi": hi, "raw": raw, "nx": nx, "ny": ny, "hx": hx, "hy": hy, "extent": (xmin, xmax, ymin, ymax)}
+
+
+def _log_costmap_detail(
+    rec: rr.RecordingStream, cmap: CostMap, legend: dict[str, Any], paths: Sequence[np.ndarray]
+) -> int:
+    """The cost map's own nodes in tiles of :data:`DETAIL_TILE_NODES` a side wherever a path passes within
+    :data:`DETAIL_REACH_M`, drawn just above the coarse map in the same colours (``/world/costmap/detail/
+    <row>_<col>``), so the ground the robot drove over reads at full resolution while the recording stays
+    small (a 1.4 km path over a 1 km map at 0.5 m: about 25 tiles of 128 m, 6 MB). Returns the tile count."""
+    grid = np.asarray(cmap.grid)
+    ny, nx = grid.shape
+    xmin, xmax, ymin, ymax = cmap.extent
+    hx, hy = (xmax - xmin) / (nx - 1), (ymax - ymin) / (ny - 1)
+    t = DETAIL_TILE_NODES
+    pts = np.concatenate([np.asarray(p, dtype=float)[:, :2] for p in paths if len(p)])
+    reach_x, reach_y = DETAIL_REACH_M / hx, DETAIL_REACH_M / hy
+    fx, fy = (pts[:, 0] - xmin) / hx, (pts[:, 1] - ymin) / hy
+    tiles: set[tuple[int, int]] = set()
+    for dx in (-reach_x, 0.0, reach_x):  # the tiles of the points and of their reach on either side
+        for dy in (-reach_y, 0.0, reach_y):
+            cols = np.clip(((fx + dx) // t).astype(int), 0, (nx - 1) // t)
+            rows = np.clip(((fy + dy) // t).astype(int), 0, (ny - 1) // t)
+            tiles.update(zip(rows.tolist(), cols.tolist(), strict=True))
+    lo, hi = legend["lo"], legend["hi"]
+    span = hi - lo if hi > lo else 1.0
+    for r, c in sorted(tiles):
+        block = grid[r * t : min(ny, (r + 1) * t + 1), c * t : min(nx, (c + 1) * t + 1)]  # shares its edge nodes
+        shown = block if legend["raw"] else (block - lo) / span
+        h, w = block.shape
+        rec.log(
+            f"/world/costmap/detail/{r}_{c}",
+            rr.GridMap(
+                data=np.ascontiguousarray(shown[::-1], dtype=np.float32).tobytes(),
+                format=rr.components.ImageFormat(width=w, height=h, color_model="L", channel_datatype="F32"),
+                cell_size=hx,
+                translation=[xmin + c * t * hx - hx / 2, ymin + r * t * hy - hy / 2, 0.2 * Z["zone"]],
+                colormap="Viridis",
+            ),
+            static=True,
+        )
+    return len(tiles)
 
 
 def nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:

@@ -97,6 +97,12 @@ def _legend_markdown(info: Mapping[str, Any]) -> str:
         else f"the cell value is (C_map - {lo:.4g}) / ({hi:.4g} - {lo:.4g}); the scale is labelled in C_map"
     )
     rows = "\n".join(f"| {colour} | {text} |" for colour, text in LEGEND.values())
+    detail = (
+        f"Along the paths, {info['detail_tiles']} tiles (`/world/costmap/detail`) show the map at its own "
+        "resolution, drawn over the coarse cells.\n\n"
+        if info.get("detail_tiles")
+        else ""
+    )
     return (
         f"# Map legend\n\n"
         f"**Cost map** (Viridis, dark = cheap, yellow = expensive): C_map from {lo:.4g} to {hi:.4g}; the "
@@ -105,6 +111,7 @@ def _legend_markdown(info: Mapping[str, Any]) -> str:
         f"**Hover** the map: {value}; *Position* is the cell's column, row (row 0 at y = {ymax:g} m): "
         f"x = {xmin:g} + column x {info['hx']:.4g} m, y = {ymax:g} - row x {info['hy']:.4g} m; *Hover "
         f"position* is the point under the pointer in m (x, y, z).\n\n"
+        f"{detail}"
         f"| colour | item |\n|---|---|\n{rows}\n"
     )
 

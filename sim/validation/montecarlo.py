@@ -14,7 +14,6 @@ reports it).
 from __future__ import annotations
 
 import math
-import os
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from planner.model.scenario import Scenario, parse_scenario
+from planner.util.cpus import usable_cpus
 from sim.execution.pool import as_finished, dask_as_finished, process_pool, scheduler_client
 from sim.execution.simulate import simulate
 from sim.validation.conditions import VarySpec, build_conditions, trial_conditions, trial_noise_seed
@@ -166,8 +166,9 @@ def trial_runner(
     workers: int | None = None, scheduler: Any = None, scenario: Scenario | None = None
 ) -> Iterator[Callable[..., list[dict[str, Any]]]]:
     """``run(tasks, on_row=None)`` -> rows in task order, on one pool (or Dask client) for the whole block:
-    this process (``workers`` = 1), ``workers`` spawned processes (default: the CPU count) or the Dask
-    cluster ``scheduler`` (an address or a ``distributed.Client``). ``on_row`` sees each row as it ends."""
+    this process (``workers`` = 1), ``workers`` spawned processes (default: the CPUs this process may run
+    on) or the Dask cluster ``scheduler`` (an address or a ``distributed.Client``). ``on_row`` sees each row
+    as it ends."""
 
     def collect(pairs: Iterator[tuple[int, dict[str, Any]]], n: int, on_row) -> list[dict[str, Any]]:
         rows: dict[int, dict[str, Any]] = {}
@@ -183,7 +184,7 @@ def trial_runner(
                 dask_as_finished(run_trial, tasks, client, "validate"), len(tasks), on_row
             )
         return
-    workers = workers or os.cpu_count() or 1
+    workers = workers or usable_cpus()
     if workers <= 1:
         yield lambda tasks, on_row=None: collect(
             ((j, run_trial(t, scenario)) for j, t in enumerate(tasks)), len(tasks), on_row

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.bounds import reference_report
+from planner.bounds import reference_estimates, reference_report
 from planner.maps.costmap import CostMap
 from planner.maps.gp import se_kernel_1d
 from planner.maps.readers import read_measurements
@@ -26,6 +26,7 @@ from planner.model.scenario import builtin_scenarios, load_scenario
 from planner.planners import make_planner
 from planner.planners.cepp import coarse_objective
 from planner.util.children import die_with_parent
+from planner.util.sizes import DEFAULT_LIMITS
 from sim.app.bench.planners_perf import planner_perf
 from sim.execution.simulate import simulate
 from sim.recording.record import write_recording
@@ -160,20 +161,28 @@ def recording_cost(sc, plan, sim, repeats: int = 5) -> dict[str, Any]:
 
 
 def reference_figures(names: list[str]) -> list[dict[str, Any]]:
-    """Lower bound, lattice reference J, gap and wall times per scenario."""
+    """Lower bound, lattice reference J, gap and wall times per scenario; the bound alone where the
+    reference lattice exceeds the scenario's limits (a 1 km field)."""
 
     rows = []
     for name in names:
-        rep = reference_report(load_scenario(name), diagnose_heading=False)
+        sc = load_scenario(name)
+        sc.check_sizes(reference_estimates(sc.workspace.extent, lattice=False))
+        lattice = not any(
+            e.count > {**DEFAULT_LIMITS, **sc.limits}[e.limit] for e in reference_estimates(sc.workspace.extent)
+        )
+        rep = reference_report(sc, diagnose_heading=False, lattice=lattice)
+        ref = rep["reference"] or {}
         rows.append(
             {
                 "scenario": name,
                 "lower_bound": rep["lower_bound"]["values"],
+                "lower_bound_resolutions_m": rep["lower_bound"]["resolutions_m"],
                 "lower_bound_chosen": rep["lower_bound"]["chosen"],
                 "rule": rep["lower_bound"]["rule"],
                 "lower_bound_s": rep["lower_bound"]["wall_time_s"],
-                "reference_J": rep["reference"]["cost"],
-                "reference_s": rep["reference"]["wall_time_s"],
+                "reference_J": ref.get("cost"),
+                "reference_s": ref.get("wall_time_s"),
                 "gap_percent": rep["gap_percent"],
             }
         )

@@ -62,6 +62,7 @@ from planner.model.scenario import load_scenario, scenario_sets
 from planner.planners import make_planner, planner_problem
 from planner.planners.sizes import planner_estimates
 from planner.protocol import run_generator, run_until
+from planner.util.cpus import usable_cpus
 from planner.util.files import FolderBusyError, folder_lock
 from planner.util.progress import task
 from sim.app.bench.common import as_finished, process_pool
@@ -765,7 +766,7 @@ def bench_paper(
                         for _, row in dask_as_finished(run_task, todo, client, "bench paper"):
                             on_result(row)
                     else:
-                        _execute_local(todo, workers or os.cpu_count() or 1, on_result)
+                        _execute_local(todo, workers or usable_cpus(), on_result)
                 with conn:
                     conn.execute(
                         "INSERT OR REPLACE INTO meta VALUES ('wall_s_last', ?)", (str(time.perf_counter() - t0),)

@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--runs", type=pos_int, help="a fixed number of runs per trial instead of deadlines (reproducible)")
     a.add_argument("--trials", type=pos_int, default=10)
     a.add_argument("--seed", type=nonneg_int, default=0, help="base seed of the trial seeds (an integer >= 0)")
-    a.add_argument("--workers", type=pos_int, help="local processes (default: the number of cores)")
+    a.add_argument("--workers", type=pos_int, help="local processes (default: the CPUs this process may run on)")
     a.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
     a.add_argument("--out", help="results folder (default: results/<set>)")
     a.add_argument("--resume", action="store_true", help="skip what the results file already holds")

@@ -27,6 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default: 0.2,0.1,0.05; minutes on a 90 m field)",
     )
     a.add_argument("--no-heading", action="store_true", help="leave out the heading-aware reference")
+    a.add_argument(
+        "--no-lattice",
+        action="store_true",
+        help="leave out the lattice A* reference (the bound alone, e.g. on a 1 km field, where its table is too large)",
+    )
     a.add_argument("--json", action="store_true")
     a.add_argument("--verbose", action="store_true", help="with --json: include the controls and search counters")
     add_quiet(a)
@@ -48,14 +53,23 @@ def _resolutions(text: str) -> tuple[float, ...]:
 def cmd_reference(args: argparse.Namespace) -> int:
     from planner.bounds import reference_estimates, reference_report
     from planner.heading import HEADING_RESOLUTIONS_M, heading_estimates
+    from planner.model.scenario import ScenarioError
 
     heading = None if args.no_heading else _resolutions(args.heading) if args.heading else HEADING_RESOLUTIONS_M
     sc = load_scenario(args.scenario)
-    estimates = reference_estimates(sc.workspace.extent)
+    lattice = not args.no_lattice
+    estimates = reference_estimates(sc.workspace.extent, lattice=False)
     if heading:
         estimates += heading_estimates(sc, heading[-1])
     sc.check_sizes(estimates)
-    rep = reference_report(sc, quiet=not args.verbose, heading_resolutions=heading)
+    if lattice:
+        try:
+            sc.check_sizes(reference_estimates(sc.workspace.extent)[1:])
+        except ScenarioError as exc:
+            raise ScenarioError(
+                exc.source, exc.key, f"{exc.problem}; or leave the lattice out (--no-lattice)"
+            ) from None
+    rep = reference_report(sc, quiet=not args.verbose, heading_resolutions=heading, lattice=lattice)
     if args.json:
         print(json.dumps(rep))
         return 0
@@ -84,6 +98,9 @@ def cmd_reference(args: argparse.Namespace) -> int:
             print(f"feedback plan  J {hd['plan_cost']:.4f}, feasible: an upper bound on the optimum")
         else:
             print("feedback plan  none reached the goal")
+    if ref is None:
+        print("reference      left out (--no-lattice)")
+        return 0
     if ref["success"]:
         print(
             f"reference J    {ref['cost']:.4f}   mean cost {ref['mean_cost']:.5f}   length {ref['length_m']:.2f} m   "

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="how the controller knows the pose: ekf (default; its fields varied by --vary) or ideal (the true pose)",
     )
     a.add_argument("--seed", type=nonneg_int, default=0, help="validation seed (default 0)")
-    a.add_argument("--workers", type=pos_int, help="local worker processes (default: the CPU count)")
+    a.add_argument("--workers", type=pos_int, help="local worker processes (default: the CPUs this process may run on)")
     a.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
     a.add_argument("--out", required=True, help="folder for validation.sqlite, report.md, ensemble.rrd")
     a.add_argument("--falsify", metavar="MEASURE", help="max_error_m, rms_error_m, min_clearance_m, energy_j, J_ratio")
