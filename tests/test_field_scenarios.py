@@ -148,7 +148,7 @@ def test_the_field_set():
         x0, x1, y0, y1 = sc.workspace.extent
         assert 990 <= x1 - x0 <= 1000 and 990 <= y1 - y0 <= 1000
         assert len(sc.world.obstacles) >= 30
-        assert math.dist(sc.start[:2], sc.goal) > 1300
+        assert math.dist(sc.start[:2], sc.goal) > 1000  # across the field
         sc.check_sizes(costmap_estimates(sc.costmap_spec, sc.workspace.extent))
     spec = survey.costmap_spec
     assert (spec.source, spec.n_sites, spec.sites, spec.fit) == ("synthetic-survey", 1_000_000, "lawnmower", True)

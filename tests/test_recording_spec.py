@@ -2,7 +2,8 @@
 archetypes and on the timelines it says, and every logged entity is documented.
 
 The run is small and synthetic (a 20 m x 20 m scenario with both kinds of obstacle, a straight plan with a
-made-up tree, CE samples, a protocol and a reference), so that one file holds every entity the format has.
+made-up tree, CE samples, a protocol and a reference; full-resolution map tiles, which only maps displayed
+coarser than 1 m get, forced by a threshold of 0 m), so that one file holds every entity the format has.
 The file is read back with Rerun's reader (sim.recording.logs), as users read it.
 """
 
@@ -20,7 +21,7 @@ from scenario_helpers import scenario_dict
 from planner.model.result import Tree, result_from_controls
 from planner.model.scenario import parse_scenario
 from sim.execution.execute import execute
-from sim.recording import logs
+from sim.recording import logs, scene
 from sim.recording.record import write_recording
 
 SPEC = Path(__file__).resolve().parents[1] / "docs" / "recording.md"
@@ -61,16 +62,18 @@ def entities(tmp_path_factory) -> dict[str, dict]:
     rc = sc.objective.running_cost
     sim = execute(sc.world, rc, sc.start, u, sc.car.ts, sc.car.speed, goal=sc.goal, goal_radius=sc.goal_radius)
     summary = {"scenario": sc.name, "success": bool(sim.reached_goal), "J_sim": sim.cost, "tracking": {"rms": 0.0}}
-    out = write_recording(
-        tmp_path_factory.mktemp("spec") / "spec.rrd",
-        sc,
-        plan=plan,
-        protocol=three_run_protocol(plan),
-        sim=sim,
-        summary=summary,
-        params={"planner": "spec-planner", "seed": 1},
-        reference=dataclasses.replace(plan, planner="lattice"),
-    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scene, "DETAIL_ABOVE_M", 0.0)
+        out = write_recording(
+            tmp_path_factory.mktemp("spec") / "spec.rrd",
+            sc,
+            plan=plan,
+            protocol=three_run_protocol(plan),
+            sim=sim,
+            summary=summary,
+            params={"planner": "spec-planner", "seed": 1},
+            reference=dataclasses.replace(plan, planner="lattice"),
+        )
     return {e["entity"]: e for e in logs.show_recording(out)["entities"]}
 
 
