@@ -13,6 +13,10 @@ longer, an O(h) overestimate. :func:`lower_bound_estimate` therefore solves at t
 Richardson extrapolation with the mask's first order, 2 T(h/2) - T(h) (``"richardson-p1"``). A coarser
 third solve gives the observed order as a diagnostic. The measurements behind the rule are in
 docs/design/lower-bound.md.
+
+Where the whole grid at the default spacings would be too large (a 1 km field at 0.05 m: 4e8 nodes), the
+same solves run on a band (:func:`banded_bound_estimate`): full-grid fields at a coarse spacing pick the
+points that routes within a slack of the coarse optimum pass through, and only those tiles are marched.
 """
 
 from __future__ import annotations
@@ -23,17 +27,21 @@ from typing import Any
 
 import numpy as np
 
+from planner.methods.band import band_from_fields, cost_to_go_on_band
 from planner.methods.budget import Budget
-from planner.methods.fields import CostToGo, cost_to_go, fmm_estimate
+from planner.methods.fields import CostToGo, cost_to_come, cost_to_go, fmm_estimate
 from planner.model.scenario import load_scenario
 from planner.planners.lattice import LatticeAStar, LatticeParams
 from planner.util.progress import task
 from planner.util.sizes import SizeEstimate, axis_nodes
 
 __all__ = [
+    "BAND_MAX_NODES",
+    "BAND_SLACK",
     "BOUND_MAX_NODES",
     "BOUND_RESOLUTIONS_M",
     "BoundEstimate",
+    "banded_bound_estimate",
     "bound_resolutions",
     "lower_bound",
     "lower_bound_estimate",
@@ -43,12 +51,15 @@ __all__ = [
 
 BOUND_RESOLUTIONS_M = (0.1, 0.05)  # m: the default estimate's (coarse, fine) solves; its check solve is at 0.2 m
 BOUND_MAX_NODES = 2.6e7  # nodes of the finest default solve (1 km at 0.2 m: 2.5e7 nodes, about 2.4 GB)
+BAND_SLACK = 0.01  # the banded estimate's band: routes within 1 % of the coarse value
+BAND_MAX_NODES = 1e8  # nodes of the finest band solve (26 bytes a node: 2.6 GB)
 
 
 def bound_resolutions(workspace: tuple[float, float, float, float]) -> tuple[float, float]:
-    """The (coarse, fine) spacings (m) of the default lower-bound estimate over ``workspace``:
-    :data:`BOUND_RESOLUTIONS_M`, both doubled until the fine grid has at most :data:`BOUND_MAX_NODES` nodes
-    (every 90 m field keeps (0.1, 0.05) m; a 1 km field gets (0.4, 0.2) m, and a larger correction)."""
+    """The (coarse, fine) spacings (m) of full-grid solves over ``workspace``: :data:`BOUND_RESOLUTIONS_M`,
+    both doubled until the fine grid has at most :data:`BOUND_MAX_NODES` nodes (every 90 m field keeps
+    (0.1, 0.05) m, the default estimate's; a 1 km field gets (0.4, 0.2) m, where the default estimate solves
+    at (0.1, 0.05) m on a band chosen by full-grid fields at 0.4 m)."""
     coarse, fine = BOUND_RESOLUTIONS_M
     xmin, xmax, ymin, ymax = workspace
     while axis_nodes(xmin, xmax, fine) * axis_nodes(ymin, ymax, fine) > BOUND_MAX_NODES:
@@ -67,7 +78,9 @@ class BoundEstimate:
     """Lower bound at two resolutions (coarse, fine), the chosen value and the rule that chose it.
 
     ``observed_order``: log2 of the ratio of successive differences over (2h, h, h/2), a diagnostic of the
-    convergence order (None when the differences are below round-off or not monotone).
+    convergence order (None when the differences are below round-off or not monotone). ``band``: None for
+    full-grid solves; for solves on a band (:func:`banded_bound_estimate`) its slack, the full-grid coarse
+    spacing (m) and value that chose it and the share of the finest grid's tiles it holds.
     """
 
     resolutions: tuple[float, float]
@@ -79,6 +92,7 @@ class BoundEstimate:
     check_resolution: float | None = None
     check_value: float | None = None
     observed_order: float | None = None
+    band: dict[str, float] | None = None
 
     @property
     def error(self) -> float:
@@ -87,6 +101,43 @@ class BoundEstimate:
         if self.rule == "converged":
             return abs(self.values[0] - self.values[1])
         return abs(self.values[1] - self.chosen)
+
+
+def _choose(
+    scenario,
+    resolutions: tuple[float, float],
+    values: tuple[float, float],
+    wall_times_s: tuple[float, float],
+    check_value: float | None,
+    tolerance: float,
+    band: dict[str, float] | None = None,
+) -> BoundEstimate:
+    """The estimate's rule (module docstring) over the values at (coarse, fine) and the check solve at twice
+    the coarse spacing."""
+    coarse, fine = resolutions
+    t1, t2 = values
+    rel = abs(t1 - t2) / abs(t2)
+    observed = None
+    if check_value is not None:
+        d1, d2 = check_value - t1, t1 - t2
+        if d1 * d2 > 0 and abs(d2) > 1e-9 * abs(t2) and abs(coarse / fine - 2.0) < 1e-9:
+            observed = float(np.log2(d1 / d2))
+    if not scenario.has_obstacles and rel <= tolerance:
+        chosen, rule = t2, "converged"
+    else:
+        chosen, rule = t2 + (t2 - t1) / (coarse / fine - 1.0), "richardson-p1"
+    return BoundEstimate(
+        resolutions=(coarse, fine),
+        values=(t1, t2),
+        wall_times_s=wall_times_s,
+        chosen=chosen,
+        rule=rule,
+        relative_change=rel,
+        check_resolution=2 * coarse if check_value is not None else None,
+        check_value=check_value,
+        observed_order=observed,
+        band=band,
+    )
 
 
 def lower_bound_estimate(
@@ -98,42 +149,81 @@ def lower_bound_estimate(
 ) -> tuple[BoundEstimate, dict[float, CostToGo]]:
     """The lower bound at two resolutions and the chosen value (see the module docstring for the rule).
 
-    Returns the estimate and the two fields by resolution (for a heuristic). ``resolutions`` (m, coarse and
-    fine) default to :func:`bound_resolutions` of the workspace. ``check`` adds a solve at twice the coarse
-    spacing for the observed order.
+    Returns the estimate and the full-grid fields by resolution (for a heuristic). ``resolutions`` (m,
+    coarse and fine) default to :data:`BOUND_RESOLUTIONS_M`, solved on the whole grid where it has at most
+    :data:`BOUND_MAX_NODES` nodes and on a band of near-optimal routes elsewhere (a 1 km field:
+    :func:`banded_bound_estimate`). ``check`` adds a solve at twice the coarse spacing for the observed order.
     """
     if resolutions is None:
-        resolutions = bound_resolutions(scenario.workspace.extent)
+        if bound_resolutions(scenario.workspace.extent) != BOUND_RESOLUTIONS_M:
+            return banded_bound_estimate(scenario, tolerance=tolerance, check=check)
+        resolutions = BOUND_RESOLUTIONS_M
     coarse, fine = resolutions
     if not fine < coarse:
         raise ValueError(f"resolutions: expected (coarse, fine) with fine < coarse, got {resolutions}")
     fields = [cost_to_go(scenario, h, order) for h in (coarse, fine)]
     sx, sy = np.array(scenario.start[0]), np.array(scenario.start[1])
     t1, t2 = (float(f.at_xy(sx, sy)) for f in fields)
-    rel = abs(t1 - t2) / abs(t2)
-    check_value = observed = None
-    if check:
-        check_value = float(cost_to_go(scenario, 2 * coarse, order).at_xy(sx, sy))
-        d1, d2 = check_value - t1, t1 - t2
-        if d1 * d2 > 0 and abs(d2) > 1e-9 * abs(t2) and abs(coarse / fine - 2.0) < 1e-9:
-            observed = float(np.log2(d1 / d2))
-    ratio = coarse / fine
-    if not scenario.has_obstacles and rel <= tolerance:
-        chosen, rule = t2, "converged"
-    else:
-        chosen, rule = t2 + (t2 - t1) / (ratio - 1.0), "richardson-p1"
-    est = BoundEstimate(
-        resolutions=(coarse, fine),
-        values=(t1, t2),
-        wall_times_s=(fields[0].wall_time_s, fields[1].wall_time_s),
-        chosen=chosen,
-        rule=rule,
-        relative_change=rel,
-        check_resolution=2 * coarse if check else None,
-        check_value=check_value,
-        observed_order=observed,
+    check_value = float(cost_to_go(scenario, 2 * coarse, order).at_xy(sx, sy)) if check else None
+    est = _choose(
+        scenario, (coarse, fine), (t1, t2), (fields[0].wall_time_s, fields[1].wall_time_s), check_value, tolerance
     )
     return est, {coarse: fields[0], fine: fields[1]}
+
+
+def banded_bound_estimate(
+    scenario,
+    resolutions: tuple[float, float] = BOUND_RESOLUTIONS_M,
+    coarse_resolution: float | None = None,
+    slack: float = BAND_SLACK,
+    tolerance: float = 1e-3,
+    check: bool = True,
+    tile: int = 64,
+) -> tuple[BoundEstimate, dict[float, CostToGo]]:
+    """The lower-bound estimate with its fine solves on a band (:mod:`planner.methods.band`).
+
+    Full-grid cost-to-come and cost-to-go at ``coarse_resolution`` (m; default the coarse spacing of
+    :func:`bound_resolutions`, 0.4 m on a 1 km field) give the coarse value T_c at the start; the band holds
+    every point a route of cost at most (1 + ``slack``) T_c passes through by those fields. The solves at
+    ``resolutions`` (and the check at twice the coarse one) run on that band, ``resolutions`` doubled while
+    the band at the fine one would exceed :data:`BAND_MAX_NODES`; the rule is the full grid's. The value
+    equals the full-grid solve's where the coarse fields misjudge routes by less than the slack (what the
+    tests check on small fields). Returns the estimate and the coarse full-grid cost-to-go."""
+    if coarse_resolution is None:
+        coarse_resolution = bound_resolutions(scenario.workspace.extent)[0]
+    t0 = time.perf_counter()
+    go = cost_to_go(scenario, coarse_resolution)
+    come = cost_to_come(scenario, coarse_resolution)
+    sx, sy = float(scenario.start[0]), float(scenario.start[1])
+    t_c = float(go.at_xy(np.array(sx), np.array(sy)))
+    limit = (1.0 + slack) * t_c
+    coarse, fine = resolutions
+    while band_from_fields(come, go, limit, scenario, fine, tile).nodes > BAND_MAX_NODES:
+        coarse, fine = 2.0 * coarse, 2.0 * fine
+    coarse_time = time.perf_counter() - t0
+    solves = {}
+    for h in (coarse, fine, 2.0 * coarse) if check else (coarse, fine):
+        band = band_from_fields(come, go, limit, scenario, h, tile)
+        field = cost_to_go_on_band(scenario, band)
+        solves[h] = (field.at_xy(sx, sy), field.wall_time_s, band)
+    info = {
+        "slack": slack,
+        "coarse_resolution_m": coarse_resolution,
+        "coarse_value": t_c,
+        "coarse_wall_time_s": coarse_time,
+        "share": solves[fine][2].area_fraction,
+        "nodes": float(solves[fine][2].nodes),
+    }
+    est = _choose(
+        scenario,
+        (coarse, fine),
+        (solves[coarse][0], solves[fine][0]),
+        (solves[coarse][1], solves[fine][1]),
+        solves[2.0 * coarse][0] if check else None,
+        tolerance,
+        info,
+    )
+    return est, {coarse_resolution: go}
 
 
 def reference_report(
@@ -162,12 +252,10 @@ def reference_report(
     """
     if isinstance(scenario, str) or hasattr(scenario, "__fspath__"):
         scenario = load_scenario(scenario)
-    if resolutions is None:
-        resolutions = bound_resolutions(scenario.workspace.extent)
     t0 = time.perf_counter()
     stages = 1 + lattice * (1 + bool(diagnose_heading)) + bool(heading_resolutions)
     with task("reference", stages, "stages") as bar:
-        bar.describe(f"fast-marching lower bound at {' and '.join(f'{r:g}' for r in resolutions)} m")
+        bar.describe("fast-marching lower bound")
         est, fields = lower_bound_estimate(scenario, resolutions)
         bound_time = time.perf_counter() - t0
         bar.update()
@@ -226,6 +314,7 @@ def reference_report(
             "check_resolution_m": est.check_resolution,
             "check_value": est.check_value,
             "observed_order": est.observed_order,
+            "band": est.band,
             "wall_time_s": bound_time,
         },
         "reference": None
@@ -259,10 +348,12 @@ def reference_report(
 
 
 def reference_estimates(workspace: tuple[float, float, float, float], lattice: bool = True) -> list[SizeEstimate]:
-    """The lower bound's finest fast-marching grid and (``lattice``) the reference lattice's table and heuristic."""
-    bound = fmm_estimate(
-        "workspace", min(bound_resolutions(workspace)), workspace, "the lower bound's fast-marching grid"
-    )
+    """The lower bound's finest full-grid fast-marching grid (the coarse one of a banded estimate, whose band
+    holds at most :data:`BAND_MAX_NODES` nodes by construction) and (``lattice``) the reference lattice's
+    table and heuristic."""
+    resolutions = bound_resolutions(workspace)
+    h = resolutions[1] if resolutions == BOUND_RESOLUTIONS_M else resolutions[0]
+    bound = fmm_estimate("workspace", h, workspace, "the lower bound's fast-marching grid")
     if not lattice:
         return [bound]
     return [bound, *LatticeParams().size_estimates(workspace, "the reference lattice", "workspace")]

@@ -287,6 +287,7 @@ def _bound(name: str, source: str | None = None) -> dict[str, Any]:
         "resolutions_m": list(est.resolutions),
         "values": [float(v) for v in est.values],
         "correction": float(est.chosen - est.values[1]),
+        "band": est.band,  # None: full-grid solves; else the band's slack, coarse value and share (1 km fields)
         "wall_time_s": time.perf_counter() - t0,
     }
 

@@ -80,6 +80,12 @@ def cmd_reference(args: argparse.Namespace) -> int:
         f"lower bound    {values}  ->  {lb['chosen']:.4f} +- {lb['error']:.4f} (heading-free, an estimate: "
         f"{lb['rule']}), {lb['wall_time_s']:.2f} s"
     )
+    if lb["band"]:
+        b = lb["band"]
+        print(
+            f"               solved on a band of {100 * b['share']:.1f} % of the field: the routes within "
+            f"{100 * b['slack']:g} % of {b['coarse_value']:.4f}, the whole field at {b['coarse_resolution_m']:g} m"
+        )
     hd = rep.get("heading_aware")
     if hd:
         values = ", ".join(f"{v:.4f} at {r:g} m" for v, r in zip(hd["values"], hd["resolutions_m"], strict=True))
