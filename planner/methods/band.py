@@ -19,6 +19,7 @@ fields err by less than the slack between ``limit`` and the coarse optimum (docs
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ from scipy import ndimage
 
 from planner.methods.fields import CostToGo, _node_axes
 from planner.model.kernel import jit
+from planner.util.sizes import LONG_PHASE
 
 __all__ = ["BAND_BYTES_PER_NODE", "Band", "BandField", "band_from_fields", "cost_to_go_on_band"]
 
@@ -154,8 +156,32 @@ def cost_to_go_on_band(scenario, band: Band) -> BandField:
     if np.any(running[free] <= 0):
         raise ValueError("lower bound: the running cost alpha + C_map must be positive everywhere")
     running *= band.h / v  # the step cost of a cell, in place
-    _march(band.table, band.slot_rc, band.tile, band.nx, band.ny, running, free, values)
+    args = (band.table, band.slot_rc, band.tile, band.nx, band.ny, running, free, values)
+    if band.nodes >= LONG_PHASE["fmm_nodes"]:
+        _in_thread(_march, args)
+    else:
+        _march(*args)
     return BandField(band, values, time.perf_counter() - t0)
+
+
+def _in_thread(fn, args: tuple) -> None:
+    """Run a compiled call that releases the GIL in a daemon thread while the main thread waits in short
+    joins: Python acts on Ctrl-C only between the main thread's bytecodes, and one march takes up to a
+    minute. On an interrupt the command ends and the thread with the process (it writes only its arrays)."""
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            fn(*args)
+        except BaseException as exc:  # re-raised on the main thread
+            failed.append(exc)
+
+    worker = threading.Thread(target=run, name="band-march", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+    if failed:
+        raise failed[0]
 
 
 @jit
